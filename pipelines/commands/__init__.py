@@ -1,0 +1,1 @@
+"""One module per ``belt-monitor`` subcommand, each defining ``register(subparsers)``."""
