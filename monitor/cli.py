@@ -50,6 +50,11 @@ def main(argv: list[str] | None = None) -> int:
     except MonitorError as exc:
         print(f"belt-monitor: {_one_line(exc)}", file=sys.stderr)
         return EXIT_FAILURE
+    except BrokenPipeError:  # output piped into a program that stopped reading (e.g. head)
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_FAILURE
     except KeyboardInterrupt:
         print("belt-monitor: interrupted", file=sys.stderr)
         return 130

@@ -1,0 +1,75 @@
+"""Reading the lab CSV of CONTRACT.md: ``time_s, displacement_mm, tension_N`` [, ``temperature_C``].
+
+A second header row of units is tolerated. Every problem is one clear
+:class:`~monitor.errors.InputDataError` line naming the file, the column and the line.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import InputDataError
+from .lab import MIN_SAMPLES_PER_PERIOD, LabRecord
+
+__all__ = ["read_lab_csv", "REQUIRED", "OPTIONAL"]
+
+REQUIRED = ("time_s", "displacement_mm", "tension_N")
+OPTIONAL = ("temperature_C",)
+
+
+def read_lab_csv(path: str | Path) -> LabRecord:
+    """Read and check a lab CSV.
+
+    Raises
+    ------
+    InputDataError
+        Missing file or columns, non-numeric or non-finite values, too few rows.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputDataError(f"{path}: no such file")
+    try:
+        frame = pd.read_csv(path, dtype=str, skipinitialspace=True, encoding="utf-8-sig")
+    except pd.errors.EmptyDataError:
+        raise InputDataError(f"{path}: the file is empty") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise InputDataError(f"{path}: not a readable CSV ({' '.join(str(exc).split())})") from None
+    frame.columns = [str(c).strip() for c in frame.columns]
+    missing = [c for c in REQUIRED if c not in frame.columns]
+    if missing:
+        raise InputDataError(
+            f"{path}: missing column(s) {', '.join(missing)}; found {', '.join(frame.columns) or 'none'}"
+        )
+    frame = _drop_units_row(frame)
+    values = {}
+    for col in REQUIRED + tuple(c for c in OPTIONAL if c in frame.columns):
+        values[col] = _numeric_column(frame[col], col, path, header_rows=1 + frame.attrs.get("units_rows", 0))
+    if values["time_s"].size < 2 * MIN_SAMPLES_PER_PERIOD:
+        raise InputDataError(f"{path}: too short ({values['time_s'].size} rows) to identify anything")
+    return LabRecord(
+        values["time_s"], values["displacement_mm"], values["tension_N"], values.get("temperature_C"), str(path)
+    )
+
+
+def _drop_units_row(frame: pd.DataFrame) -> pd.DataFrame:
+    """Drop a leading row of units (non-numeric in every required column)."""
+    if len(frame) and all(pd.to_numeric(pd.Series([frame[c].iloc[0]]), errors="coerce").isna().all() for c in REQUIRED):
+        frame = frame.iloc[1:].reset_index(drop=True)
+        frame.attrs["units_rows"] = 1
+    return frame
+
+
+def _numeric_column(column: pd.Series, name: str, path: Path, header_rows: int) -> np.ndarray:
+    numbers = pd.to_numeric(column.str.strip(), errors="coerce")
+    bad = numbers.isna() & column.notna() & (column.str.strip().str.lower() != "nan")
+    if bad.any():
+        i = int(np.flatnonzero(bad.to_numpy())[0])
+        raise InputDataError(f"{path}: non-numeric value {column.iloc[i]!r} in {name} at line {i + 1 + header_rows}")
+    arr = numbers.to_numpy(dtype=float)
+    if not np.all(np.isfinite(arr)):
+        i = int(np.flatnonzero(~np.isfinite(arr))[0])
+        count = int(np.sum(~np.isfinite(arr)))
+        raise InputDataError(f"{path}: {count} empty or non-finite value(s) in {name}, first at line {i + 1 + header_rows}")
+    return arr
