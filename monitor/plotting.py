@@ -26,7 +26,7 @@ def figure_svg(fig) -> str:
     import matplotlib.pyplot as plt
 
     buf = io.StringIO()
-    fig.savefig(buf, format="svg")
+    fig.savefig(buf, format="svg", metadata={"Date": None})  # reproducible output
     plt.close(fig)
     text = buf.getvalue()
     return text[text.index("<svg"):]

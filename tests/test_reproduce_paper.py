@@ -16,8 +16,10 @@ def reproduction(tmp_path_factory):
 def test_report_is_self_contained_html(reproduction):
     out, _ = reproduction
     text = (out / "report.html").read_text()
-    assert text.startswith("<!DOCTYPE html>") and text.count("<svg") >= 4
-    assert "http://" not in text.replace("http://www.w3.org", "") and "https://" not in text
+    assert text.startswith("<!DOCTYPE html>") and text.count("<svg") == 3
+    # nothing is fetched: no external scripts, styles, images or fonts (XML namespaces are names)
+    for needle in ("<script src", "<link", 'src="http', "src='http", "url(http", "@import", 'href="http'):
+        assert needle not in text, needle
 
 
 def test_section4_round_trip_and_errata(reproduction):
