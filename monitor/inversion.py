@@ -292,7 +292,14 @@ def identify(
     if cord_covariance is not None:
         cov_u[:, 6:, 6:] = np.asarray(cord_covariance, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        values, cov = propagate_covariance(lambda z: _invert(z, omega, geometry), u, cov_u)
+        if cord_covariance is None:  # cords known exactly: differentiate the six fit inputs only
+            cords_fixed = u[:, 6:]
+            values, cov = propagate_covariance(
+                lambda z: _invert(np.concatenate([z, np.broadcast_to(cords_fixed, z.shape[:-1] + (2,))], axis=-1), omega, geometry),
+                u[:, :6], cov_u[:, :6, :6],
+            )
+        else:
+            values, cov = propagate_covariance(lambda z: _invert(z, omega, geometry), u, cov_u)
     reason, detail = _admissibility(values, cov)
     return Identification(
         force_fit.frequency_Hz.copy(), values, cov, reason, detail, displacement_fit, force_fit
@@ -300,35 +307,35 @@ def identify(
 
 
 def _admissibility(values: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reason (or None) and detail for every window; the first failed check is reported."""
+    col = {name: i for i, name in enumerate(QUANTITIES)}
+    v = {name: values[:, i] for name, i in col.items()}
+    se = {name: np.sqrt(np.abs(cov[:, i, i])) for name, i in col.items()}
+    gap = v["storage_MPa"] - v["relaxed_MPa"]
+    with np.errstate(invalid="ignore"):
+        checks = [
+            ("non_finite", ~np.all(np.isfinite(values[:, : col["loss_MPa"] + 1]), axis=1),
+             lambda i: "a fitted coefficient or observable is not finite"),
+            ("no_oscillation", ~(v["amplitude_mm"] > SIGNIFICANCE * se["amplitude_mm"]),
+             lambda i: f"M={v['amplitude_mm'][i]:.4g} mm (se {se['amplitude_mm'][i]:.2g})"),
+            ("offset_not_positive", ~(v["offset_mm"] > SIGNIFICANCE * se["offset_mm"]),
+             lambda i: f"x0={v['offset_mm'][i]:.4g} mm (se {se['offset_mm'][i]:.2g})"),
+            ("loss_not_positive", ~(v["loss_MPa"] > 0),
+             lambda i: f"E''={v['loss_MPa'][i]:.4g} MPa (se {se['loss_MPa'][i]:.2g})"),
+            ("storage_not_above_relaxed", ~(gap > 0),
+             lambda i: f"E'-q0={gap[i]:.4g} MPa (E'={v['storage_MPa'][i]:.6g}, q0={v['relaxed_MPa'][i]:.6g})"),
+            ("non_finite", ~(np.all(np.isfinite(values), axis=1) & np.all(np.isfinite(cov), axis=(1, 2))),
+             lambda i: "rubber parameters or their covariance are not finite"),
+        ]
     n = values.shape[0]
     reason = np.full(n, None, dtype=object)
     detail = np.full(n, None, dtype=object)
-    se = np.sqrt(np.abs(np.diagonal(cov, axis1=1, axis2=2)))
-    col = {name: i for i, name in enumerate(QUANTITIES)}
-    for i in range(n):
-        v = values[i]
-        if not np.all(np.isfinite(v[: col["loss_MPa"] + 1])):
-            reason[i], detail[i] = "non_finite", "a fitted coefficient or observable is not finite"
-            continue
-        amp, amp_se = v[col["amplitude_mm"]], se[i, col["amplitude_mm"]]
-        if not amp > SIGNIFICANCE * amp_se:
-            reason[i], detail[i] = "no_oscillation", f"M={amp:.4g} mm (se {amp_se:.2g})"
-            continue
-        off, off_se = v[col["offset_mm"]], se[i, col["offset_mm"]]
-        if not off > SIGNIFICANCE * off_se:
-            reason[i], detail[i] = "offset_not_positive", f"x0={off:.4g} mm (se {off_se:.2g})"
-            continue
-        loss, loss_se = v[col["loss_MPa"]], se[i, col["loss_MPa"]]
-        if not loss > 0:
-            reason[i], detail[i] = "loss_not_positive", f"E''={loss:.4g} MPa (se {loss_se:.2g})"
-            continue
-        gap = v[col["storage_MPa"]] - v[col["relaxed_MPa"]]
-        if not gap > 0:
-            reason[i] = "storage_not_above_relaxed"
-            detail[i] = f"E'-q0={gap:.4g} MPa (E'={v[col['storage_MPa']]:.6g}, q0={v[col['relaxed_MPa']]:.6g})"
-            continue
-        if not np.all(np.isfinite(v)) or not np.all(np.isfinite(se[i])):
-            reason[i], detail[i] = "non_finite", "rubber parameters are not finite"
+    undecided = np.ones(n, dtype=bool)
+    for name, failed, describe in checks:
+        hit = np.flatnonzero(undecided & failed)
+        for i in hit:
+            reason[i], detail[i] = name, describe(i)
+        undecided[hit] = False
     return reason, detail
 
 

@@ -57,5 +57,5 @@ def propagate_covariance(func, x, covariance) -> tuple[np.ndarray, np.ndarray]:
     covariance : ndarray, (n, p, p)
     """
     value, jac = complex_step_jacobian(func, x)
-    cov = np.einsum("npk,nkl,nql->npq", jac, covariance, jac)
+    cov = jac @ covariance @ np.swapaxes(jac, -1, -2)
     return value, cov
