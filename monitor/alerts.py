@@ -1,0 +1,100 @@
+"""Alert records: one per episode of one level and cause on one belt (``alerts.jsonl``).
+
+An episode is a run of consecutive evidence bins at the same ``level`` (``watch``,
+``warning``, ``alarm``) and ``cause``; an escalation from ``warning`` to ``alarm`` ends one
+episode and starts another, so the first warning and the first alarm are separate records.
+
+Record keys (CONTRACT.md: ``belt_id``, ``level``, ``cause``, ``t_first``, ``t_last`` and the
+evidence), all times ISO-8601 UTC:
+
+* ``t_first`` - start of the first window of the first bin of the episode;
+* ``t_raised`` - end of the last window of that bin: the moment the evidence was complete,
+  i.e. when a live monitor would have raised the alert;
+* ``t_last`` - end of the last window of the last bin of the episode;
+* ``open`` - true when the episode was still running when processing stopped (a resumed run
+  continues it and writes it again with the same ``t_first``; :func:`merge_alert_records`
+  keeps the latest);
+* ``n_bins``, ``peak_risk``;
+* ``evidence`` - ``{"raised": {...}, "latest": {...}}``, the numbers behind the alert when it
+  was raised and at its last bin (stiffness and loss-factor change with standard errors, the
+  CUSUM sums, isolation risk, data quality, out-of-domain fraction, operating range, the
+  reason for the cause).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+
+__all__ = ["Alert", "alerts_to_jsonl", "alerts_from_jsonl", "merge_alert_records"]
+
+
+@dataclass(frozen=True)
+class Alert:
+    """One alert episode (see the module docstring for the fields)."""
+
+    belt_id: str
+    level: str
+    cause: str
+    t_first: str
+    t_raised: str
+    t_last: str
+    n_bins: int = 1
+    peak_risk: float = 0.0
+    open: bool = True
+    evidence: dict = field(default_factory=dict)
+
+    @property
+    def key(self) -> tuple[str, str, str, str]:
+        """What identifies an episode across resumed runs."""
+        return (self.belt_id, self.level, self.cause, self.t_first)
+
+    def extended(self, t_last: str, risk: float, latest: dict) -> "Alert":
+        """The episode with one more bin."""
+        evidence = dict(self.evidence, latest=latest)
+        return replace(self, t_last=t_last, n_bins=self.n_bins + 1, peak_risk=max(self.peak_risk, risk), evidence=evidence)
+
+    def closed(self) -> "Alert":
+        """The episode marked finished."""
+        return replace(self, open=False)
+
+    def to_record(self) -> dict:
+        """JSON-ready record."""
+        return {"belt_id": self.belt_id, "level": self.level, "cause": self.cause, "t_first": self.t_first,
+                "t_raised": self.t_raised, "t_last": self.t_last, "n_bins": self.n_bins,
+                "peak_risk": round(self.peak_risk, 6), "open": self.open, "evidence": self.evidence}
+
+    @classmethod
+    def from_record(cls, record: dict) -> "Alert":
+        """Inverse of :meth:`to_record`."""
+        return cls(str(record["belt_id"]), str(record["level"]), str(record["cause"]), str(record["t_first"]),
+                   str(record["t_raised"]), str(record["t_last"]), int(record.get("n_bins", 1)),
+                   float(record.get("peak_risk", 0.0)), bool(record.get("open", False)), dict(record.get("evidence", {})))
+
+
+def alerts_to_jsonl(alerts) -> str:
+    """One JSON object per line, in the given order."""
+    return "".join(json.dumps(a.to_record(), sort_keys=True) + "\n" for a in alerts)
+
+
+def alerts_from_jsonl(text: str) -> list[Alert]:
+    """Inverse of :func:`alerts_to_jsonl` (blank lines ignored)."""
+    return [Alert.from_record(json.loads(line)) for line in text.splitlines() if line.strip()]
+
+
+def merge_alert_records(alerts) -> list[Alert]:
+    """Merge alerts of resumed runs: the same episode (same :attr:`Alert.key`) keeps its last record.
+
+    Parameters
+    ----------
+    alerts : iterable of Alert
+        In processing order (older runs first).
+
+    Returns
+    -------
+    list of Alert
+        One per episode, ordered by belt and ``t_first``.
+    """
+    latest: dict = {}
+    for a in alerts:
+        latest[a.key] = a
+    return sorted(latest.values(), key=lambda a: (a.belt_id, a.t_first, a.t_raised))

@@ -1,0 +1,899 @@
+"""Degumming detection: threshold and isolation-forest detectors, risk, alert levels, causes.
+
+Per belt, in time order, each evidence bin (:mod:`monitor.drift`) goes through:
+
+1. **Threshold detector** on the tracked drift: the CUSUM sum ``S`` (the larger side) is turned
+   into a drift risk by a piecewise-linear map through ``(0, 0)``, ``(h_watch, 0.25)``,
+   ``(h_warning, 0.5)``, ``(h_alarm, 0.75)``, ``(2 h_alarm, 1)``, defaults ``h = 6, 9, 12``.
+   For a one-sided CUSUM with ``k = 0.5`` the mean number of healthy bins between false
+   crossings (Siegmund's approximation) is about 2.6e3, 5e4 and 1e6: with hourly bins a false
+   watch every ~3 months per side, a false warning every ~6 years, a false alarm never.
+2. **Isolation forest** (scikit-learn, ``random_state`` fixed) trained on the standardised
+   out-of-fold deviations of the commissioning windows, stored in the baseline: its
+   anomaly score ``a`` is mapped to ``(a - a_max) / (a_far - a_max)`` clipped to [0, 1], where
+   ``a_max`` is the most anomalous commissioning window and ``a_far`` the score of a point far
+   outside; the bin's isolation risk is the mean over its windows. It reacts to anything
+   unlike commissioning (in any direction), but knows nothing of uncertainty or persistence,
+   so it may raise a ``watch`` alone and only corroborates the drift detector beyond that.
+3. **Fusion**: ``risk = 1 - (1 - r_drift)(1 - w r_iso)``, ``w = 0.3``.
+4. **Alert level with hysteresis** (:func:`step_level`): an alert is raised when the risk has
+   been at or above the watch threshold (0.25) for ``persist_enter`` consecutive bins (2), at
+   the level the risk then reaches (entry thresholds 0.25, 0.5, 0.75); a raised alert
+   escalates when the risk reaches a higher threshold (``persist_escalate``, 1 bin). A level
+   is left only after ``persist_leave`` consecutive bins (3) below a lower exit threshold
+   (0.15, 0.4, 0.65). A single bad bin cannot raise an alert, and a noisy risk near a
+   threshold does not flap.
+5. **Cause** (:func:`classify_cause`), from the change evidence since the CUSUM left zero:
+
+   =============== ======================================================================
+   cause           signature (whole-belt quantities, PHYSICS.md section 5)
+   =============== ======================================================================
+   degumming       static and dynamic stiffness fall together (by the rubber's share of
+                   the debonded fraction, about 0.62 d) **and** the loss factor ``a1/b1``
+                   rises by at least about as much as the stiffness fell (for any
+                   ``g >= 0``; about 1.5x for ``g = 1``)
+   calibration     stiffnesses and damping scaled alike (a load-cell gain scales the whole
+                   force): stiffness up or down, loss factor unchanged
+   data_quality    the change coincides with bad data (many rejects, noise well above the
+                   commissioning level, gaps), or a data-quality alert on its own
+   out_of_domain   operation outside the baseline's domain (such windows feed no drift;
+                   an alert of its own when they dominate)
+   unexplained     a significant change that fits neither signature (e.g. the loss factor
+                   falls, or rises together with a stiffening)
+   =============== ======================================================================
+
+   Why on the whole belt: a gain error scales ``a0, a1, b1`` alike, but the cords' known
+   share is subtracted exactly before the rubber is identified, so the *rubber* observables
+   move by different multiples of the gain (q0 by ~1.6x, E'' by ~2.8x at table level) and
+   would mimic a change of material. A softening is called ``calibration`` only when the
+   loss-factor change is significantly below what any degumming would produce and
+   consistent with zero; when the data cannot tell, it is called ``degumming`` (flagged
+   ambiguous), because missing a degumming costs more than an inspection.
+
+Two more channels have their own hysteresis: data quality (score from the excess reject
+fraction, the force-noise ratio to commissioning and the fraction of missing bins; up to
+``warning``) and domain (fraction of windows outside the baseline's domain; up to ``watch``).
+A window's ``alert_level`` is the highest of the three; its ``cause`` is that channel's.
+
+:class:`Detector` runs it all over windows and rejects frames, one belt at a time, and keeps a
+:class:`DetectorState` (small frozen values, JSON via ``to_dict``/``from_dict``) so that a run
+can be resumed. Resumption is exact when runs are split at bin boundaries (e.g. daily runs at
+00:00 UTC with hourly bins); each run closes its last bin.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+import pandas as pd
+
+from .alerts import Alert
+from .baseline import PAPER_CAUTION, PaperBaseline
+from .deviation import (
+    MEAN_CONTRASTS, OBSERVABLES, compute_deviations, loss_factor_change, pool_bins, signature_contrasts,
+    stiffness_change, times_ns,
+)
+from .drift import ChangeEvidence, DriftParameters, DriftState, update_drift
+from .errors import ConfigError, InputDataError
+
+__all__ = [
+    "LEVELS",
+    "CAUSES",
+    "Hysteresis",
+    "LevelState",
+    "step_level",
+    "ThresholdDetector",
+    "IsolationScorer",
+    "fuse_risk",
+    "CauseRule",
+    "Diagnosis",
+    "classify_cause",
+    "DataQualityParameters",
+    "data_quality_score",
+    "BinCounts",
+    "DetectionParameters",
+    "BeltState",
+    "DetectorState",
+    "DetectionResult",
+    "Detector",
+    "STATE_SCHEMA_VERSION",
+]
+
+#: Alert levels, in increasing severity.
+LEVELS = ("ok", "watch", "warning", "alarm")
+#: Causes an alert can carry, and what each means.
+CAUSES = {
+    "degumming": "stiffness loss with a rising loss factor: rubber losing its bond to the cords",
+    "calibration": "stiffness and damping scaled alike, loss factor unchanged: a load-cell gain error",
+    "data_quality": "rejected windows, noise above the commissioning level or gaps in the data",
+    "out_of_domain": "operation outside the baseline's domain",
+    "unexplained": "a significant change that fits neither the degumming nor the calibration signature",
+}
+#: Version of the detector state JSON.
+STATE_SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Hysteresis:
+    """Entry and exit thresholds of alert levels 1..n, with persistence.
+
+    Parameters
+    ----------
+    enter : tuple of float
+        Score at or above which level ``i + 1`` may be entered (increasing).
+    leave : tuple of float
+        Score below which level ``i + 1`` may be left (each below its entry threshold).
+    persist_enter : int
+        Consecutive bins at or above the lowest entry threshold before an alert is raised
+        from ``ok``; it is raised at the level the score then reaches (held for
+        ``persist_escalate`` bins).
+    persist_leave : int
+        Consecutive bins below the exit threshold before the level is left.
+    persist_escalate : int
+        Consecutive bins at or above a higher entry threshold before a raised alert
+        escalates to it.
+    """
+
+    enter: tuple[float, ...] = (0.25, 0.5, 0.75)
+    leave: tuple[float, ...] = (0.15, 0.4, 0.65)
+    persist_enter: int = 2
+    persist_leave: int = 3
+    persist_escalate: int = 1
+
+    def __post_init__(self) -> None:
+        if len(self.enter) != len(self.leave) or not 1 <= len(self.enter) <= 3:
+            raise ValueError("enter and leave need one threshold per level (1 to 3 levels)")
+        if any(b <= a for a, b in zip(self.enter, self.enter[1:])):
+            raise ValueError("entry thresholds must increase")
+        if any(lv >= en for lv, en in zip(self.leave, self.enter)):
+            raise ValueError("each exit threshold must lie below its entry threshold")
+        if min(self.persist_enter, self.persist_leave, self.persist_escalate) < 1:
+            raise ValueError("persistence must be at least one bin")
+
+    @property
+    def max_level(self) -> int:
+        """Highest level this channel can reach."""
+        return len(self.enter)
+
+
+@dataclass(frozen=True)
+class LevelState:
+    """Current level of one channel and its persistence counters.
+
+    Attributes
+    ----------
+    level : int
+        Index into :data:`LEVELS`.
+    enter_counts : tuple of int
+        Consecutive bins at or above each entry threshold.
+    leave_count : int
+        Consecutive bins below the exit threshold of the current level.
+    """
+
+    level: int = 0
+    enter_counts: tuple[int, ...] = ()
+    leave_count: int = 0
+
+
+def step_level(state: LevelState, score: float, hysteresis: Hysteresis) -> LevelState:
+    """Advance one channel by one bin.
+
+    Parameters
+    ----------
+    state : LevelState
+    score : float
+        The bin's risk (or data-quality or domain score).
+    hysteresis : Hysteresis
+
+    Returns
+    -------
+    LevelState
+    """
+    n = hysteresis.max_level
+    previous = state.enter_counts or (0,) * n
+    counts = tuple(c + 1 if score >= hysteresis.enter[i] else 0 for i, c in enumerate(previous))
+    level, leave = state.level, 0
+    persistent = level > 0 or counts[0] >= hysteresis.persist_enter
+    risen = max([i + 1 for i in range(n) if counts[i] >= hysteresis.persist_escalate], default=0) if persistent else 0
+    if risen > level:
+        level = risen
+    elif level > 0 and score < hysteresis.leave[level - 1]:
+        leave = state.leave_count + 1
+        if leave >= hysteresis.persist_leave:
+            level = max([i + 1 for i in range(level - 1) if score >= hysteresis.leave[i]], default=0)
+            leave = 0
+    return LevelState(level, counts, leave)
+
+
+@dataclass(frozen=True)
+class ThresholdDetector:
+    """CUSUM thresholds of the watch, warning and alarm levels, in standard deviations."""
+
+    thresholds: tuple[float, float, float] = (6.0, 9.0, 12.0)
+
+    def __post_init__(self) -> None:
+        h = self.thresholds
+        if len(h) != 3 or not 0 < h[0] < h[1] < h[2]:
+            raise ValueError("thresholds must be three increasing positive numbers")
+
+    def risk(self, cusum: float) -> float:
+        """Drift risk of a CUSUM sum (piecewise linear, see the module docstring)."""
+        h1, h2, h3 = self.thresholds
+        return float(np.interp(cusum, [0.0, h1, h2, h3, 2 * h3], [0.0, 0.25, 0.5, 0.75, 1.0]))
+
+
+class IsolationScorer:
+    """Isolation forest on standardised deviations, scored as a risk in [0, 1].
+
+    Parameters
+    ----------
+    n_estimators : int
+    random_state : int
+        Fixed, so that refitting on the stored commissioning deviations gives the same forest.
+
+    Attributes
+    ----------
+    forest_ : sklearn.ensemble.IsolationForest
+    reference_ : float
+        Highest anomaly score (``-score_samples``) of the training data.
+    saturation_ : float
+        Anomaly score of a point far from the training data.
+    """
+
+    def __init__(self, n_estimators: int = 200, random_state: int = 0):
+        self.n_estimators = n_estimators
+        self.random_state = random_state
+
+    def fit(self, features) -> "IsolationScorer":
+        """Fit on training features, (m, 3)."""
+        from sklearn.ensemble import IsolationForest
+
+        X = np.asarray(features, dtype=float)
+        if X.ndim != 2 or X.shape[0] < 8:
+            raise InputDataError("the isolation forest needs at least 8 commissioning deviations")
+        self.forest_ = IsolationForest(n_estimators=self.n_estimators, random_state=self.random_state).fit(X)
+        self.reference_ = float(np.max(-self.forest_.score_samples(X)))
+        far = np.full((1, X.shape[1]), 1e6)
+        self.saturation_ = float(-self.forest_.score_samples(far)[0])
+        return self
+
+    def risk(self, features) -> np.ndarray:
+        """``(a - reference_) / (saturation_ - reference_)`` clipped to [0, 1], per row."""
+        if not hasattr(self, "forest_"):
+            from .errors import NotFittedError
+
+            raise NotFittedError("IsolationScorer is not fitted")
+        X = np.asarray(features, dtype=float)
+        if X.shape[0] == 0:
+            return np.zeros(0)
+        a = -self.forest_.score_samples(X)
+        span = max(self.saturation_ - self.reference_, 1e-12)
+        return np.clip((a - self.reference_) / span, 0.0, 1.0)
+
+
+def fuse_risk(drift_risk: float, isolation_risk: float, isolation_weight: float) -> float:
+    """``1 - (1 - drift_risk)(1 - isolation_weight * isolation_risk)``."""
+    return float(1.0 - (1.0 - drift_risk) * (1.0 - isolation_weight * isolation_risk))
+
+
+@dataclass(frozen=True)
+class CauseRule:
+    """Parameters of :func:`classify_cause`.
+
+    Parameters
+    ----------
+    min_loss_factor_ratio : float
+        Smallest rise of the log loss factor per unit log stiffness loss that a degumming
+        produces (about 0.96 for ``g = 0`` across the laws' domain; 0.9 leaves a margin).
+    significance : float
+        Standard errors by which the loss-factor change must fall short of the degumming
+        minimum for degumming to be ruled out.
+    consistency : float
+        Standard errors within which a loss-factor change counts as zero (large, because the
+        test is repeated at every bin of an alert and ``unexplained`` should need clear
+        evidence).
+    data_quality_limit : float
+        Mean data-quality score of the change above which the cause is ``data_quality``.
+    independent_bins : int
+        Most bins whose baseline errors are trusted to average out. The baseline's errors
+        are not independent from bin to bin (similar operating points recur, and its error
+        varies over the domain), so the change estimate is given at least the spread over
+        this many bins as uncertainty, besides the baseline's level uncertainty.
+    """
+
+    min_loss_factor_ratio: float = 0.9
+    significance: float = 2.0
+    consistency: float = 4.0
+    data_quality_limit: float = 0.4
+    independent_bins: int = 24
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """A cause with the numbers behind it (log units)."""
+
+    cause: str
+    ambiguous: bool
+    stiffness_change: float
+    stiffness_change_se: float
+    loss_factor_change: float
+    loss_factor_change_se: float
+    reason: str
+
+
+def classify_cause(change, covariance, direction: str, mean_data_quality: float, rule: CauseRule) -> Diagnosis:
+    """Name the cause of a change (see the table in the module docstring).
+
+    Parameters
+    ----------
+    change : ndarray, (2,)
+        Mean stiffness change and loss-factor change since the change began (log units).
+    covariance : ndarray, (2, 2)
+        Their covariance, including the baseline's level uncertainty (which no averaging
+        removes).
+    direction : str
+        ``"softening"`` or ``"stiffening"``.
+    mean_data_quality : float
+        Mean data-quality score over the change.
+    rule : CauseRule
+
+    Returns
+    -------
+    Diagnosis
+    """
+    s, t = (float(v) for v in change)
+    s_se, t_se = (float(v) for v in np.sqrt(np.diag(covariance)))
+    numbers = (s, s_se, t, t_se)
+    pct = f"stiffness {100 * s:+.3f} % (se {100 * s_se:.3f}), loss factor {100 * t:+.3f} % (se {100 * t_se:.3f})"
+    if mean_data_quality >= rule.data_quality_limit:
+        return Diagnosis("data_quality", False, *numbers, f"{pct}; the change coincides with bad data "
+                         f"(mean data-quality score {mean_data_quality:.2f})")
+    zero_like = abs(t) <= rule.consistency * t_se
+    if direction == "softening":
+        expected = rule.min_loss_factor_ratio * abs(s)
+        degumming_possible = t >= expected - rule.significance * t_se
+        if degumming_possible:
+            return Diagnosis("degumming", zero_like, *numbers,
+                             f"{pct}; softening with the loss factor up by at least {100 * expected:.3f} % as degumming implies"
+                             + ("; a gain error cannot be ruled out yet" if zero_like else ""))
+        if zero_like:
+            return Diagnosis("calibration", False, *numbers,
+                             f"{pct}; softening with an unchanged loss factor: the force reads low (load-cell gain)")
+        return Diagnosis("unexplained", False, *numbers, f"{pct}; the loss factor moved in neither signature's way")
+    if zero_like:
+        return Diagnosis("calibration", False, *numbers,
+                         f"{pct}; stiffening with an unchanged loss factor: the force reads high (load-cell gain)")
+    return Diagnosis("unexplained", False, *numbers, f"{pct}; a stiffening with a changed loss factor fits no signature")
+
+
+@dataclass(frozen=True)
+class DataQualityParameters:
+    """How bad data scores: each part maps linearly from 0 at its first to 1 at its second value.
+
+    Parameters
+    ----------
+    reject_excess : (float, float)
+        Reject fraction above the commissioning fraction, relative to what is left.
+    noise_ratio : (float, float)
+        Geometric-mean force-fit residual over the commissioning median (mapped in logs).
+    missing_fraction : (float, float)
+        Fraction of the last ``history_bins`` bins with no data, beyond what commissioning
+        had.
+    history_bins : int
+        Bins looked back over for gaps.
+    pooling_bins : int
+        Bins over which rejects and noise are pooled (a bin of a slow burst holds only a
+        few windows, too few for a reject fraction of its own).
+    default_reject_fraction : float
+        Commissioning reject fraction assumed when the baseline does not know it.
+    """
+
+    reject_excess: tuple[float, float] = (0.2, 0.7)
+    noise_ratio: tuple[float, float] = (1.5, 4.0)
+    missing_fraction: tuple[float, float] = (0.2, 0.7)
+    history_bins: int = 24
+    pooling_bins: int = 6
+    default_reject_fraction: float = 0.05
+
+
+def _ramp(x: float, lo_hi: tuple[float, float]) -> float:
+    lo, hi = lo_hi
+    return float(np.clip((x - lo) / (hi - lo), 0.0, 1.0))
+
+
+def data_quality_score(reject_fraction: float, reference_reject_fraction: float, noise_ratio: float | None,
+                       missing_fraction: float | None, parameters: DataQualityParameters) -> tuple[float, dict]:
+    """Data-quality score of a bin in [0, 1] (0 good) and its parts.
+
+    Parameters
+    ----------
+    reject_fraction : float
+        Rejected / (rejected + accepted) windows, pooled over the last ``pooling_bins`` bins.
+    reference_reject_fraction : float
+        The same during commissioning.
+    noise_ratio : float or None
+        Force noise over the commissioning level (None when unknown).
+    missing_fraction : float or None
+        Share of recent bins with no data beyond the commissioning share (None when unknown).
+    parameters : DataQualityParameters
+
+    Returns
+    -------
+    score : float
+        The worst part.
+    parts : dict
+    """
+    excess = (reject_fraction - reference_reject_fraction) / max(1.0 - reference_reject_fraction, 1e-9)
+    parts = {"rejects": _ramp(excess, parameters.reject_excess)}
+    if noise_ratio is not None and noise_ratio > 0:
+        parts["noise"] = _ramp(math.log(noise_ratio), tuple(math.log(v) for v in parameters.noise_ratio))
+    if missing_fraction is not None:
+        parts["gaps"] = _ramp(missing_fraction, parameters.missing_fraction)
+    return max(parts.values()), parts
+
+
+@dataclass(frozen=True)
+class DetectionParameters:
+    """Every setting of the detector (recorded in its state, so a resumed run uses the same)."""
+
+    drift: DriftParameters = field(default_factory=DriftParameters)
+    threshold: ThresholdDetector = field(default_factory=ThresholdDetector)
+    condition: Hysteresis = field(default_factory=Hysteresis)
+    data_quality: Hysteresis = field(default_factory=lambda: Hysteresis((0.4, 0.7), (0.25, 0.55), 3, 3, 3))
+    domain: Hysteresis = field(default_factory=lambda: Hysteresis((0.5,), (0.3,), 2, 3))
+    isolation_weight: float = 0.3
+    isolation_estimators: int = 200
+    isolation_random_state: int = 0
+    cause: CauseRule = field(default_factory=CauseRule)
+    quality: DataQualityParameters = field(default_factory=DataQualityParameters)
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON-normalised, so that it compares equal after a round trip)."""
+        return json.loads(json.dumps(asdict(self)))
+
+
+@dataclass(frozen=True)
+class BinCounts:
+    """What data quality remembers of one past bin.
+
+    Attributes
+    ----------
+    bin : int
+    accepted, rejected : int
+        Windows.
+    log_noise_sum : float
+        Sum over accepted windows of ``log(force residual / commissioning noise)``.
+    noise_count : int
+        Windows in that sum.
+    """
+
+    bin: int
+    accepted: int
+    rejected: int
+    log_noise_sum: float
+    noise_count: int
+
+
+@dataclass(frozen=True)
+class BeltState:
+    """Everything the detector remembers of one belt between bins and runs.
+
+    Attributes
+    ----------
+    drift : DriftState
+    condition, data_quality, domain : LevelState
+        The three channels.
+    cause : str or None
+        Current cause of the condition channel.
+    episode : Alert or None
+        The open alert episode.
+    first_bin, last_bin : int or None
+        Bin indices (``floor(t / bin_s)``) of the first and last bin seen.
+    recent : tuple of BinCounts
+        Bins with data among the last ``history_bins``, with their counts.
+    """
+
+    drift: DriftState = field(default_factory=DriftState)
+    condition: LevelState = field(default_factory=LevelState)
+    data_quality: LevelState = field(default_factory=LevelState)
+    domain: LevelState = field(default_factory=LevelState)
+    cause: str | None = None
+    episode: Alert | None = None
+    first_bin: int | None = None
+    last_bin: int | None = None
+    recent: tuple = ()
+
+    def to_dict(self) -> dict:
+        """Plain data."""
+        return {"drift": self.drift.to_dict(),
+                **{name: asdict(getattr(self, name)) for name in ("condition", "data_quality", "domain")},
+                "cause": self.cause, "episode": None if self.episode is None else self.episode.to_record(),
+                "first_bin": self.first_bin, "last_bin": self.last_bin, "recent": [list(asdict(c).values()) for c in self.recent]}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "BeltState":
+        """Inverse of :meth:`to_dict`."""
+        def level(d):
+            return LevelState(int(d["level"]), tuple(int(c) for c in d["enter_counts"]), int(d["leave_count"]))
+
+        return cls(DriftState.from_dict(data["drift"]), level(data["condition"]), level(data["data_quality"]),
+                   level(data["domain"]), data["cause"],
+                   None if data["episode"] is None else Alert.from_record(data["episode"]),
+                   data["first_bin"], data["last_bin"], tuple(BinCounts(int(b), int(a), int(r), float(s), int(n))
+                                                              for b, a, r, s, n in data["recent"]))
+
+
+@dataclass(frozen=True)
+class DetectorState:
+    """States of all belts, with the parameters they were made with.
+
+    Attributes
+    ----------
+    belts : dict
+        ``{belt_id: BeltState}``.
+    parameters : dict
+        :meth:`DetectionParameters.to_dict` of the run that made it.
+    """
+
+    belts: dict = field(default_factory=dict)
+    parameters: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON-ready)."""
+        return {"schema_version": STATE_SCHEMA_VERSION, "parameters": self.parameters,
+                "belts": {k: v.to_dict() for k, v in sorted(self.belts.items())}}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "DetectorState":
+        """Inverse of :meth:`to_dict`."""
+        if data.get("schema_version") != STATE_SCHEMA_VERSION:
+            raise InputDataError(f"detector state schema {data.get('schema_version')!r}; this version reads {STATE_SCHEMA_VERSION}")
+        return cls({str(k): BeltState.from_dict(v) for k, v in data["belts"].items()}, dict(data["parameters"]))
+
+
+@dataclass(frozen=True)
+class DetectionResult:
+    """Output of :meth:`Detector.process`.
+
+    Attributes
+    ----------
+    windows : DataFrame
+        The input windows with ``risk``, ``alert_level``, ``cause``, the deviation of each
+        observable (``dev_<observable>`` and ``_se``, log units), ``stiffness_change``,
+        ``loss_factor_change`` (with ``_se``), ``in_baseline_domain`` and ``isolation_risk``.
+    bins : DataFrame
+        One row per evidence bin (what the report plots).
+    rejects : DataFrame
+        Windows the detector could not use (``reason`` ``non_positive_stiffness``: a stiffness
+        or the damping is not positive), removed from ``windows``; add them to the rejects.
+    alerts : tuple of Alert
+        Episodes that ended in this run and those still open at its end.
+    state : DetectorState
+    notes : tuple of str
+        Cautions (e.g. belts without a commissioning baseline).
+    """
+
+    windows: pd.DataFrame
+    rejects: pd.DataFrame
+    bins: pd.DataFrame
+    alerts: tuple
+    state: DetectorState
+    notes: tuple
+
+
+def _iso(ns: int) -> str:
+    return pd.Timestamp(int(ns), tz="UTC").isoformat()
+
+
+class Detector:
+    """Runs detection over windows and rejects frames, belt by belt, in time order.
+
+    Parameters
+    ----------
+    baselines : mapping, optional
+        ``{belt_id: LearnedBaseline}``; belts without one use ``default_baseline``.
+    parameters : DetectionParameters, optional
+    state : DetectorState, optional
+        From an earlier run, to resume.
+    default_baseline : PaperBaseline, optional
+        Default: the paper's refit laws for the ST1600 specimen (with :data:`PAPER_CAUTION`).
+
+    Raises
+    ------
+    ConfigError
+        When ``state`` was made with other parameters.
+    """
+
+    def __init__(self, baselines=None, parameters: DetectionParameters | None = None,
+                 state: DetectorState | None = None, default_baseline=None):
+        self.baselines = dict(baselines or {})
+        self.parameters = parameters or DetectionParameters()
+        self.default_baseline = default_baseline or PaperBaseline.from_paper()
+        self.state = state or DetectorState(parameters=self.parameters.to_dict())
+        if self.state.parameters and self.state.parameters != self.parameters.to_dict():
+            raise ConfigError("the detector state was made with other detection parameters; resume with the same")
+        self._scorers = {}
+
+    def _scorer(self, belt_id: str):
+        baseline = self.baselines.get(belt_id)
+        if baseline is None:
+            return None
+        if belt_id not in self._scorers:
+            p = self.parameters
+            self._scorers[belt_id] = IsolationScorer(p.isolation_estimators, p.isolation_random_state).fit(baseline.isolation_training)
+        return self._scorers[belt_id]
+
+    def process(self, windows: pd.DataFrame, rejects: pd.DataFrame | None = None) -> DetectionResult:
+        """Process every belt's windows and rejects; update :attr:`state`.
+
+        Parameters
+        ----------
+        windows : DataFrame
+            Accepted windows (``windows.parquet`` columns).
+        rejects : DataFrame, optional
+            ``belt_id, t_start, t_end, reason``.
+
+        Returns
+        -------
+        DetectionResult
+
+        Raises
+        ------
+        InputDataError
+            Missing columns, or data older than what the state has already seen.
+        """
+        for frame, name in ((windows, "windows"), (rejects, "rejects")):
+            if frame is not None and len(frame):
+                missing = [c for c in ("belt_id", "t_start", "t_end") if c not in frame.columns]
+                if missing:
+                    raise InputDataError(f"{name} lack column(s) {', '.join(missing)}")
+        windows = windows if windows is not None and len(windows) else pd.DataFrame(columns=["belt_id", "t_start", "t_end"])
+        rejects = rejects if rejects is not None and len(rejects) else pd.DataFrame(columns=["belt_id", "t_start", "t_end"])
+        belt_ids = sorted(set(windows["belt_id"].astype(str)) | set(rejects["belt_id"].astype(str)))
+        out_windows, out_rejects, out_bins, alerts, notes = [], [], [], [], []
+        belts = dict(self.state.belts)
+        for belt_id in belt_ids:
+            w = windows[windows["belt_id"].astype(str) == belt_id]
+            w = w.iloc[np.argsort(times_ns(w["t_start"]), kind="stable")]
+            r = rejects[rejects["belt_id"].astype(str) == belt_id]
+            baseline = self.baselines.get(belt_id)
+            if baseline is None:
+                baseline = self.default_baseline
+                notes.append(f"belt {belt_id}: {PAPER_CAUTION}")
+            state, w_out, bins, belt_alerts = self._process_belt(belt_id, w, r, baseline, belts.get(belt_id, BeltState()))
+            belts[belt_id] = state
+            keep = ~w_out.pop("_unusable").to_numpy(dtype=bool) if "_unusable" in w_out else np.ones(len(w_out), bool)
+            out_windows.append(w_out[keep].reset_index(drop=True))
+            if not np.all(keep):
+                dropped = w_out.loc[~keep, ["belt_id", "t_start", "t_end"]].copy()
+                dropped["reason"] = "non_positive_stiffness"
+                dropped["detail"] = "a whole-belt stiffness or the damping coefficient is not positive"
+                out_rejects.append(dropped)
+            out_bins.append(bins)
+            alerts.extend(belt_alerts)
+        self.state = DetectorState(belts, self.parameters.to_dict())
+        windows_out = pd.concat(out_windows, ignore_index=True) if out_windows else windows.copy()
+        rejects_out = (pd.concat(out_rejects, ignore_index=True) if out_rejects
+                       else pd.DataFrame(columns=["belt_id", "t_start", "t_end", "reason", "detail"]))
+        bins_out = pd.concat(out_bins, ignore_index=True) if out_bins else pd.DataFrame()
+        return DetectionResult(windows_out, rejects_out, bins_out, tuple(alerts), self.state, tuple(notes))
+
+    def _process_belt(self, belt_id, w, r, baseline, state: BeltState):
+        p = self.parameters
+        bin_ns = p.drift.bin_s * 1e9
+        tw0, tw1 = times_ns(w["t_start"]), times_ns(w["t_end"])
+        tr0, tr1 = times_ns(r["t_start"]), times_ns(r["t_end"])
+        bw = np.floor(tw0 / bin_ns).astype(np.int64)
+        br = np.floor(tr0 / bin_ns).astype(np.int64)
+        all_bins = np.unique(np.concatenate([bw, br]))
+        if state.last_bin is not None and all_bins.size and all_bins[0] < state.last_bin:
+            raise InputDataError(
+                f"belt {belt_id}: data from {_iso(all_bins[0] * bin_ns)} is older than what the detector state has "
+                f"already processed (up to the bin of {_iso(state.last_bin * bin_ns)})")
+
+        if len(w):
+            dev = compute_deviations(w, baseline)
+        else:
+            dev = None
+        usable = dev.usable if dev is not None else np.zeros(0, bool)
+        iso = np.zeros(len(w))
+        scorer = self._scorer(belt_id)
+        if scorer is not None and np.any(usable):
+            iso[usable] = scorer.risk(dev.standardized[usable])
+        pooled = (pool_bins(bw[usable], dev.residual[usable], dev.window_covariance[usable],
+                            dev.baseline_covariance[usable], tw0[usable] / 1e9, tw1[usable] / 1e9)
+                  if np.any(usable) else None)
+        pooled_index = {int(b): i for i, b in enumerate(pooled.bins)} if pooled is not None else {}
+        noise_ref = getattr(getattr(baseline, "commissioning", None), "noise_reference_N", None)
+        commissioning = getattr(baseline, "commissioning", None)
+        reject_ref = (commissioning.reject_fraction if commissioning is not None and commissioning.reject_fraction is not None
+                      else p.quality.default_reject_fraction)
+        coverage_ref = commissioning.bin_coverage if commissioning is not None else None
+        residual_N = w["force_residual_N"].to_numpy(dtype=float) if "force_residual_N" in w else np.full(len(w), np.nan)
+
+        window_rows = np.searchsorted(all_bins, bw)
+        reject_rows = np.searchsorted(all_bins, br)
+        bin_records, alerts = [], []
+        bin_risk = np.zeros(all_bins.size)
+        bin_level = np.zeros(all_bins.size, dtype=int)
+        bin_cause = np.full(all_bins.size, None, dtype=object)
+        valid = dev.valid if dev is not None else np.zeros(0, bool)
+        in_domain = dev.in_domain if dev is not None else np.zeros(0, bool)
+        for row, b in enumerate(all_bins):
+            in_w = window_rows == row
+            in_r = reject_rows == row
+            n_acc, n_rej = int(np.sum(in_w & valid)), int(np.sum(in_r)) + int(np.sum(in_w & ~valid))
+            n_ood = int(np.sum(in_w & valid & ~in_domain))
+            t_first = int(min(tw0[in_w].min() if np.any(in_w) else np.iinfo(np.int64).max,
+                              tr0[in_r].min() if np.any(in_r) else np.iinfo(np.int64).max))
+            t_last = int(max(tw1[in_w].max() if np.any(in_w) else 0, tr1[in_r].max() if np.any(in_r) else 0))
+            log_noise = np.zeros(0)
+            if noise_ref:
+                rn = residual_N[in_w & valid]
+                log_noise = np.log(rn[np.isfinite(rn) & (rn > 0)] / noise_ref)
+            first_bin = state.first_bin if state.first_bin is not None else int(b)
+            counts = BinCounts(int(b), n_acc, n_rej, float(np.sum(log_noise)), int(log_noise.size))
+            recent = tuple(c for c in state.recent if c.bin > b - p.quality.history_bins) + (counts,)
+            pooled_q = [c for c in recent if c.bin > b - p.quality.pooling_bins]
+            n_noise = sum(c.noise_count for c in pooled_q)
+            noise_ratio = math.exp(sum(c.log_noise_sum for c in pooled_q) / n_noise) if n_noise else None
+            missing = None
+            if coverage_ref:
+                span = min(p.quality.history_bins, int(b) - first_bin + 1)
+                missing = max(0.0, 1.0 - len(recent) / (span * coverage_ref))
+            pooled_acc = sum(c.accepted for c in pooled_q)
+            pooled_rej = sum(c.rejected for c in pooled_q)
+            reject_fraction = pooled_rej / max(pooled_acc + pooled_rej, 1)
+            dq, dq_parts = data_quality_score(reject_fraction, reject_ref, noise_ratio, missing, p.quality)
+            ood_fraction = n_ood / n_acc if n_acc else 0.0
+
+            drift, step = state.drift, None
+            k = pooled_index.get(int(b))
+            if k is not None:
+                drift, step = update_drift(drift, pooled.residual[k], pooled.covariance[k], dq, _iso(t_first), p.drift)
+            iso_bin = float(np.mean(iso[in_w & usable])) if np.any(in_w & usable) else 0.0
+            drift_risk = p.threshold.risk(drift.cusum)
+            risk = fuse_risk(drift_risk, iso_bin, p.isolation_weight)
+            condition = step_level(state.condition, risk, p.condition)
+            dq_state = step_level(state.data_quality, dq, p.data_quality)
+            domain_state = step_level(state.domain, ood_fraction, p.domain)
+
+            diagnosis = None
+            if condition.level > 0:
+                change = drift.change
+                estimate = change.estimate()
+                direction = drift.direction
+                mean_dq = change.mean_data_quality
+                if estimate is None and k is not None:
+                    estimate = signature_contrasts(pooled.residual[k], pooled.covariance[k])
+                    direction = "softening" if step.stiffness_change <= 0 else "stiffening"
+                    mean_dq = dq
+                if estimate is not None:
+                    systematic = baseline.level_covariance + baseline.spread / p.cause.independent_bins
+                    level_cov = MEAN_CONTRASTS @ systematic @ MEAN_CONTRASTS.T
+                    diagnosis = classify_cause(estimate[0], estimate[1] + level_cov, direction, mean_dq, p.cause)
+            cause = diagnosis.cause if diagnosis is not None else (state.cause if condition.level > 0 else None)
+            if condition.level > 0 and cause is None:
+                cause = "unexplained"
+            level = max(condition.level, dq_state.level, domain_state.level)
+            if level == 0:
+                final_cause = None
+            elif condition.level == level:
+                final_cause = cause
+            elif dq_state.level == level:
+                final_cause = "data_quality"
+            else:
+                final_cause = "out_of_domain"
+
+            share = float(np.nanmean(dev.rubber_share[in_w & usable])) if np.any(in_w & usable) else float("nan")
+            evidence = _evidence(drift, step, diagnosis, risk, drift_risk, iso_bin, dq, dq_parts, reject_fraction,
+                                 ood_fraction, n_acc, n_rej, w, in_w, share, baseline)
+            episode = state.episode
+            if episode is not None and (level == 0 or (LEVELS[level], final_cause) != (episode.level, episode.cause)):
+                alerts.append(episode.closed())
+                episode = None
+            if level > 0:
+                if episode is None:
+                    episode = Alert(belt_id, LEVELS[level], final_cause, _iso(t_first), _iso(t_last), _iso(t_last),
+                                    1, risk, True, {"raised": evidence, "latest": evidence})
+                else:
+                    episode = episode.extended(_iso(t_last), risk, evidence)
+            state = BeltState(drift, condition, dq_state, domain_state, cause if condition.level > 0 else None, episode,
+                              first_bin, int(b), recent)
+            bin_risk[row], bin_level[row], bin_cause[row] = risk, level, final_cause
+            bin_records.append(_bin_record(belt_id, b, p.drift.bin_s, t_first, t_last, n_acc, n_rej, n_ood,
+                                           pooled, k, step, drift, drift_risk, iso_bin, risk, dq, dq_parts,
+                                           reject_fraction, ood_fraction, condition.level, level, final_cause, share))
+        if state.episode is not None:
+            alerts.append(state.episode)
+        w_out = w.copy().reset_index(drop=True)
+        if len(w):
+            _add_window_columns(w_out, dev, iso, bin_risk[window_rows], bin_level[window_rows], bin_cause[window_rows])
+        return state, w_out, pd.DataFrame(bin_records), alerts
+
+
+def _evidence(drift: DriftState, step, diagnosis, risk, drift_risk, iso_bin, dq, dq_parts, reject_fraction,
+              ood_fraction, n_acc, n_rej, w, in_w, share, baseline) -> dict:
+    """JSON-ready numbers behind a bin's alert state (percent where a change)."""
+    ev = {"risk": round(risk, 4), "drift_risk": round(drift_risk, 4), "isolation_risk": round(iso_bin, 4),
+          "cusum_softening": round(drift.softening, 3), "cusum_stiffening": round(drift.stiffening, 3),
+          "data_quality": {"score": round(dq, 3), **{k: round(v, 3) for k, v in dq_parts.items()},
+                           "reject_fraction": round(reject_fraction, 3)},
+          "out_of_domain_fraction": round(ood_fraction, 3), "n_windows": n_acc, "n_rejects": n_rej,
+          "baseline": baseline.kind}
+    ewma_s, ewma_se = stiffness_change(np.asarray(drift.ewma), np.asarray(drift.ewma_covariance).reshape(3, 3)
+                                       + 1e-18 * np.eye(3))
+    if drift.n_bins:
+        ev["current_stiffness_change_percent"] = round(100 * float(ewma_s), 4)
+        ev["current_stiffness_change_se_percent"] = round(100 * float(ewma_se), 4)
+    if step is not None:
+        ev["bin_stiffness_change_percent"] = round(100 * step.stiffness_change, 4)
+        ev["bin_stiffness_change_se_percent"] = round(100 * step.stiffness_change_se, 4)
+    if diagnosis is not None:
+        ev.update({
+            "stiffness_change_percent": round(100 * diagnosis.stiffness_change, 4),
+            "stiffness_change_se_percent": round(100 * diagnosis.stiffness_change_se, 4),
+            "loss_factor_change_percent": round(100 * diagnosis.loss_factor_change, 4),
+            "loss_factor_change_se_percent": round(100 * diagnosis.loss_factor_change_se, 4),
+            "change_since": drift.change.t_start, "bins_in_change": drift.change.n_bins,
+            "cause_reason": diagnosis.reason, "cause_ambiguous": diagnosis.ambiguous,
+        })
+        if diagnosis.cause == "degumming" and math.isfinite(share) and share > 0:
+            ev["rubber_stiffness_loss_percent"] = round(-100 * diagnosis.stiffness_change / share, 3)
+            ev["current_rubber_stiffness_loss_percent"] = round(-100 * float(ewma_s) / share, 3)
+    if np.any(in_w):
+        ev["operating_range"] = {c: [round(float(w[c][in_w].min()), 4), round(float(w[c][in_w].max()), 4)]
+                                 for c in ("amplitude_mm", "frequency_Hz", "temperature_C") if c in w}
+    return ev
+
+
+def _bin_record(belt_id, b, bin_s, t_first, t_last, n_acc, n_rej, n_ood, pooled, k, step, drift, drift_risk,
+                iso_bin, risk, dq, dq_parts, reject_fraction, ood_fraction, condition_level, level, cause, share) -> dict:
+    rec = {"belt_id": belt_id, "bin_start": pd.Timestamp(int(b * bin_s * 1e9), tz="UTC"),
+           "t_first": pd.Timestamp(t_first, tz="UTC"), "t_last": pd.Timestamp(t_last, tz="UTC"),
+           "n_windows": n_acc, "n_rejects": n_rej, "n_out_of_domain": n_ood}
+    if k is not None:
+        sd = np.sqrt(np.diag(pooled.covariance[k]))
+        base_sd = np.sqrt(np.diag(pooled.baseline_covariance[k]))
+        for j, name in enumerate(OBSERVABLES):
+            rec[f"dev_{name}"] = pooled.residual[k, j]
+            rec[f"dev_{name}_se"] = sd[j]
+            rec[f"baseline_{name}_sd"] = base_sd[j]
+    for j, name in enumerate(OBSERVABLES):
+        rec[f"ewma_{name}"] = drift.ewma[j]
+        rec[f"ewma_{name}_se"] = math.sqrt(max(drift.ewma_covariance[4 * j], 0.0))
+    rec.update({
+        "stiffness_change": step.stiffness_change if step else np.nan,
+        "stiffness_change_se": step.stiffness_change_se if step else np.nan,
+        "loss_factor_change": step.loss_factor_change if step else np.nan,
+        "loss_factor_change_se": step.loss_factor_change_se if step else np.nan,
+        "z": step.z if step else np.nan,
+        "rubber_share": share,
+        "cusum_softening": drift.softening, "cusum_stiffening": drift.stiffening,
+        "drift_risk": drift_risk, "isolation_risk": iso_bin, "risk": risk,
+        "data_quality": dq, "dq_rejects": dq_parts.get("rejects", np.nan), "dq_noise": dq_parts.get("noise", np.nan),
+        "dq_gaps": dq_parts.get("gaps", np.nan), "reject_fraction": reject_fraction,
+        "out_of_domain_fraction": ood_fraction, "condition_level": LEVELS[condition_level],
+        "alert_level": LEVELS[level], "cause": cause,
+    })
+    return rec
+
+
+def _add_window_columns(frame: pd.DataFrame, dev, iso, risk, level, cause) -> None:
+    cov = dev.covariance
+    sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
+    for j, name in enumerate(OBSERVABLES):
+        frame[f"dev_{name}"] = np.where(dev.valid, dev.residual[:, j], np.nan)
+        frame[f"dev_{name}_se"] = np.where(dev.valid, sd[:, j], np.nan)
+    s, s_se = stiffness_change(dev.residual, cov)
+    t, t_se = loss_factor_change(dev.residual, cov)
+    frame["stiffness_change"], frame["stiffness_change_se"] = s, s_se
+    frame["loss_factor_change"], frame["loss_factor_change_se"] = t, t_se
+    frame["in_baseline_domain"] = dev.in_domain
+    frame["isolation_risk"] = iso
+    frame["risk"] = risk
+    frame["alert_level"] = [LEVELS[i] for i in level]
+    frame["cause"] = pd.array(list(cause), dtype=object)
+    frame["_unusable"] = ~dev.valid

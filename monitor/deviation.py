@@ -1,0 +1,381 @@
+"""Whole-belt observables of each window and their uncertainty-weighted deviation from a baseline.
+
+Detection is driven by quantities that are well determined in every regime (PHYSICS.md
+section 5), taken for the **whole belt** (cords and rubber together), where the signatures of
+the causes are clean:
+
+================  ===========================  =====================================
+observable        definition                   unit
+================  ===========================  =====================================
+static stiffness  ``k_s = a0 / x0``            N/mm
+dynamic stiffness ``k_d = b1 / M``             N/mm (the storage stiffness)
+damping coeff.    ``c = a1 / (w M)``           N*s/mm (the loss stiffness over ``w``)
+================  ===========================  =====================================
+
+They are handled as natural logarithms, so a deviation of 0.01 is a 1 % change and a
+load-cell gain error ``g`` moves all three by ``log(1 + g)``. The whole-belt loss factor is
+``a1/b1 = w c / k_d``; its log change is ``dev(c) - dev(k_d)``.
+
+Each quantity is an affine function of the rubber observable the inversion reports
+(``k_s = S_c E_f/L + (S_m/L) q0``, ``k_d = S_c E_f/L + (S_m/L) E'``,
+``w c = S_c w eta_f/L + (S_m/L) E''``), so their covariance is ``(S_m/L)^2`` times the covariance
+of ``(q0, E', E'')``, which the windows carry as standard errors and correlations.
+
+A deviation is ``log(measured) - log(baseline)``; its covariance is the window's (from the
+identification) plus the baseline's spread at that operating point. Windows of one time bin
+share their operating point and therefore their baseline error: :func:`pool_bins` averages
+their deviations by the window covariances and adds the baseline spread once, undivided.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .errors import InputDataError
+from .model import BeltGeometry
+
+__all__ = [
+    "OBSERVABLES",
+    "UNITS",
+    "REQUIRED_COLUMNS",
+    "Observations",
+    "observe",
+    "times_ns",
+    "Deviations",
+    "compute_deviations",
+    "PooledBins",
+    "pool_bins",
+    "stiffness_change",
+    "loss_factor_change",
+    "signature_contrasts",
+    "MEAN_CONTRASTS",
+]
+
+#: Names of the whole-belt observables, in column order of every array here.
+OBSERVABLES: tuple[str, ...] = ("static_stiffness", "dynamic_stiffness", "damping_coefficient")
+#: Units of the observables (the arrays hold their natural logarithms).
+UNITS = {"static_stiffness": "N/mm", "dynamic_stiffness": "N/mm", "damping_coefficient": "N*s/mm"}
+
+#: Columns a windows frame must have for detection.
+REQUIRED_COLUMNS: tuple[str, ...] = (
+    "belt_id", "t_start", "t_end", "frequency_Hz", "amplitude_mm", "offset_mm", "temperature_C",
+    "a0_N", "a1_N", "b1_N", "relaxed_MPa_se", "storage_MPa_se", "loss_MPa_se",
+    "corr_relaxed_storage", "corr_relaxed_loss", "corr_storage_loss",
+)
+
+#: Smallest standard error allowed on a log observable (keeps covariances invertible).
+_SE_FLOOR = 1e-9
+
+
+def times_ns(values) -> np.ndarray:
+    """Integer nanoseconds since the epoch from timestamps (tz-aware or naive UTC)."""
+    series = pd.Series(values)
+    if series.empty:
+        return np.zeros(0, dtype=np.int64)
+    ts = pd.to_datetime(series, utc=True)
+    return ts.dt.as_unit("ns").astype("int64").to_numpy()
+
+
+def _require(frame: pd.DataFrame, columns) -> None:
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise InputDataError(f"windows lack column(s) {', '.join(missing)} needed for detection")
+
+
+@dataclass(frozen=True)
+class Observations:
+    """Whole-belt observables of a batch of windows (natural logs), with covariance.
+
+    Attributes
+    ----------
+    log_values : ndarray, (n, 3)
+        ``log`` of :data:`OBSERVABLES`.
+    covariance : ndarray, (n, 3, 3)
+        Covariance of ``log_values`` from the identification.
+    amplitude_mm, frequency_Hz, temperature_C : ndarray, (n,)
+        Operating point ``M, f, T`` (``T`` may be NaN when not measured).
+    rubber_share : ndarray, (n,)
+        Share of the rubber in the static stiffness, ``S_m q0 / (L k_s)``: a degumming that
+        lowers the rubber springs by ``d`` lowers ``k_s`` by ``rubber_share * d``.
+    valid : ndarray of bool, (n,)
+        False where a stiffness or the damping is not positive and finite (such a window
+        cannot be compared with a baseline and counts as rejected).
+    """
+
+    log_values: np.ndarray
+    covariance: np.ndarray
+    amplitude_mm: np.ndarray
+    frequency_Hz: np.ndarray
+    temperature_C: np.ndarray
+    rubber_share: np.ndarray
+    valid: np.ndarray
+
+    def __len__(self) -> int:
+        return self.log_values.shape[0]
+
+
+def observe(windows: pd.DataFrame, geometry: BeltGeometry) -> Observations:
+    """Whole-belt observables of every window, with their covariance.
+
+    Parameters
+    ----------
+    windows : DataFrame
+        Accepted windows (columns of :meth:`monitor.inversion.Identification.to_frame`).
+    geometry : BeltGeometry
+        The belt's section, for the factor ``S_m / L`` between the rubber observables and
+        the whole-belt stiffnesses.
+
+    Returns
+    -------
+    Observations
+    """
+    _require(windows, [c for c in REQUIRED_COLUMNS if c not in ("belt_id", "t_start", "t_end")])
+    col = {name: windows[name].to_numpy(dtype=float) for name in REQUIRED_COLUMNS[3:]}
+    relaxed = windows["relaxed_MPa"].to_numpy(dtype=float) if "relaxed_MPa" in windows else np.full(len(windows), np.nan)
+    omega = 2 * np.pi * col["frequency_Hz"]
+    M, x0 = col["amplitude_mm"], col["offset_mm"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.stack([col["a0_N"] / x0, col["b1_N"] / M, col["a1_N"] / M], axis=1)  # N/mm
+        c = k / np.stack([np.ones_like(omega), np.ones_like(omega), omega], axis=1)
+        valid = np.all(np.isfinite(c) & (c > 0), axis=1)
+        log_values = np.where(valid[:, None], np.log(np.where(c > 0, c, 1.0)), 0.0)
+        scale = geometry.matrix_area_mm2 / geometry.gauge_length_mm
+        se = scale * np.stack([col["relaxed_MPa_se"], col["storage_MPa_se"], col["loss_MPa_se"]], axis=1) / k
+    se = np.where(np.isfinite(se), np.maximum(se, _SE_FLOOR), np.inf)
+    valid &= np.all(np.isfinite(se), axis=1)
+    se = np.where(valid[:, None], se, 1.0)
+    corr = np.ones((len(windows), 3, 3))
+    for (i, j), name in {(0, 1): "corr_relaxed_storage", (0, 2): "corr_relaxed_loss", (1, 2): "corr_storage_loss"}.items():
+        r = np.clip(np.nan_to_num(col[name], nan=0.0), -1.0, 1.0)
+        corr[:, i, j] = corr[:, j, i] = r
+    cov = corr * se[:, :, None] * se[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = scale * relaxed / k[:, 0]
+    return Observations(log_values, cov, M, col["frequency_Hz"], col["temperature_C"], share, valid)
+
+
+@dataclass(frozen=True)
+class Deviations:
+    """Deviation of every window from its baseline, with the two sources of uncertainty.
+
+    Attributes
+    ----------
+    residual : ndarray, (n, 3)
+        ``log(measured) - log(baseline)`` of :data:`OBSERVABLES`.
+    window_covariance : ndarray, (n, 3, 3)
+        From the identification.
+    baseline_covariance : ndarray, (n, 3, 3)
+        The baseline's spread at each window's operating point.
+    in_domain : ndarray of bool, (n,)
+        True where the operating point lies inside the baseline's domain.
+    valid : ndarray of bool, (n,)
+        See :class:`Observations`.
+    rubber_share : ndarray, (n,)
+        See :class:`Observations`.
+    """
+
+    residual: np.ndarray
+    window_covariance: np.ndarray
+    baseline_covariance: np.ndarray
+    in_domain: np.ndarray
+    valid: np.ndarray
+    rubber_share: np.ndarray
+
+    def __len__(self) -> int:
+        return self.residual.shape[0]
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Total covariance of one window's deviation, (n, 3, 3)."""
+        return self.window_covariance + self.baseline_covariance
+
+    @property
+    def standardized(self) -> np.ndarray:
+        """Each deviation over its total standard error, (n, 3)."""
+        return self.residual / np.sqrt(np.diagonal(self.covariance, axis1=1, axis2=2))
+
+    @property
+    def usable(self) -> np.ndarray:
+        """Windows that feed the drift tracker: valid and inside the baseline's domain."""
+        return self.valid & self.in_domain
+
+
+def compute_deviations(windows: pd.DataFrame, baseline) -> Deviations:
+    """Deviation of every window from ``baseline`` (any object with ``predict`` and ``geometry``).
+
+    Parameters
+    ----------
+    windows : DataFrame
+        Accepted windows of one belt.
+    baseline : PaperBaseline or LearnedBaseline
+        From :mod:`monitor.baseline`.
+
+    Returns
+    -------
+    Deviations
+    """
+    obs = observe(windows, baseline.geometry)
+    pred = baseline.predict(obs.amplitude_mm, obs.frequency_Hz, obs.temperature_C)
+    residual = np.where(obs.valid[:, None], obs.log_values - pred.log_values, 0.0)
+    return Deviations(residual, obs.covariance, pred.covariance, ~pred.extrapolated, obs.valid, obs.rubber_share)
+
+
+def _interval_union_length(start: np.ndarray, end: np.ndarray) -> float:
+    """Length of the union of intervals ``[start, end]``."""
+    order = np.argsort(start, kind="stable")
+    s, e = start[order], end[order]
+    reach = np.maximum.accumulate(e)
+    # a new run starts where an interval begins after everything before it has ended
+    new_run = np.r_[True, s[1:] > reach[:-1]]
+    run_id = np.cumsum(new_run) - 1
+    run_start = s[new_run]
+    run_end = np.zeros(run_start.size)
+    np.maximum.at(run_end, run_id, e)
+    return float(np.sum(run_end - run_start))
+
+
+@dataclass(frozen=True)
+class PooledBins:
+    """Deviations pooled per time bin.
+
+    Attributes
+    ----------
+    bins : ndarray of int, (m,)
+        Bin indices, increasing.
+    residual : ndarray, (m, 3)
+        Mean deviation of the bin, weighted by the inverse window covariances.
+    noise_covariance : ndarray, (m, 3, 3)
+        Covariance of that mean from the windows' own noise, inflated by the overlap of the
+        windows (rolling windows share samples; see :func:`pool_bins`).
+    baseline_covariance : ndarray, (m, 3, 3)
+        The baseline's spread, shared by every window of the bin, hence not divided.
+    n_windows : ndarray of int, (m,)
+    """
+
+    bins: np.ndarray
+    residual: np.ndarray
+    noise_covariance: np.ndarray
+    baseline_covariance: np.ndarray
+    n_windows: np.ndarray
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Total covariance of each bin's mean deviation."""
+        return self.noise_covariance + self.baseline_covariance
+
+
+def pool_bins(bins, residual, window_covariance, baseline_covariance, t_start_s, t_end_s) -> PooledBins:
+    """Pool window deviations into one observation per bin.
+
+    The mean is the generalised-least-squares mean of the windows (weights the inverse window
+    covariances). Rolling windows overlap, so their noise is correlated: the mean of ``n``
+    windows that cover each sample ``K`` times on average is about as uncertain as ``n/K``
+    independent ones. The noise covariance is therefore multiplied by the coverage
+    ``K = sum(window durations) / length(union of windows)``, at most ``n``.
+
+    Parameters
+    ----------
+    bins : ndarray of int, (n,)
+    residual : ndarray, (n, 3)
+    window_covariance, baseline_covariance : ndarray, (n, 3, 3)
+    t_start_s, t_end_s : ndarray, (n,)
+        Window start and end in seconds (any origin).
+
+    Returns
+    -------
+    PooledBins
+    """
+    bins = np.asarray(bins, dtype=np.int64)
+    order = np.argsort(bins, kind="stable")
+    b, r = bins[order], residual[order]
+    wc, bc = window_covariance[order], baseline_covariance[order]
+    ts, te = np.asarray(t_start_s, float)[order], np.asarray(t_end_s, float)[order]
+    unique, first, counts = np.unique(b, return_index=True, return_counts=True)
+    info = np.linalg.inv(wc)
+    info_sum = np.add.reduceat(info, first, axis=0) if b.size else np.zeros((0, 3, 3))
+    weighted = np.add.reduceat(np.einsum("nij,nj->ni", info, r), first, axis=0) if b.size else np.zeros((0, 3))
+    noise = np.linalg.inv(info_sum) if b.size else np.zeros((0, 3, 3))
+    mean = np.einsum("mij,mj->mi", noise, weighted)
+    coverage = np.ones(unique.size)
+    for k, (lo, n) in enumerate(zip(first, counts)):
+        union = _interval_union_length(ts[lo : lo + n], te[lo : lo + n])
+        if union > 0:
+            coverage[k] = min(float(np.sum(te[lo : lo + n] - ts[lo : lo + n])) / union, float(n))
+    base = np.add.reduceat(bc, first, axis=0) / counts[:, None, None] if b.size else np.zeros((0, 3, 3))
+    return PooledBins(unique, mean, noise * np.maximum(coverage, 1.0)[:, None, None], base, counts)
+
+
+def stiffness_change(residual, covariance):
+    """Common log change of the static and dynamic stiffness, with its standard error.
+
+    The generalised-least-squares mean of the first two deviations (both cause signatures
+    move them alike, PHYSICS.md section 5).
+
+    Parameters
+    ----------
+    residual : ndarray, (..., 3)
+    covariance : ndarray, (..., 3, 3)
+
+    Returns
+    -------
+    value, standard_error : ndarray, (...)
+    """
+    residual = np.asarray(residual, dtype=float)
+    C = np.asarray(covariance, dtype=float)[..., :2, :2]
+    ones = np.ones(C.shape[:-1])
+    w = np.linalg.solve(C, ones[..., None])[..., 0]
+    info = np.sum(w, axis=-1)
+    value = np.sum(w * residual[..., :2], axis=-1) / info
+    return value, np.sqrt(1.0 / info)
+
+
+def signature_contrasts(residual, covariance):
+    """Stiffness change and loss-factor change of one deviation, jointly, with their covariance.
+
+    ``(s, t) = A r`` with the first row of ``A`` the GLS weights of :func:`stiffness_change`
+    and the second ``(0, -1, 1)`` (:func:`loss_factor_change`); covariance ``A C A'``.
+    Tracking these two contrasts bin by bin (rather than the mean deviation vector, whose
+    components weigh the bins differently) keeps each one consistent across a step change:
+    a gain error leaves ``t`` at zero in every bin, before and after.
+
+    Parameters
+    ----------
+    residual : ndarray, (3,)
+    covariance : ndarray, (3, 3)
+
+    Returns
+    -------
+    values : ndarray, (2,)
+    covariance : ndarray, (2, 2)
+    """
+    C = np.asarray(covariance, dtype=float)
+    w = np.linalg.solve(C[:2, :2], np.ones(2))
+    A = np.array([[w[0] / w.sum(), w[1] / w.sum(), 0.0], [0.0, -1.0, 1.0]])
+    return A @ np.asarray(residual, dtype=float), A @ C @ A.T
+
+
+#: Contrast matrix of the stiffness (plain mean of the two stiffnesses) and loss-factor changes,
+#: for quantities without a per-bin weighting (the baseline's level uncertainty).
+MEAN_CONTRASTS = np.array([[0.5, 0.5, 0.0], [0.0, -1.0, 1.0]])
+
+
+def loss_factor_change(residual, covariance):
+    """Log change of the whole-belt loss factor ``a1/b1``: ``dev(c) - dev(k_d)``, with its se.
+
+    Parameters
+    ----------
+    residual : ndarray, (..., 3)
+    covariance : ndarray, (..., 3, 3)
+
+    Returns
+    -------
+    value, standard_error : ndarray, (...)
+    """
+    contrast = np.array([0.0, -1.0, 1.0])
+    residual = np.asarray(residual, dtype=float)
+    C = np.asarray(covariance, dtype=float)
+    value = residual @ contrast
+    var = np.einsum("i,...ij,j->...", contrast, C, contrast)
+    return value, np.sqrt(var)
