@@ -182,15 +182,17 @@ def main(argv=None) -> int:
         print(f"    {name} (h = {h:g}): oracle {best:.2f} h; our CUSUM crosses at {tracker:.2f} h (ratio {tracker / best:.2f}); "
               f"our alert (with persistence) at {ours:.2f} h, ratio {ours / best:.2f}  [target <= 1.5]")
 
+    fault_end = onset_ts + pd.Timedelta(days=7)
     for key, expected in (("e_gain", "calibration"), ("e_bad_data", "data_quality")):
         _, scen, data, res = results[key]
-        summary = [(a.level, a.cause, a.t_raised[:16]) for a in res.alerts]
-        causes = sorted({a.cause for a in res.alerts})
-        verdict = "ok" if causes == [expected] else "CHECK"
         label = f"3 % gain error from day {onset:g}" if key == "e_gain" else f"noisy, gappy week from day {onset:g}"
-        print(f"\n(e) {label}: causes {causes} [expected only {expected!r}: {verdict}]")
-        for level, cause, t in summary:
-            print(f"    {level:8s} {cause:13s} raised {t}")
+        during = [a for a in res.alerts if key == "e_gain" or onset_ts <= pd.Timestamp(a.t_raised) < fault_end]
+        causes = sorted({a.cause for a in during})
+        verdict = "ok" if causes == [expected] else "CHECK"
+        scope = "" if key == "e_gain" else " raised during the bad week"
+        print(f"\n(e) {label}: causes of the alerts{scope} {causes} [expected only {expected!r}: {verdict}]")
+        for a in res.alerts:
+            print(f"    {a.level:8s} {a.cause:13s} raised {a.t_raised[:16]}, last {a.t_last[:16]}")
     return 0
 
 

@@ -4,15 +4,17 @@ Per belt, in time order, each evidence bin (:mod:`monitor.drift`) goes through:
 
 1. **Threshold detector** on the tracked drift: the CUSUM sum ``S`` (the larger side) is turned
    into a drift risk by a piecewise-linear map through ``(0, 0)``, ``(h_watch, 0.25)``,
-   ``(h_warning, 0.5)``, ``(h_alarm, 0.75)``, ``(2 h_alarm, 1)``, defaults ``h = 6, 9, 12``.
-   For a one-sided CUSUM with ``k = 0.5`` the mean number of healthy bins between false
-   crossings (Siegmund's approximation) is about 2.6e3, 5e4 and 1e6: with hourly bins a false
-   watch every ~3 months per side, a false warning every ~6 years, a false alarm never.
+   ``(h_warning, 0.5)``, ``(h_alarm, 0.75)``, ``(2 h_alarm, 1)``, defaults ``h = 4, 5, 7``.
+   For a one-sided CUSUM with ``k = 1`` the mean number of healthy bins between false
+   crossings (Siegmund's approximation, ``(e^(2kb) - 2kb - 1)/(2k^2)``, ``b = h + 1.166``) is
+   about 1.5e4, 1.1e5 and 6e6: with hourly bins a false watch every ~1.7 years per side, a
+   false warning every ~13 years, a false alarm never. A clipped bin adds at most
+   ``clip - k = 3``, so no single bin raises an alert.
 2. **Isolation forest** (scikit-learn, ``random_state`` fixed) trained on the standardised
-   out-of-fold deviations of the commissioning windows, stored in the baseline: its
-   anomaly score ``a`` is mapped to ``(a - a_max) / (a_far - a_max)`` clipped to [0, 1], where
-   ``a_max`` is the most anomalous commissioning window and ``a_far`` the score of a point far
-   outside; the bin's isolation risk is the mean over its windows. It reacts to anything
+   out-of-fold deviations of the commissioning windows, stored in the baseline: a window's
+   isolation risk is 0 while its anomaly score stays below the 99th percentile of the
+   commissioning scores and rises to 1 at their maximum (:class:`IsolationScorer`); the
+   bin's isolation risk is the mean over its windows. It reacts to anything
    unlike commissioning (in any direction), but knows nothing of uncertainty or persistence,
    so it may raise a ``watch`` alone and only corroborates the drift detector beyond that.
 3. **Fusion**: ``risk = 1 - (1 - r_drift)(1 - w r_iso)``, ``w = 0.3``.
@@ -211,7 +213,7 @@ def step_level(state: LevelState, score: float, hysteresis: Hysteresis) -> Level
 class ThresholdDetector:
     """CUSUM thresholds of the watch, warning and alarm levels, in standard deviations."""
 
-    thresholds: tuple[float, float, float] = (6.0, 9.0, 12.0)
+    thresholds: tuple[float, float, float] = (4.0, 5.0, 7.0)
 
     def __post_init__(self) -> None:
         h = self.thresholds
@@ -227,24 +229,34 @@ class ThresholdDetector:
 class IsolationScorer:
     """Isolation forest on standardised deviations, scored as a risk in [0, 1].
 
+    The risk of a point is where its anomaly score ``a = -score_samples`` falls among the
+    training scores: ``(F(a) - q) / (1 - q)`` clipped to [0, 1], with ``F`` the empirical
+    distribution of the training scores (interpolated, 1 beyond their maximum) and ``q`` the
+    quantile below which nothing counts. So a window as isolated as the most isolated
+    ``1 - q`` of commissioning windows starts to count, and one more isolated than any
+    commissioning window counts fully. (With three features, a deviation along a single one
+    is isolated slowly; the forest sees joint changes, such as both stiffnesses falling,
+    far better.)
+
     Parameters
     ----------
     n_estimators : int
     random_state : int
         Fixed, so that refitting on the stored commissioning deviations gives the same forest.
+    quantile : float
+        ``q``.
 
     Attributes
     ----------
     forest_ : sklearn.ensemble.IsolationForest
-    reference_ : float
-        Highest anomaly score (``-score_samples``) of the training data.
-    saturation_ : float
-        Anomaly score of a point far from the training data.
+    training_scores_ : ndarray
+        Sorted anomaly scores of the training data.
     """
 
-    def __init__(self, n_estimators: int = 200, random_state: int = 0):
+    def __init__(self, n_estimators: int = 200, random_state: int = 0, quantile: float = 0.99):
         self.n_estimators = n_estimators
         self.random_state = random_state
+        self.quantile = quantile
 
     def fit(self, features) -> "IsolationScorer":
         """Fit on training features, (m, 3)."""
@@ -254,13 +266,11 @@ class IsolationScorer:
         if X.ndim != 2 or X.shape[0] < 8:
             raise InputDataError("the isolation forest needs at least 8 commissioning deviations")
         self.forest_ = IsolationForest(n_estimators=self.n_estimators, random_state=self.random_state).fit(X)
-        self.reference_ = float(np.max(-self.forest_.score_samples(X)))
-        far = np.full((1, X.shape[1]), 1e6)
-        self.saturation_ = float(-self.forest_.score_samples(far)[0])
+        self.training_scores_ = np.sort(-self.forest_.score_samples(X))
         return self
 
     def risk(self, features) -> np.ndarray:
-        """``(a - reference_) / (saturation_ - reference_)`` clipped to [0, 1], per row."""
+        """Risk of each row of ``features`` (see the class docstring)."""
         if not hasattr(self, "forest_"):
             from .errors import NotFittedError
 
@@ -269,8 +279,9 @@ class IsolationScorer:
         if X.shape[0] == 0:
             return np.zeros(0)
         a = -self.forest_.score_samples(X)
-        span = max(self.saturation_ - self.reference_, 1e-12)
-        return np.clip((a - self.reference_) / span, 0.0, 1.0)
+        ref = self.training_scores_
+        cdf = np.interp(a, ref, np.arange(1, ref.size + 1) / ref.size, left=0.0, right=1.0)
+        return np.clip((cdf - self.quantile) / (1.0 - self.quantile), 0.0, 1.0)
 
 
 def fuse_risk(drift_risk: float, isolation_risk: float, isolation_weight: float) -> float:
@@ -761,9 +772,12 @@ class Detector:
             domain_state = step_level(state.domain, ood_fraction, p.domain)
 
             diagnosis = None
-            if condition.level > 0:
+            if condition.level > 0 and (drift.cusum > 0 or state.cause is None):
+                # a change under way is judged on its evidence; an alert held by hysteresis
+                # after the CUSUM fell back to zero keeps its cause; an alert raised without a
+                # CUSUM change (the isolation forest) is judged on the bin itself
                 change = drift.change
-                estimate = change.estimate()
+                estimate = change.estimate() if drift.cusum > 0 else None
                 direction = drift.direction
                 mean_dq = change.mean_data_quality
                 if estimate is None and k is not None:
@@ -894,6 +908,6 @@ def _add_window_columns(frame: pd.DataFrame, dev, iso, risk, level, cause) -> No
     frame["in_baseline_domain"] = dev.in_domain
     frame["isolation_risk"] = iso
     frame["risk"] = risk
-    frame["alert_level"] = [LEVELS[i] for i in level]
-    frame["cause"] = pd.array(list(cause), dtype=object)
+    frame["alert_level"] = pd.Series([LEVELS[i] for i in level], index=frame.index, dtype=object)
+    frame["cause"] = pd.Series(list(cause), index=frame.index, dtype=object)
     frame["_unusable"] = ~dev.valid

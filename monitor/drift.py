@@ -24,8 +24,12 @@ damping coefficient) and covariance ``C``:
 Everything is a small frozen value with ``to_dict``/``from_dict``: a run can be saved and
 resumed, and processing a week in daily pieces gives the same numbers as one run.
 
-Parameters (explicit, in :class:`DriftParameters`): ``bin_s`` 3600 s, ``allowance`` k = 0.5,
-``clip`` 4, ``ewma_lambda`` 0.1.
+Parameters (explicit, in :class:`DriftParameters`): ``bin_s`` 3600 s, ``allowance`` k = 1
+(a reference shift of 2 standard deviations: in a new period the baseline's error is only
+approximately what commissioning showed, with a bias of a fraction of a standard deviation and
+heavier tails at the corners of the domain, which a CUSUM with k = 0.5 would accumulate; a
+degumming of 0.5 %/day passes 2 standard deviations within hours), ``clip`` 4,
+``ewma_lambda`` 0.1.
 """
 from __future__ import annotations
 
@@ -56,7 +60,7 @@ class DriftParameters:
     """
 
     bin_s: float = 3600.0
-    allowance: float = 0.5
+    allowance: float = 1.0
     clip: float = 4.0
     ewma_lambda: float = 0.1
 

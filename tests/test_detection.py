@@ -1,0 +1,275 @@
+"""Detection: hysteresis, causes from the physics, isolation forest, risk, and smaller versions of
+the evaluation (a) healthy, (b) degumming, (e) gain error and bad data, with the same thresholds
+as the benchmark; exact resumption from a saved state.
+
+Evaluation data: :mod:`monitor.evaluation` (hourly 5-minute bursts across the laws' domain,
+temperature cycling 0-40 degC, 15 N force noise), the belt commissioned on its own healthy week.
+"""
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from monitor.alerts import alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
+from monitor.baseline import fit_baseline
+from monitor.config import BeltDescription
+from monitor.deviation import times_ns
+from monitor.detection import (
+    CauseRule, Detector, DetectorState, Hysteresis, IsolationScorer, LevelState, ThresholdDetector,
+    classify_cause, fuse_risk, step_level,
+)
+from monitor.errors import ConfigError, InputDataError
+from monitor.evaluation import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
+from monitor.laws import CombinedLaw
+
+START = "2024-03-01T00:00:00+00:00"
+ONSET_DAY = 3.0
+DAYS = 8.0
+
+
+@pytest.fixture(scope="module")
+def baseline():
+    com = generate(EvaluationScenario(belt_id="belt-t", start="2024-02-23T00:00:00+00:00", days=7, seed=7))
+    return fit_baseline(com.windows, rejects=com.rejects)
+
+
+def scenario(seed, **conditions):
+    return generate(EvaluationScenario(belt_id="belt-t", start=START, days=DAYS, seed=seed, **conditions))
+
+
+def loss_at(ramp: Degumming, iso: str) -> float:
+    day = (pd.Timestamp(iso) - pd.Timestamp(START)).total_seconds() / DAY_S
+    return float(ramp.loss(day))
+
+
+# --- hysteresis -------------------------------------------------------------------------------
+
+def levels_of(scores, hysteresis=Hysteresis()):
+    state, out = LevelState(), []
+    for s in scores:
+        state = step_level(state, s, hysteresis)
+        out.append(state.level)
+    return out
+
+
+def test_a_noisy_risk_near_a_threshold_does_not_flap():
+    # risk 0.5 +- 0.06: a bare threshold at 0.5 changes state on about half the bins; the
+    # hysteresis (exit at 0.4, i.e. 1.7 sd below) must change level at most twice (up to
+    # watch, then to warning) and never come down
+    risk = 0.5 + np.random.default_rng(2).normal(0, 0.06, 300)
+    bare = np.sum(np.diff((risk >= 0.5).astype(int)) != 0)
+    assert bare > 50
+    lv = levels_of(risk)
+    changes = np.sum(np.diff(lv) != 0)
+    assert changes <= 2 and lv[-1] == 2 and min(lv[10:]) == 2
+
+
+def test_one_bad_bin_raises_nothing_and_two_raise_the_level_reached():
+    assert levels_of([0.9, 0.0, 0.0]) == [0, 0, 0]
+    assert levels_of([0.3, 0.9]) == [0, 3]
+
+
+def test_a_level_is_left_only_after_persistent_low_risk():
+    lv = levels_of([0.8, 0.8, 0.1, 0.1, 0.8, 0.1, 0.1, 0.1, 0.5])
+    assert lv == [0, 3, 3, 3, 3, 3, 3, 0, 0]
+
+
+def test_hysteresis_validates_its_thresholds():
+    with pytest.raises(ValueError):
+        Hysteresis(enter=(0.3, 0.2, 0.9), leave=(0.1, 0.1, 0.5))
+    with pytest.raises(ValueError):
+        Hysteresis(enter=(0.3,), leave=(0.4,))
+
+
+# --- risk -------------------------------------------------------------------------------------
+
+def test_threshold_detector_maps_the_cusum_to_the_level_thresholds():
+    t = ThresholdDetector()
+    assert [t.risk(v) for v in (0.0, 4.0, 5.0, 7.0, 14.0, 100.0)] == [0.0, 0.25, 0.5, 0.75, 1.0, 1.0]
+
+
+def test_isolation_forest_alone_can_reach_watch_but_not_warning():
+    assert fuse_risk(0.0, 1.0, 0.3) == pytest.approx(0.3)
+    assert 0.25 <= fuse_risk(0.0, 1.0, 0.3) < 0.5
+    assert fuse_risk(0.6, 1.0, 0.3) == pytest.approx(1 - 0.4 * 0.7)
+
+
+def test_isolation_scorer_counts_only_beyond_the_commissioning_tail():
+    # on its own training data the risk is positive only in the top 1 % (by construction of
+    # the empirical mapping), and a joint shift of both stiffnesses by 6 sd is beyond them all
+    rng = np.random.default_rng(4)
+    train = rng.normal(size=(500, 3))
+    scorer = IsolationScorer(random_state=0).fit(train)
+    assert np.mean(scorer.risk(train) > 0) <= 0.01 + 1 / 500
+    assert scorer.risk(np.array([[-6.0, -6.0, 0.0], [-6.0, -6.0, -6.0]])).tolist() == [1.0, 1.0]
+    fresh = rng.normal(size=(2000, 3))
+    assert np.mean(scorer.risk(fresh) > 0) < 0.05
+
+
+# --- causes from the physics -------------------------------------------------------------------
+
+def signature(d=0.0, g=1.0, gain=0.0, M=1.1, f=0.07, T=20.0):
+    """True (stiffness change, loss-factor change) of the whole belt, from the model."""
+    belt = BeltDescription()
+    healthy = CombinedLaw.from_paper().predict(M, f, T).rubber()
+
+    def logs(rubber, scale):
+        c = belt.belt(rubber).steady_state(M, f, 1.0)
+        return np.log([scale * c.a0_N, scale * c.b1_N / M, scale * c.a1_N / M])
+
+    r = logs(healthy.scaled(1 - d, 1 + g * d), 1 + gain) - logs(healthy, 1.0)
+    return np.array([(r[0] + r[1]) / 2, r[2] - r[1]])
+
+
+SMALL = np.diag([1e-8, 1e-6])  # se 0.01 % on the stiffness, 0.1 % on the loss factor
+
+
+@pytest.mark.parametrize("d,g", [(0.02, 1.0), (0.02, 0.0), (0.05, 2.0)])
+def test_degumming_signature_is_named_degumming(d, g):
+    change = signature(d=d, g=g)
+    assert change[0] < 0 and change[1] > 0
+    assert classify_cause(change, SMALL, "softening", 0.0, CauseRule()).cause == "degumming"
+
+
+@pytest.mark.parametrize("gain,direction", [(0.03, "stiffening"), (-0.03, "softening")])
+def test_gain_error_signature_is_named_calibration(gain, direction):
+    change = signature(gain=gain)
+    assert abs(change[1]) < 1e-12  # a gain scales a1 and b1 alike
+    assert classify_cause(change, SMALL, direction, 0.0, CauseRule()).cause == "calibration"
+
+
+def test_a_falling_loss_factor_fits_no_signature_and_bad_data_takes_precedence():
+    rule = CauseRule()
+    assert classify_cause(np.array([-0.01, -0.02]), SMALL, "softening", 0.0, rule).cause == "unexplained"
+    assert classify_cause(signature(d=0.02), SMALL, "softening", 0.6, rule).cause == "data_quality"
+
+
+def test_an_undecided_softening_is_called_degumming_and_flagged():
+    # loss factor se 1 %: both 0 and the degumming minimum (0.9 x 1 %) are within reach
+    diag = classify_cause(np.array([-0.01, 0.0]), np.diag([1e-8, 1e-4]), "softening", 0.0, CauseRule())
+    assert diag.cause == "degumming" and diag.ambiguous
+
+
+# --- smaller versions of the evaluation ----------------------------------------------------------
+
+def test_a_healthy_belt_raises_no_warning_and_no_alarm(baseline):
+    data = scenario(101)
+    res = Detector({"belt-t": baseline}).process(data.windows, data.rejects)
+    assert not [a for a in res.alerts if a.level in ("warning", "alarm")]
+    assert set(res.windows.alert_level) <= {"ok", "watch"}
+    assert res.windows.risk.between(0, 1).all()
+
+
+@pytest.fixture(scope="module")
+def degumming(baseline):
+    ramp = Degumming(onset_day=ONSET_DAY, ramp_days=10.0, final_loss=0.05)
+    data = scenario(102, degumming=ramp)
+    return ramp, data, Detector({"belt-t": baseline}).process(data.windows, data.rejects)
+
+
+def test_degumming_warns_before_1_percent_and_alarms_before_2_percent(degumming):
+    ramp, data, res = degumming
+    warnings = [a for a in res.alerts if a.level in ("warning", "alarm")]
+    alarms = [a for a in res.alerts if a.level == "alarm"]
+    assert warnings and alarms
+    first_warning = min(a.t_raised for a in warnings)
+    first_alarm = min(a.t_raised for a in alarms)
+    assert pd.Timestamp(first_warning) > pd.Timestamp(START) + pd.Timedelta(days=ONSET_DAY)
+    assert loss_at(ramp, first_warning) < 0.01
+    assert loss_at(ramp, first_alarm) < 0.02
+    assert {a.cause for a in res.alerts} == {"degumming"}
+
+
+def test_degumming_evidence_estimates_the_loss(degumming):
+    ramp, data, res = degumming
+    latest = res.alerts[-1].evidence["latest"]
+    # the EWMA (lambda 0.1, ~10 h memory) lags a ramp of 0.5 %/day by ~10 h, i.e. ~0.2 %
+    truth = loss_at(ramp, res.alerts[-1].t_last)
+    assert latest["current_rubber_stiffness_loss_percent"] == pytest.approx(100 * truth, abs=0.4)
+    assert latest["loss_factor_change_percent"] > 0 and latest["stiffness_change_percent"] < 0
+    assert res.alerts[-1].open
+
+
+@pytest.mark.parametrize("gain", [0.03, -0.03])
+def test_a_gain_error_is_called_calibration_not_degumming(baseline, gain):
+    data = scenario(103, gain_error=GainError(ONSET_DAY, gain))
+    res = Detector({"belt-t": baseline}).process(data.windows, data.rejects)
+    assert any(a.level == "alarm" for a in res.alerts)
+    assert {a.cause for a in res.alerts} == {"calibration"}
+
+
+def test_a_noisy_gappy_period_is_called_data_quality(baseline):
+    fault_start, fault_end = pd.Timestamp(START) + pd.Timedelta(days=2), pd.Timestamp(START) + pd.Timedelta(days=6)
+    data = scenario(104, data_fault=DataFault(start_day=2.0, days=4.0))
+    res = Detector({"belt-t": baseline}).process(data.windows, data.rejects)
+    during = [a for a in res.alerts if fault_start <= pd.Timestamp(a.t_raised) < fault_end]
+    assert during and {a.cause for a in during} == {"data_quality"}
+    # outside the fault the belt is healthy: watch at most, and never a degumming warning
+    assert not [a for a in res.alerts if a.level in ("warning", "alarm") and a.cause != "data_quality"]
+    fault = res.bins[(res.bins.bin_start >= fault_start + pd.Timedelta(hours=12)) & (res.bins.bin_start < fault_end)]
+    assert (fault.alert_level != "ok").mean() > 0.9 and set(fault.cause) == {"data_quality"}
+
+
+def test_out_of_domain_windows_are_not_degumming_and_feed_no_drift(baseline):
+    data = scenario(105)
+    w = data.windows.copy()
+    late = times_ns(w.t_start) > pd.Timestamp(START).value + 4 * DAY_S * 1e9
+    # operation at 2.5 times the commissioned amplitude: the raw stiffness changes (the belt is
+    # nonlinear in M), but the baseline cannot say what it should be
+    w.loc[late, "amplitude_mm"] = w.loc[late, "amplitude_mm"] * 2.5
+    res = Detector({"belt-t": baseline}).process(w, data.rejects)
+    ood = res.windows[~res.windows.in_baseline_domain]
+    assert len(ood) and set(ood.cause.dropna()) == {"out_of_domain"}
+    assert not [a for a in res.alerts if a.cause != "out_of_domain" and pd.Timestamp(a.t_raised) > pd.Timestamp(START) + pd.Timedelta(days=4)]
+    after = res.bins[res.bins.bin_start >= pd.Timestamp(START) + pd.Timedelta(days=4, hours=1)]
+    assert after.z.isna().all()  # no bin statistic from windows outside the domain
+    assert after.cusum_softening.nunique() == 1 and after.cusum_stiffening.nunique() == 1
+
+
+# --- resumption -----------------------------------------------------------------------------------
+
+def test_daily_runs_resumed_from_json_give_the_same_results_as_one_run(baseline, degumming):
+    _, data, whole = degumming
+    t = times_ns(data.windows.t_start)
+    tr = times_ns(data.rejects.t_start)
+    start = pd.Timestamp(START).value
+    state, windows, alerts = None, [], []
+    for day in range(int(DAYS)):
+        lo, hi = start + day * DAY_S * 1e9, start + (day + 1) * DAY_S * 1e9
+        det = Detector({"belt-t": baseline}, state=state)
+        res = det.process(data.windows[(t >= lo) & (t < hi)], data.rejects[(tr >= lo) & (tr < hi)])
+        state = DetectorState.from_dict(json.loads(json.dumps(res.state.to_dict())))
+        windows.append(res.windows)
+        alerts.extend(alerts_from_jsonl(alerts_to_jsonl(res.alerts)))
+    split = pd.concat(windows, ignore_index=True)
+    for col in ("risk", "alert_level", "cause", "stiffness_change"):
+        pd.testing.assert_series_equal(split[col], whole.windows[col], check_names=False)
+    assert [a.to_record() for a in merge_alert_records(alerts)] == [a.to_record() for a in merge_alert_records(whole.alerts)]
+    assert state.to_dict() == whole.state.to_dict()
+
+
+def test_resuming_needs_the_same_parameters_and_newer_data(baseline, degumming):
+    from monitor.detection import DetectionParameters
+
+    _, data, whole = degumming
+    with pytest.raises(ConfigError):
+        Detector({"belt-t": baseline}, DetectionParameters(isolation_weight=0.2), state=whole.state)
+    with pytest.raises(InputDataError, match="older"):
+        Detector({"belt-t": baseline}, state=whole.state).process(data.windows.head(50), data.rejects.head(0))
+
+
+def test_a_belt_without_baseline_falls_back_to_the_paper_with_a_caution(degumming):
+    _, data, _ = degumming
+    res = Detector().process(data.windows.head(300), None)
+    assert len(res.notes) == 1 and "paper" in res.notes[0]
+    assert res.windows.risk.between(0, 1).all()
+
+
+def test_missing_columns_are_a_clear_error(baseline, degumming):
+    _, data, _ = degumming
+    with pytest.raises(InputDataError, match="corr_storage_loss"):
+        Detector({"belt-t": baseline}).process(data.windows.drop(columns=["corr_storage_loss"]))
+    with pytest.raises(InputDataError, match="t_end"):
+        Detector({"belt-t": baseline}).process(data.windows.drop(columns=["t_end"]))
