@@ -74,7 +74,7 @@ import pandas as pd
 from .alerts import Alert
 from .baseline import PAPER_CAUTION, PaperBaseline
 from .deviation import (
-    MEAN_CONTRASTS, OBSERVABLES, compute_deviations, loss_factor_change, pool_bins, signature_contrasts,
+    MEAN_CONTRASTS, OBSERVABLES, DeviationSums, compute_deviations, loss_factor_change, signature_contrasts,
     stiffness_change, times_ns,
 )
 from .drift import ChangeEvidence, DriftParameters, DriftState, update_drift
@@ -95,6 +95,7 @@ __all__ = [
     "DataQualityParameters",
     "data_quality_score",
     "BinCounts",
+    "BinAccumulator",
     "DetectionParameters",
     "BeltState",
     "DetectorState",
@@ -487,6 +488,124 @@ class BinCounts:
     noise_count: int
 
 
+_NO_RANGE = (math.inf, -math.inf) * 3
+
+
+@dataclass(frozen=True)
+class BinAccumulator:
+    """Additive sums of the bin being filled (windows and rejects may arrive in several batches).
+
+    Attributes
+    ----------
+    bin : int
+        ``floor(t / bin_s)``.
+    deviations : DeviationSums
+        Of the usable windows (valid, inside the baseline's domain).
+    accepted, rejected, out_of_domain : int
+        Valid windows; rejects (including windows the detector could not use); valid windows
+        outside the domain.
+    isolation_sum : float
+        Sum of the usable windows' isolation risk.
+    share_sum : float
+    share_count : int
+        Sum and count of the usable windows' rubber share of the static stiffness.
+    log_noise_sum : float
+    noise_count : int
+        Sum and count of ``log(force residual / commissioning noise)`` over valid windows.
+    t_first, t_last : int or None
+        Earliest window start and latest window end, ns.
+    ranges : tuple of 6 float
+        Min and max of ``M``, ``f``, ``T`` over valid windows.
+    """
+
+    bin: int
+    deviations: DeviationSums = field(default_factory=DeviationSums)
+    accepted: int = 0
+    rejected: int = 0
+    out_of_domain: int = 0
+    isolation_sum: float = 0.0
+    share_sum: float = 0.0
+    share_count: int = 0
+    log_noise_sum: float = 0.0
+    noise_count: int = 0
+    t_first: int | None = None
+    t_last: int | None = None
+    ranges: tuple[float, ...] = _NO_RANGE
+
+    def added(self, batch: "_BinBatch") -> "BinAccumulator":
+        """With one batch's windows and rejects of this bin."""
+        u = batch.usable
+        deviations = self.deviations.added(batch.residual[u], batch.window_cov[u], batch.baseline_cov[u],
+                                           batch.t0[u] / 1e9, batch.t1[u] / 1e9)
+        ranges = list(self.ranges)
+        for j, values in enumerate(batch.operating):
+            v = values[np.isfinite(values)]
+            if v.size:
+                ranges[2 * j] = min(ranges[2 * j], float(v.min()))
+                ranges[2 * j + 1] = max(ranges[2 * j + 1], float(v.max()))
+        times0 = np.concatenate([batch.t0, batch.r0])
+        times1 = np.concatenate([batch.t1, batch.r1])
+        share = batch.share[u]
+        share = share[np.isfinite(share)]
+        return BinAccumulator(
+            self.bin, deviations,
+            self.accepted + int(batch.valid.sum()),
+            self.rejected + int(batch.r0.size) + int((~batch.valid).sum()),
+            self.out_of_domain + int((batch.valid & ~batch.in_domain).sum()),
+            self.isolation_sum + float(batch.isolation[u].sum()),
+            self.share_sum + float(share.sum()), self.share_count + int(share.size),
+            self.log_noise_sum + float(batch.log_noise.sum()), self.noise_count + int(batch.log_noise.size),
+            _min_opt(self.t_first, int(times0.min()) if times0.size else None),
+            _max_opt(self.t_last, int(times1.max()) if times1.size else None),
+            tuple(ranges),
+        )
+
+    def to_dict(self) -> dict:
+        """Plain data (infinite range ends as None)."""
+        return {"bin": self.bin, "deviations": self.deviations.to_dict(), "accepted": self.accepted,
+                "rejected": self.rejected, "out_of_domain": self.out_of_domain, "isolation_sum": self.isolation_sum,
+                "share_sum": self.share_sum, "share_count": self.share_count, "log_noise_sum": self.log_noise_sum,
+                "noise_count": self.noise_count, "t_first": self.t_first, "t_last": self.t_last,
+                "ranges": [v if math.isfinite(v) else None for v in self.ranges]}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "BinAccumulator":
+        """Inverse of :meth:`to_dict`."""
+        ranges = tuple(float(v) if v is not None else _NO_RANGE[i] for i, v in enumerate(data["ranges"]))
+        return cls(int(data["bin"]), DeviationSums.from_dict(data["deviations"]), int(data["accepted"]),
+                   int(data["rejected"]), int(data["out_of_domain"]), float(data["isolation_sum"]),
+                   float(data["share_sum"]), int(data["share_count"]), float(data["log_noise_sum"]),
+                   int(data["noise_count"]), data["t_first"], data["t_last"], ranges)
+
+
+def _min_opt(a, b):
+    return b if a is None else a if b is None else min(a, b)
+
+
+def _max_opt(a, b):
+    return b if a is None else a if b is None else max(a, b)
+
+
+@dataclass(frozen=True)
+class _BinBatch:
+    """One batch's windows (arrays) and rejects (times) of one bin."""
+
+    residual: np.ndarray
+    window_cov: np.ndarray
+    baseline_cov: np.ndarray
+    t0: np.ndarray
+    t1: np.ndarray
+    usable: np.ndarray
+    valid: np.ndarray
+    in_domain: np.ndarray
+    isolation: np.ndarray
+    share: np.ndarray
+    log_noise: np.ndarray
+    operating: tuple
+    r0: np.ndarray
+    r1: np.ndarray
+
+
 @dataclass(frozen=True)
 class BeltState:
     """Everything the detector remembers of one belt between bins and runs.
@@ -495,15 +614,17 @@ class BeltState:
     ----------
     drift : DriftState
     condition, data_quality, domain : LevelState
-        The three channels.
+        The three channels, as of the last completed bin.
     cause : str or None
         Current cause of the condition channel.
     episode : Alert or None
         The open alert episode.
     first_bin, last_bin : int or None
-        Bin indices (``floor(t / bin_s)``) of the first and last bin seen.
+        Indices (``floor(t / bin_s)``) of the first and the last completed bin.
     recent : tuple of BinCounts
-        Bins with data among the last ``history_bins``, with their counts.
+        Completed bins with data among the last ``history_bins``, with their counts.
+    open_bin : BinAccumulator or None
+        The bin still being filled; it is completed when data of a later bin arrives.
     """
 
     drift: DriftState = field(default_factory=DriftState)
@@ -515,13 +636,16 @@ class BeltState:
     first_bin: int | None = None
     last_bin: int | None = None
     recent: tuple = ()
+    open_bin: BinAccumulator | None = None
 
     def to_dict(self) -> dict:
         """Plain data."""
         return {"drift": self.drift.to_dict(),
                 **{name: asdict(getattr(self, name)) for name in ("condition", "data_quality", "domain")},
                 "cause": self.cause, "episode": None if self.episode is None else self.episode.to_record(),
-                "first_bin": self.first_bin, "last_bin": self.last_bin, "recent": [list(asdict(c).values()) for c in self.recent]}
+                "first_bin": self.first_bin, "last_bin": self.last_bin,
+                "recent": [list(asdict(c).values()) for c in self.recent],
+                "open_bin": None if self.open_bin is None else self.open_bin.to_dict()}
 
     @classmethod
     def from_dict(cls, data: dict) -> "BeltState":
@@ -532,8 +656,9 @@ class BeltState:
         return cls(DriftState.from_dict(data["drift"]), level(data["condition"]), level(data["data_quality"]),
                    level(data["domain"]), data["cause"],
                    None if data["episode"] is None else Alert.from_record(data["episode"]),
-                   data["first_bin"], data["last_bin"], tuple(BinCounts(int(b), int(a), int(r), float(s), int(n))
-                                                              for b, a, r, s, n in data["recent"]))
+                   data["first_bin"], data["last_bin"],
+                   tuple(BinCounts(int(b), int(a), int(r), float(s), int(n)) for b, a, r, s, n in data["recent"]),
+                   None if data["open_bin"] is None else BinAccumulator.from_dict(data["open_bin"]))
 
 
 @dataclass(frozen=True)
@@ -561,32 +686,39 @@ class DetectorState:
         """Inverse of :meth:`to_dict`."""
         if data.get("schema_version") != STATE_SCHEMA_VERSION:
             raise InputDataError(f"detector state schema {data.get('schema_version')!r}; this version reads {STATE_SCHEMA_VERSION}")
-        return cls({str(k): BeltState.from_dict(v) for k, v in data["belts"].items()}, dict(data["parameters"]))
+        try:
+            return cls({str(k): BeltState.from_dict(v) for k, v in data["belts"].items()}, dict(data["parameters"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputDataError(f"detector state is incomplete or malformed ({type(exc).__name__}: {exc})") from None
 
 
 @dataclass(frozen=True)
 class DetectionResult:
-    """Output of :meth:`Detector.process`.
+    """What detection produced.
 
     Attributes
     ----------
-    windows : DataFrame
+    windows : DataFrame or None
         The input windows with ``risk``, ``alert_level``, ``cause``, the deviation of each
         observable (``dev_<observable>`` and ``_se``, log units), ``stiffness_change``,
-        ``loss_factor_change`` (with ``_se``), ``in_baseline_domain`` and ``isolation_risk``.
-    bins : DataFrame
-        One row per evidence bin (what the report plots).
+        ``loss_factor_change`` (with ``_se``), ``in_baseline_domain`` and ``isolation_risk``
+        (from :meth:`Detector.process`; None from :meth:`Detector.finish`, since
+        :meth:`Detector.update` returned them batch by batch).
     rejects : DataFrame
         Windows the detector could not use (``reason`` ``non_positive_stiffness``: a stiffness
-        or the damping is not positive), removed from ``windows``; add them to the rejects.
+        or the damping is not positive), removed from the windows; add them to the rejects.
+    bins : DataFrame
+        One row per evidence bin (what the report plots); ``complete`` is False for a bin
+        still open at the end (evaluated with the data so far).
     alerts : tuple of Alert
-        Episodes that ended in this run and those still open at its end.
+        Episodes that ended, and those still open at the end (``open``).
     state : DetectorState
+        To resume from (open bins stay open in it).
     notes : tuple of str
         Cautions (e.g. belts without a commissioning baseline).
     """
 
-    windows: pd.DataFrame
+    windows: pd.DataFrame | None
     rejects: pd.DataFrame
     bins: pd.DataFrame
     alerts: tuple
@@ -598,8 +730,123 @@ def _iso(ns: int) -> str:
     return pd.Timestamp(int(ns), tz="UTC").isoformat()
 
 
+@dataclass(frozen=True)
+class _Context:
+    """What committing a bin needs besides the state."""
+
+    belt_id: str
+    baseline: object
+    parameters: DetectionParameters
+    reject_reference: float
+    coverage_reference: float | None
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    risk: float
+    level: int
+    cause: str | None
+    record: dict
+
+
+def _commit(state: BeltState, acc: BinAccumulator, ctx: _Context) -> tuple[BeltState, _Outcome, list]:
+    """Complete bin ``acc``: data quality, drift, risk, levels, cause, alert episodes."""
+    p = ctx.parameters
+    b = acc.bin
+    first_bin = state.first_bin if state.first_bin is not None else b
+    counts = BinCounts(b, acc.accepted, acc.rejected, acc.log_noise_sum, acc.noise_count)
+    recent = tuple(c for c in state.recent if c.bin > b - p.quality.history_bins and c.bin != b) + (counts,)
+    pooled_q = [c for c in recent if c.bin > b - p.quality.pooling_bins]
+    n_noise = sum(c.noise_count for c in pooled_q)
+    noise_ratio = math.exp(sum(c.log_noise_sum for c in pooled_q) / n_noise) if n_noise else None
+    missing = None
+    if ctx.coverage_reference:
+        span = min(p.quality.history_bins, b - first_bin + 1)
+        missing = max(0.0, 1.0 - len(recent) / (span * ctx.coverage_reference))
+    pooled_acc = sum(c.accepted for c in pooled_q)
+    pooled_rej = sum(c.rejected for c in pooled_q)
+    reject_fraction = pooled_rej / max(pooled_acc + pooled_rej, 1)
+    dq, dq_parts = data_quality_score(reject_fraction, ctx.reject_reference, noise_ratio, missing, p.quality)
+    ood_fraction = acc.out_of_domain / acc.accepted if acc.accepted else 0.0
+    t_first = acc.t_first if acc.t_first is not None else int(b * p.drift.bin_s * 1e9)
+    t_last = acc.t_last if acc.t_last is not None else t_first
+
+    drift, step, pooled = state.drift, None, None
+    n_usable = acc.deviations.n_windows
+    if n_usable:
+        pooled = acc.deviations.pooled()
+        drift, step = update_drift(drift, pooled[0], pooled[1] + pooled[2], dq, _iso(t_first), p.drift)
+    iso_bin = acc.isolation_sum / n_usable if n_usable else 0.0
+    drift_risk = p.threshold.risk(drift.cusum)
+    risk = fuse_risk(drift_risk, iso_bin, p.isolation_weight)
+    condition = step_level(state.condition, risk, p.condition)
+    dq_state = step_level(state.data_quality, dq, p.data_quality)
+    domain_state = step_level(state.domain, ood_fraction, p.domain)
+
+    diagnosis = None
+    if condition.level > 0 and (drift.cusum > 0 or state.cause is None):
+        # a change under way is judged on its evidence; an alert held by hysteresis after the
+        # CUSUM fell back to zero keeps its cause; an alert raised without a CUSUM change (by
+        # the isolation forest) is judged on the bin itself
+        change = drift.change
+        estimate = change.estimate() if drift.cusum > 0 else None
+        direction, mean_dq = drift.direction, change.mean_data_quality
+        if estimate is None and pooled is not None:
+            estimate = signature_contrasts(pooled[0], pooled[1] + pooled[2])
+            direction = "softening" if step.stiffness_change <= 0 else "stiffening"
+            mean_dq = dq
+        if estimate is not None:
+            systematic = ctx.baseline.level_covariance + ctx.baseline.spread / p.cause.independent_bins
+            level_cov = MEAN_CONTRASTS @ systematic @ MEAN_CONTRASTS.T
+            diagnosis = classify_cause(estimate[0], estimate[1] + level_cov, direction, mean_dq, p.cause)
+    cause = diagnosis.cause if diagnosis is not None else (state.cause if condition.level > 0 else None)
+    if condition.level > 0 and cause is None:
+        cause = "unexplained"
+    level = max(condition.level, dq_state.level, domain_state.level)
+    if level == 0:
+        final_cause = None
+    elif condition.level == level:
+        final_cause = cause
+    elif dq_state.level == level:
+        final_cause = "data_quality"
+    else:
+        final_cause = "out_of_domain"
+
+    share = acc.share_sum / acc.share_count if acc.share_count else float("nan")
+    evidence = _evidence(drift, step, diagnosis, risk, drift_risk, iso_bin, dq, dq_parts, reject_fraction,
+                         ood_fraction, acc, share, ctx.baseline)
+    closed = []
+    episode = state.episode
+    if episode is not None and (level == 0 or (LEVELS[level], final_cause) != (episode.level, episode.cause)):
+        closed.append(episode.closed())
+        episode = None
+    if level > 0:
+        if episode is None:
+            episode = Alert(ctx.belt_id, LEVELS[level], final_cause, _iso(t_first), _iso(t_last), _iso(t_last),
+                            1, risk, True, {"raised": evidence, "latest": evidence})
+        else:
+            episode = episode.extended(_iso(t_last), risk, evidence)
+    new = BeltState(drift, condition, dq_state, domain_state, cause if condition.level > 0 else None, episode,
+                    first_bin, b, recent, None)
+    record = _bin_record(ctx.belt_id, acc, p.drift.bin_s, t_first, t_last, pooled, step, drift, drift_risk, iso_bin,
+                         risk, dq, dq_parts, reject_fraction, ood_fraction, condition.level, level, final_cause, share)
+    return new, _Outcome(risk, level, final_cause, record), closed
+
+
 class Detector:
-    """Runs detection over windows and rejects frames, belt by belt, in time order.
+    """Runs detection over windows and rejects, belt by belt, in time order.
+
+    Feed batches with :meth:`update` (each returns its windows with the detection columns),
+    then call :meth:`finish` for the alerts, the bins and the state; or do both at once with
+    :meth:`process`. Batches of one belt must come in time order; belts may interleave.
+
+    A bin is completed when data of a later bin of the same belt arrives. Windows of completed
+    bins get that bin's result; windows of the bin still open at the end of a batch get its
+    result with the data so far (so the columns of a bin split across batches reflect what
+    had arrived). :meth:`finish` evaluates the open bins the same way but keeps them open in
+    the state: resuming from the state merges later data of the same bin into it, so the state
+    never depends on how the data was split, and the alerts do not either when runs end at bin
+    boundaries (e.g. daily runs at 00:00 UTC with hourly bins).
 
     Parameters
     ----------
@@ -625,7 +872,22 @@ class Detector:
         self.state = state or DetectorState(parameters=self.parameters.to_dict())
         if self.state.parameters and self.state.parameters != self.parameters.to_dict():
             raise ConfigError("the detector state was made with other detection parameters; resume with the same")
-        self._scorers = {}
+        self._scorers: dict = {}
+        self._reset_run()
+
+    def _reset_run(self) -> None:
+        self._alerts: list = []
+        self._bins: list = []
+        self._rejects: list = []
+        self._notes: dict = {}
+
+    def baseline_for(self, belt_id: str):
+        """The baseline used for a belt (its own, or the default with a caution noted)."""
+        baseline = self.baselines.get(belt_id)
+        if baseline is None:
+            self._notes[belt_id] = f"belt {belt_id}: {PAPER_CAUTION}"
+            return self.default_baseline
+        return baseline
 
     def _scorer(self, belt_id: str):
         baseline = self.baselines.get(belt_id)
@@ -636,19 +898,28 @@ class Detector:
             self._scorers[belt_id] = IsolationScorer(p.isolation_estimators, p.isolation_random_state).fit(baseline.isolation_training)
         return self._scorers[belt_id]
 
-    def process(self, windows: pd.DataFrame, rejects: pd.DataFrame | None = None) -> DetectionResult:
-        """Process every belt's windows and rejects; update :attr:`state`.
+    def _context(self, belt_id: str) -> _Context:
+        baseline = self.baseline_for(belt_id)
+        commissioning = getattr(baseline, "commissioning", None)
+        reject_ref = (commissioning.reject_fraction if commissioning is not None and commissioning.reject_fraction is not None
+                      else self.parameters.quality.default_reject_fraction)
+        coverage = commissioning.bin_coverage if commissioning is not None else None
+        return _Context(belt_id, baseline, self.parameters, reject_ref, coverage)
+
+    def update(self, windows: pd.DataFrame, rejects: pd.DataFrame | None = None) -> pd.DataFrame:
+        """Process one batch; return its windows with the detection columns.
 
         Parameters
         ----------
         windows : DataFrame
-            Accepted windows (``windows.parquet`` columns).
+            Accepted windows (``windows.parquet`` columns), of one or several belts.
         rejects : DataFrame, optional
             ``belt_id, t_start, t_end, reason``.
 
         Returns
         -------
-        DetectionResult
+        DataFrame
+            The usable windows, in time order per belt, with the detection columns.
 
         Raises
         ------
@@ -660,182 +931,128 @@ class Detector:
                 missing = [c for c in ("belt_id", "t_start", "t_end") if c not in frame.columns]
                 if missing:
                     raise InputDataError(f"{name} lack column(s) {', '.join(missing)}")
-        windows = windows if windows is not None and len(windows) else pd.DataFrame(columns=["belt_id", "t_start", "t_end"])
-        rejects = rejects if rejects is not None and len(rejects) else pd.DataFrame(columns=["belt_id", "t_start", "t_end"])
-        belt_ids = sorted(set(windows["belt_id"].astype(str)) | set(rejects["belt_id"].astype(str)))
-        out_windows, out_rejects, out_bins, alerts, notes = [], [], [], [], []
+        windows = windows if windows is not None and len(windows) else None
+        rejects = rejects if rejects is not None and len(rejects) else None
+        ids = set() if windows is None else set(windows["belt_id"].astype(str))
+        ids |= set() if rejects is None else set(rejects["belt_id"].astype(str))
+        out = []
         belts = dict(self.state.belts)
-        for belt_id in belt_ids:
-            w = windows[windows["belt_id"].astype(str) == belt_id]
-            w = w.iloc[np.argsort(times_ns(w["t_start"]), kind="stable")]
-            r = rejects[rejects["belt_id"].astype(str) == belt_id]
-            baseline = self.baselines.get(belt_id)
-            if baseline is None:
-                baseline = self.default_baseline
-                notes.append(f"belt {belt_id}: {PAPER_CAUTION}")
-            state, w_out, bins, belt_alerts = self._process_belt(belt_id, w, r, baseline, belts.get(belt_id, BeltState()))
+        for belt_id in sorted(ids):
+            w = windows[windows["belt_id"].astype(str) == belt_id] if windows is not None else None
+            r = rejects[rejects["belt_id"].astype(str) == belt_id] if rejects is not None else None
+            state, w_out = self._update_belt(belt_id, w, r, belts.get(belt_id, BeltState()))
             belts[belt_id] = state
-            keep = ~w_out.pop("_unusable").to_numpy(dtype=bool) if "_unusable" in w_out else np.ones(len(w_out), bool)
-            out_windows.append(w_out[keep].reset_index(drop=True))
-            if not np.all(keep):
-                dropped = w_out.loc[~keep, ["belt_id", "t_start", "t_end"]].copy()
-                dropped["reason"] = "non_positive_stiffness"
-                dropped["detail"] = "a whole-belt stiffness or the damping coefficient is not positive"
-                out_rejects.append(dropped)
-            out_bins.append(bins)
-            alerts.extend(belt_alerts)
+            if w_out is not None:
+                out.append(w_out)
         self.state = DetectorState(belts, self.parameters.to_dict())
-        windows_out = pd.concat(out_windows, ignore_index=True) if out_windows else windows.copy()
-        rejects_out = (pd.concat(out_rejects, ignore_index=True) if out_rejects
-                       else pd.DataFrame(columns=["belt_id", "t_start", "t_end", "reason", "detail"]))
-        bins_out = pd.concat(out_bins, ignore_index=True) if out_bins else pd.DataFrame()
-        return DetectionResult(windows_out, rejects_out, bins_out, tuple(alerts), self.state, tuple(notes))
+        if not out:
+            return windows.iloc[0:0].copy() if windows is not None else pd.DataFrame()
+        return pd.concat(out, ignore_index=True)
 
-    def _process_belt(self, belt_id, w, r, baseline, state: BeltState):
+    def finish(self) -> DetectionResult:
+        """Alerts, bins and state of the run so far; open bins are evaluated, and stay open.
+
+        Returns
+        -------
+        DetectionResult
+            With ``windows`` None.
+        """
+        alerts, bins = list(self._alerts), list(self._bins)
+        for belt_id, state in sorted(self.state.belts.items()):
+            if state.open_bin is not None:
+                provisional, outcome, closed = _commit(state, state.open_bin, self._context(belt_id))
+                alerts.extend(closed)
+                bins.append(dict(outcome.record, complete=False))
+                state = provisional
+            if state.episode is not None:
+                alerts.append(state.episode)
+        rejects = (pd.concat(self._rejects, ignore_index=True) if self._rejects
+                   else pd.DataFrame(columns=["belt_id", "t_start", "t_end", "reason", "detail"]))
+        result = DetectionResult(None, rejects, pd.DataFrame(bins), tuple(alerts), self.state,
+                                 tuple(self._notes[k] for k in sorted(self._notes)))
+        self._reset_run()
+        return result
+
+    def process(self, windows: pd.DataFrame, rejects: pd.DataFrame | None = None) -> DetectionResult:
+        """:meth:`update` with one batch, then :meth:`finish`."""
+        w = self.update(windows, rejects)
+        return replace(self.finish(), windows=w)
+
+    def _update_belt(self, belt_id: str, w, r, state: BeltState):
         p = self.parameters
+        ctx = self._context(belt_id)
         bin_ns = p.drift.bin_s * 1e9
-        tw0, tw1 = times_ns(w["t_start"]), times_ns(w["t_end"])
-        tr0, tr1 = times_ns(r["t_start"]), times_ns(r["t_end"])
+        w = None if w is None or not len(w) else w.iloc[np.argsort(times_ns(w["t_start"]), kind="stable")]
+        tw0 = times_ns(w["t_start"]) if w is not None else np.zeros(0, np.int64)
+        tw1 = times_ns(w["t_end"]) if w is not None else np.zeros(0, np.int64)
+        tr0 = times_ns(r["t_start"]) if r is not None else np.zeros(0, np.int64)
+        tr1 = times_ns(r["t_end"]) if r is not None else np.zeros(0, np.int64)
         bw = np.floor(tw0 / bin_ns).astype(np.int64)
         br = np.floor(tr0 / bin_ns).astype(np.int64)
-        all_bins = np.unique(np.concatenate([bw, br]))
-        if state.last_bin is not None and all_bins.size and all_bins[0] < state.last_bin:
+        bins = np.unique(np.concatenate([bw, br]))
+        current = state.open_bin.bin if state.open_bin is not None else (state.last_bin + 1 if state.last_bin is not None else None)
+        if current is not None and bins.size and bins[0] < current:
             raise InputDataError(
-                f"belt {belt_id}: data from {_iso(all_bins[0] * bin_ns)} is older than what the detector state has "
-                f"already processed (up to the bin of {_iso(state.last_bin * bin_ns)})")
-
-        if len(w):
-            dev = compute_deviations(w, baseline)
-        else:
-            dev = None
-        usable = dev.usable if dev is not None else np.zeros(0, bool)
-        iso = np.zeros(len(w))
-        scorer = self._scorer(belt_id)
-        if scorer is not None and np.any(usable):
-            iso[usable] = scorer.risk(dev.standardized[usable])
-        pooled = (pool_bins(bw[usable], dev.residual[usable], dev.window_covariance[usable],
-                            dev.baseline_covariance[usable], tw0[usable] / 1e9, tw1[usable] / 1e9)
-                  if np.any(usable) else None)
-        pooled_index = {int(b): i for i, b in enumerate(pooled.bins)} if pooled is not None else {}
-        noise_ref = getattr(getattr(baseline, "commissioning", None), "noise_reference_N", None)
-        commissioning = getattr(baseline, "commissioning", None)
-        reject_ref = (commissioning.reject_fraction if commissioning is not None and commissioning.reject_fraction is not None
-                      else p.quality.default_reject_fraction)
-        coverage_ref = commissioning.bin_coverage if commissioning is not None else None
-        residual_N = w["force_residual_N"].to_numpy(dtype=float) if "force_residual_N" in w else np.full(len(w), np.nan)
-
-        window_rows = np.searchsorted(all_bins, bw)
-        reject_rows = np.searchsorted(all_bins, br)
-        bin_records, alerts = [], []
-        bin_risk = np.zeros(all_bins.size)
-        bin_level = np.zeros(all_bins.size, dtype=int)
-        bin_cause = np.full(all_bins.size, None, dtype=object)
-        valid = dev.valid if dev is not None else np.zeros(0, bool)
-        in_domain = dev.in_domain if dev is not None else np.zeros(0, bool)
-        for row, b in enumerate(all_bins):
-            in_w = window_rows == row
-            in_r = reject_rows == row
-            n_acc, n_rej = int(np.sum(in_w & valid)), int(np.sum(in_r)) + int(np.sum(in_w & ~valid))
-            n_ood = int(np.sum(in_w & valid & ~in_domain))
-            t_first = int(min(tw0[in_w].min() if np.any(in_w) else np.iinfo(np.int64).max,
-                              tr0[in_r].min() if np.any(in_r) else np.iinfo(np.int64).max))
-            t_last = int(max(tw1[in_w].max() if np.any(in_w) else 0, tr1[in_r].max() if np.any(in_r) else 0))
-            log_noise = np.zeros(0)
-            if noise_ref:
-                rn = residual_N[in_w & valid]
-                log_noise = np.log(rn[np.isfinite(rn) & (rn > 0)] / noise_ref)
-            first_bin = state.first_bin if state.first_bin is not None else int(b)
-            counts = BinCounts(int(b), n_acc, n_rej, float(np.sum(log_noise)), int(log_noise.size))
-            recent = tuple(c for c in state.recent if c.bin > b - p.quality.history_bins) + (counts,)
-            pooled_q = [c for c in recent if c.bin > b - p.quality.pooling_bins]
-            n_noise = sum(c.noise_count for c in pooled_q)
-            noise_ratio = math.exp(sum(c.log_noise_sum for c in pooled_q) / n_noise) if n_noise else None
-            missing = None
-            if coverage_ref:
-                span = min(p.quality.history_bins, int(b) - first_bin + 1)
-                missing = max(0.0, 1.0 - len(recent) / (span * coverage_ref))
-            pooled_acc = sum(c.accepted for c in pooled_q)
-            pooled_rej = sum(c.rejected for c in pooled_q)
-            reject_fraction = pooled_rej / max(pooled_acc + pooled_rej, 1)
-            dq, dq_parts = data_quality_score(reject_fraction, reject_ref, noise_ratio, missing, p.quality)
-            ood_fraction = n_ood / n_acc if n_acc else 0.0
-
-            drift, step = state.drift, None
-            k = pooled_index.get(int(b))
-            if k is not None:
-                drift, step = update_drift(drift, pooled.residual[k], pooled.covariance[k], dq, _iso(t_first), p.drift)
-            iso_bin = float(np.mean(iso[in_w & usable])) if np.any(in_w & usable) else 0.0
-            drift_risk = p.threshold.risk(drift.cusum)
-            risk = fuse_risk(drift_risk, iso_bin, p.isolation_weight)
-            condition = step_level(state.condition, risk, p.condition)
-            dq_state = step_level(state.data_quality, dq, p.data_quality)
-            domain_state = step_level(state.domain, ood_fraction, p.domain)
-
-            diagnosis = None
-            if condition.level > 0 and (drift.cusum > 0 or state.cause is None):
-                # a change under way is judged on its evidence; an alert held by hysteresis
-                # after the CUSUM fell back to zero keeps its cause; an alert raised without a
-                # CUSUM change (the isolation forest) is judged on the bin itself
-                change = drift.change
-                estimate = change.estimate() if drift.cusum > 0 else None
-                direction = drift.direction
-                mean_dq = change.mean_data_quality
-                if estimate is None and k is not None:
-                    estimate = signature_contrasts(pooled.residual[k], pooled.covariance[k])
-                    direction = "softening" if step.stiffness_change <= 0 else "stiffening"
-                    mean_dq = dq
-                if estimate is not None:
-                    systematic = baseline.level_covariance + baseline.spread / p.cause.independent_bins
-                    level_cov = MEAN_CONTRASTS @ systematic @ MEAN_CONTRASTS.T
-                    diagnosis = classify_cause(estimate[0], estimate[1] + level_cov, direction, mean_dq, p.cause)
-            cause = diagnosis.cause if diagnosis is not None else (state.cause if condition.level > 0 else None)
-            if condition.level > 0 and cause is None:
-                cause = "unexplained"
-            level = max(condition.level, dq_state.level, domain_state.level)
-            if level == 0:
-                final_cause = None
-            elif condition.level == level:
-                final_cause = cause
-            elif dq_state.level == level:
-                final_cause = "data_quality"
+                f"belt {belt_id}: data from {_iso(bins[0] * bin_ns)} is older than what the detector state has "
+                f"already processed (its bin of {_iso(current * bin_ns)})")
+        if w is not None:
+            dev = compute_deviations(w, ctx.baseline)
+            iso = np.zeros(len(w))
+            scorer = self._scorer(belt_id)
+            if scorer is not None and np.any(dev.usable):
+                iso[dev.usable] = scorer.risk(dev.standardized[dev.usable])
+            residual_N = w["force_residual_N"].to_numpy(dtype=float) if "force_residual_N" in w else np.full(len(w), np.nan)
+            noise_ref = getattr(getattr(ctx.baseline, "commissioning", None), "noise_reference_N", None)
+            operating = [w[c].to_numpy(dtype=float) for c in ("amplitude_mm", "frequency_Hz", "temperature_C")]
+        window_outcomes = np.full(len(bw), None, dtype=object)
+        for b in bins:
+            in_w, in_r = bw == b, br == b
+            if np.any(in_w):
+                valid = dev.valid[in_w]
+                rn = residual_N[in_w][valid]
+                rn = rn[np.isfinite(rn) & (rn > 0)]
+                batch = _BinBatch(dev.residual[in_w], dev.window_covariance[in_w], dev.baseline_covariance[in_w],
+                                  tw0[in_w], tw1[in_w], dev.usable[in_w], valid, dev.in_domain[in_w], iso[in_w],
+                                  dev.rubber_share[in_w], np.log(rn / noise_ref) if noise_ref else np.zeros(0),
+                                  tuple(v[in_w][valid] for v in operating), tr0[in_r], tr1[in_r])
             else:
-                final_cause = "out_of_domain"
-
-            share = float(np.nanmean(dev.rubber_share[in_w & usable])) if np.any(in_w & usable) else float("nan")
-            evidence = _evidence(drift, step, diagnosis, risk, drift_risk, iso_bin, dq, dq_parts, reject_fraction,
-                                 ood_fraction, n_acc, n_rej, w, in_w, share, baseline)
-            episode = state.episode
-            if episode is not None and (level == 0 or (LEVELS[level], final_cause) != (episode.level, episode.cause)):
-                alerts.append(episode.closed())
-                episode = None
-            if level > 0:
-                if episode is None:
-                    episode = Alert(belt_id, LEVELS[level], final_cause, _iso(t_first), _iso(t_last), _iso(t_last),
-                                    1, risk, True, {"raised": evidence, "latest": evidence})
-                else:
-                    episode = episode.extended(_iso(t_last), risk, evidence)
-            state = BeltState(drift, condition, dq_state, domain_state, cause if condition.level > 0 else None, episode,
-                              first_bin, int(b), recent)
-            bin_risk[row], bin_level[row], bin_cause[row] = risk, level, final_cause
-            bin_records.append(_bin_record(belt_id, b, p.drift.bin_s, t_first, t_last, n_acc, n_rej, n_ood,
-                                           pooled, k, step, drift, drift_risk, iso_bin, risk, dq, dq_parts,
-                                           reject_fraction, ood_fraction, condition.level, level, final_cause, share))
-        if state.episode is not None:
-            alerts.append(state.episode)
+                empty3 = np.zeros((0, 3))
+                batch = _BinBatch(empty3, np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0),
+                                  np.zeros(0, bool), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0), np.zeros(0),
+                                  np.zeros(0), (np.zeros(0),) * 3, tr0[in_r], tr1[in_r])
+            if state.open_bin is not None and state.open_bin.bin != b:
+                state, outcome, closed = _commit(state, state.open_bin, ctx)
+                self._alerts.extend(closed)
+                self._bins.append(dict(outcome.record, complete=True))
+                window_outcomes[window_outcomes == state.last_bin] = outcome  # placeholders of that bin
+            acc = state.open_bin if state.open_bin is not None else BinAccumulator(int(b))
+            state = replace(state, open_bin=acc.added(batch))
+            window_outcomes[in_w] = int(b)
+        if state.open_bin is not None and np.any(window_outcomes == state.open_bin.bin):
+            _, outcome, _ = _commit(state, state.open_bin, ctx)
+            window_outcomes[window_outcomes == state.open_bin.bin] = outcome
+        if w is None:
+            return state, None
         w_out = w.copy().reset_index(drop=True)
-        if len(w):
-            _add_window_columns(w_out, dev, iso, bin_risk[window_rows], bin_level[window_rows], bin_cause[window_rows])
-        return state, w_out, pd.DataFrame(bin_records), alerts
+        _add_window_columns(w_out, dev, iso, window_outcomes)
+        unusable = ~dev.valid
+        if np.any(unusable):
+            dropped = w_out.loc[unusable, ["belt_id", "t_start", "t_end"]].copy()
+            dropped["reason"] = "non_positive_stiffness"
+            dropped["detail"] = "a whole-belt stiffness or the damping coefficient is not positive"
+            self._rejects.append(dropped)
+            w_out = w_out[~unusable].reset_index(drop=True)
+        return state, w_out
 
 
 def _evidence(drift: DriftState, step, diagnosis, risk, drift_risk, iso_bin, dq, dq_parts, reject_fraction,
-              ood_fraction, n_acc, n_rej, w, in_w, share, baseline) -> dict:
+              ood_fraction, acc: BinAccumulator, share, baseline) -> dict:
     """JSON-ready numbers behind a bin's alert state (percent where a change)."""
     ev = {"risk": round(risk, 4), "drift_risk": round(drift_risk, 4), "isolation_risk": round(iso_bin, 4),
           "cusum_softening": round(drift.softening, 3), "cusum_stiffening": round(drift.stiffening, 3),
           "data_quality": {"score": round(dq, 3), **{k: round(v, 3) for k, v in dq_parts.items()},
                            "reject_fraction": round(reject_fraction, 3)},
-          "out_of_domain_fraction": round(ood_fraction, 3), "n_windows": n_acc, "n_rejects": n_rej,
+          "out_of_domain_fraction": round(ood_fraction, 3), "n_windows": acc.accepted, "n_rejects": acc.rejected,
           "baseline": baseline.kind}
     ewma_s, ewma_se = stiffness_change(np.asarray(drift.ewma), np.asarray(drift.ewma_covariance).reshape(3, 3)
                                        + 1e-18 * np.eye(3))
@@ -857,25 +1074,26 @@ def _evidence(drift: DriftState, step, diagnosis, risk, drift_risk, iso_bin, dq,
         if diagnosis.cause == "degumming" and math.isfinite(share) and share > 0:
             ev["rubber_stiffness_loss_percent"] = round(-100 * diagnosis.stiffness_change / share, 3)
             ev["current_rubber_stiffness_loss_percent"] = round(-100 * float(ewma_s) / share, 3)
-    if np.any(in_w):
-        ev["operating_range"] = {c: [round(float(w[c][in_w].min()), 4), round(float(w[c][in_w].max()), 4)]
-                                 for c in ("amplitude_mm", "frequency_Hz", "temperature_C") if c in w}
+    if acc.accepted:
+        names = ("amplitude_mm", "frequency_Hz", "temperature_C")
+        ev["operating_range"] = {name: [round(acc.ranges[2 * j], 4), round(acc.ranges[2 * j + 1], 4)]
+                                 for j, name in enumerate(names) if math.isfinite(acc.ranges[2 * j])}
     return ev
 
 
-def _bin_record(belt_id, b, bin_s, t_first, t_last, n_acc, n_rej, n_ood, pooled, k, step, drift, drift_risk,
-                iso_bin, risk, dq, dq_parts, reject_fraction, ood_fraction, condition_level, level, cause, share) -> dict:
-    rec = {"belt_id": belt_id, "bin_start": pd.Timestamp(int(b * bin_s * 1e9), tz="UTC"),
+def _bin_record(belt_id, acc: BinAccumulator, bin_s, t_first, t_last, pooled, step, drift, drift_risk, iso_bin, risk,
+                dq, dq_parts, reject_fraction, ood_fraction, condition_level, level, cause, share) -> dict:
+    rec = {"belt_id": belt_id, "bin_start": pd.Timestamp(int(acc.bin * bin_s * 1e9), tz="UTC"),
            "t_first": pd.Timestamp(t_first, tz="UTC"), "t_last": pd.Timestamp(t_last, tz="UTC"),
-           "n_windows": n_acc, "n_rejects": n_rej, "n_out_of_domain": n_ood}
-    if k is not None:
-        sd = np.sqrt(np.diag(pooled.covariance[k]))
-        base_sd = np.sqrt(np.diag(pooled.baseline_covariance[k]))
-        for j, name in enumerate(OBSERVABLES):
-            rec[f"dev_{name}"] = pooled.residual[k, j]
-            rec[f"dev_{name}_se"] = sd[j]
-            rec[f"baseline_{name}_sd"] = base_sd[j]
+           "n_windows": acc.accepted, "n_rejects": acc.rejected, "n_out_of_domain": acc.out_of_domain}
     for j, name in enumerate(OBSERVABLES):
+        if pooled is not None:
+            total = pooled[1] + pooled[2]
+            rec[f"dev_{name}"] = pooled[0][j]
+            rec[f"dev_{name}_se"] = math.sqrt(total[j, j])
+            rec[f"baseline_{name}_sd"] = math.sqrt(pooled[2][j, j])
+        else:
+            rec[f"dev_{name}"] = rec[f"dev_{name}_se"] = rec[f"baseline_{name}_sd"] = np.nan
         rec[f"ewma_{name}"] = drift.ewma[j]
         rec[f"ewma_{name}_se"] = math.sqrt(max(drift.ewma_covariance[4 * j], 0.0))
     rec.update({
@@ -895,7 +1113,7 @@ def _bin_record(belt_id, b, bin_s, t_first, t_last, n_acc, n_rej, n_ood, pooled,
     return rec
 
 
-def _add_window_columns(frame: pd.DataFrame, dev, iso, risk, level, cause) -> None:
+def _add_window_columns(frame: pd.DataFrame, dev, iso, outcomes) -> None:
     cov = dev.covariance
     sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
     for j, name in enumerate(OBSERVABLES):
@@ -907,7 +1125,6 @@ def _add_window_columns(frame: pd.DataFrame, dev, iso, risk, level, cause) -> No
     frame["loss_factor_change"], frame["loss_factor_change_se"] = t, t_se
     frame["in_baseline_domain"] = dev.in_domain
     frame["isolation_risk"] = iso
-    frame["risk"] = risk
-    frame["alert_level"] = pd.Series([LEVELS[i] for i in level], index=frame.index, dtype=object)
-    frame["cause"] = pd.Series(list(cause), index=frame.index, dtype=object)
-    frame["_unusable"] = ~dev.valid
+    frame["risk"] = [o.risk for o in outcomes]
+    frame["alert_level"] = pd.Series([LEVELS[o.level] for o in outcomes], index=frame.index, dtype="string")
+    frame["cause"] = pd.Series([o.cause for o in outcomes], index=frame.index, dtype="string")

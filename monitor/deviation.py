@@ -45,6 +45,7 @@ __all__ = [
     "times_ns",
     "Deviations",
     "compute_deviations",
+    "DeviationSums",
     "PooledBins",
     "pool_bins",
     "stiffness_change",
@@ -222,18 +223,77 @@ def compute_deviations(windows: pd.DataFrame, baseline) -> Deviations:
     return Deviations(residual, obs.covariance, pred.covariance, ~pred.extrapolated, obs.valid, obs.rubber_share)
 
 
-def _interval_union_length(start: np.ndarray, end: np.ndarray) -> float:
-    """Length of the union of intervals ``[start, end]``."""
-    order = np.argsort(start, kind="stable")
-    s, e = start[order], end[order]
-    reach = np.maximum.accumulate(e)
-    # a new run starts where an interval begins after everything before it has ended
-    new_run = np.r_[True, s[1:] > reach[:-1]]
-    run_id = np.cumsum(new_run) - 1
-    run_start = s[new_run]
-    run_end = np.zeros(run_start.size)
-    np.maximum.at(run_end, run_id, e)
-    return float(np.sum(run_end - run_start))
+@dataclass(frozen=True)
+class DeviationSums:
+    """Additive sums that pool the deviations of one bin's windows (see :func:`pool_bins`).
+
+    Windows may be added in several batches, in time order; the pooled result does not
+    depend on how they were split.
+
+    Attributes
+    ----------
+    information : tuple of 9 float
+        ``sum W_i`` with ``W_i`` the inverse window covariance (row-major 3x3).
+    weighted_sum : tuple of 3 float
+        ``sum W_i r_i``.
+    baseline_sum : tuple of 9 float
+        Sum of the baseline covariances.
+    n_windows : int
+    duration_s : float
+        Sum of the window durations.
+    union_s : float
+        Length of the union of the windows (time order makes it additive).
+    reach_s : float or None
+        Latest window end so far.
+    """
+
+    information: tuple[float, ...] = (0.0,) * 9
+    weighted_sum: tuple[float, ...] = (0.0,) * 3
+    baseline_sum: tuple[float, ...] = (0.0,) * 9
+    n_windows: int = 0
+    duration_s: float = 0.0
+    union_s: float = 0.0
+    reach_s: float | None = None
+
+    def added(self, residual, window_covariance, baseline_covariance, t_start_s, t_end_s) -> "DeviationSums":
+        """With more windows (arrays over windows, in time order, all after the previous ones)."""
+        if len(residual) == 0:
+            return self
+        info = np.linalg.inv(window_covariance)
+        ts, te = np.asarray(t_start_s, float), np.asarray(t_end_s, float)
+        previous = -np.inf if self.reach_s is None else self.reach_s
+        reach_before = np.maximum(previous, np.r_[-np.inf, np.maximum.accumulate(te)[:-1]])
+        union = float(np.sum(np.maximum(0.0, te - np.maximum(ts, reach_before))))
+        return DeviationSums(
+            tuple((np.asarray(self.information) + info.sum(axis=0).ravel()).tolist()),
+            tuple((np.asarray(self.weighted_sum) + np.einsum("nij,nj->i", info, residual)).tolist()),
+            tuple((np.asarray(self.baseline_sum) + np.asarray(baseline_covariance).sum(axis=0).ravel()).tolist()),
+            self.n_windows + len(residual),
+            self.duration_s + float(np.sum(te - ts)),
+            self.union_s + union,
+            float(max(previous, te.max())),
+        )
+
+    def pooled(self):
+        """Mean deviation (3,), its noise covariance and the mean baseline covariance (3, 3)."""
+        noise = np.linalg.inv(np.asarray(self.information).reshape(3, 3))
+        mean = noise @ np.asarray(self.weighted_sum)
+        coverage = min(self.duration_s / self.union_s, float(self.n_windows)) if self.union_s > 0 else 1.0
+        base = np.asarray(self.baseline_sum).reshape(3, 3) / self.n_windows
+        return mean, noise * max(coverage, 1.0), base
+
+    def to_dict(self) -> dict:
+        """Plain data."""
+        return {"information": list(self.information), "weighted_sum": list(self.weighted_sum),
+                "baseline_sum": list(self.baseline_sum), "n_windows": self.n_windows,
+                "duration_s": self.duration_s, "union_s": self.union_s, "reach_s": self.reach_s}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "DeviationSums":
+        """Inverse of :meth:`to_dict`."""
+        return cls(tuple(map(float, data["information"])), tuple(map(float, data["weighted_sum"])),
+                   tuple(map(float, data["baseline_sum"])), int(data["n_windows"]), float(data["duration_s"]),
+                   float(data["union_s"]), None if data["reach_s"] is None else float(data["reach_s"]))
 
 
 @dataclass(frozen=True)
@@ -273,7 +333,8 @@ def pool_bins(bins, residual, window_covariance, baseline_covariance, t_start_s,
     covariances). Rolling windows overlap, so their noise is correlated: the mean of ``n``
     windows that cover each sample ``K`` times on average is about as uncertain as ``n/K``
     independent ones. The noise covariance is therefore multiplied by the coverage
-    ``K = sum(window durations) / length(union of windows)``, at most ``n``.
+    ``K = sum(window durations) / length(union of windows)``, at most ``n``
+    (:class:`DeviationSums`).
 
     Parameters
     ----------
@@ -288,23 +349,17 @@ def pool_bins(bins, residual, window_covariance, baseline_covariance, t_start_s,
     PooledBins
     """
     bins = np.asarray(bins, dtype=np.int64)
-    order = np.argsort(bins, kind="stable")
-    b, r = bins[order], residual[order]
-    wc, bc = window_covariance[order], baseline_covariance[order]
-    ts, te = np.asarray(t_start_s, float)[order], np.asarray(t_end_s, float)[order]
-    unique, first, counts = np.unique(b, return_index=True, return_counts=True)
-    info = np.linalg.inv(wc)
-    info_sum = np.add.reduceat(info, first, axis=0) if b.size else np.zeros((0, 3, 3))
-    weighted = np.add.reduceat(np.einsum("nij,nj->ni", info, r), first, axis=0) if b.size else np.zeros((0, 3))
-    noise = np.linalg.inv(info_sum) if b.size else np.zeros((0, 3, 3))
-    mean = np.einsum("mij,mj->mi", noise, weighted)
-    coverage = np.ones(unique.size)
-    for k, (lo, n) in enumerate(zip(first, counts)):
-        union = _interval_union_length(ts[lo : lo + n], te[lo : lo + n])
-        if union > 0:
-            coverage[k] = min(float(np.sum(te[lo : lo + n] - ts[lo : lo + n])) / union, float(n))
-    base = np.add.reduceat(bc, first, axis=0) / counts[:, None, None] if b.size else np.zeros((0, 3, 3))
-    return PooledBins(unique, mean, noise * np.maximum(coverage, 1.0)[:, None, None], base, counts)
+    ts, te = np.asarray(t_start_s, float), np.asarray(t_end_s, float)
+    order = np.lexsort((ts, bins))
+    unique, first, counts = np.unique(bins[order], return_index=True, return_counts=True)
+    out = [], [], []
+    for lo, n in zip(first, counts):
+        idx = order[lo : lo + n]
+        pooled = DeviationSums().added(residual[idx], window_covariance[idx], baseline_covariance[idx], ts[idx], te[idx]).pooled()
+        for acc, value in zip(out, pooled):
+            acc.append(value)
+    mean, noise, base = (np.array(a).reshape((-1,) + shape) for a, shape in zip(out, ((3,), (3, 3), (3, 3))))
+    return PooledBins(unique, mean, noise, base, counts)
 
 
 def stiffness_change(residual, covariance):

@@ -250,6 +250,41 @@ def test_daily_runs_resumed_from_json_give_the_same_results_as_one_run(baseline,
     assert state.to_dict() == whole.state.to_dict()
 
 
+def assert_nested_close(a, b, rtol=1e-9):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert_nested_close(a[k], b[k], rtol)
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            assert_nested_close(x, y, rtol)
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, rel=rtol, abs=1e-300)
+    else:
+        assert a == b
+
+
+def test_streamed_batches_split_mid_bin_give_the_same_state_and_alerts(baseline, degumming):
+    # the replay streams batches that may end inside a bin: the open bin is carried as sums,
+    # so neither the state nor the alerts depend on where the batches were cut
+    _, data, whole = degumming
+    det = Detector({"belt-t": baseline})
+    tr = times_ns(data.rejects.t_start)
+    cuts = list(range(0, len(data.windows), 777)) + [len(data.windows)]
+    t = times_ns(data.windows.t_start)
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        r_lo = t[lo] if lo else -np.inf
+        r_hi = t[hi] if hi < len(t) else np.inf
+        det.update(data.windows.iloc[lo:hi], data.rejects[(tr >= r_lo) & (tr < r_hi)])
+    streamed = det.finish()
+    assert streamed.windows is None
+    # sums grouped differently agree to rounding (1e-15 relative); everything discrete is equal
+    assert_nested_close(streamed.state.to_dict(), whole.state.to_dict())
+    assert [a.to_record() for a in streamed.alerts] == [a.to_record() for a in whole.alerts]
+    pd.testing.assert_frame_equal(streamed.bins, whole.bins)
+
+
 def test_resuming_needs_the_same_parameters_and_newer_data(baseline, degumming):
     from monitor.detection import DetectionParameters
 
