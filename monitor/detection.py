@@ -516,6 +516,8 @@ class BinAccumulator:
         Earliest window start and latest window end, ns.
     ranges : tuple of 6 float
         Min and max of ``M``, ``f``, ``T`` over valid windows.
+    baseline_log_sum : tuple of 3 float
+        Sum of the usable windows' baseline predictions (logs), for the report.
     """
 
     bin: int
@@ -531,6 +533,7 @@ class BinAccumulator:
     t_first: int | None = None
     t_last: int | None = None
     ranges: tuple[float, ...] = _NO_RANGE
+    baseline_log_sum: tuple[float, ...] = (0.0, 0.0, 0.0)
 
     def added(self, batch: "_BinBatch") -> "BinAccumulator":
         """With one batch's windows and rejects of this bin."""
@@ -558,6 +561,7 @@ class BinAccumulator:
             _min_opt(self.t_first, int(times0.min()) if times0.size else None),
             _max_opt(self.t_last, int(times1.max()) if times1.size else None),
             tuple(ranges),
+            tuple((np.asarray(self.baseline_log_sum) + batch.baseline_log[u].sum(axis=0)).tolist()),
         )
 
     def to_dict(self) -> dict:
@@ -566,7 +570,8 @@ class BinAccumulator:
                 "rejected": self.rejected, "out_of_domain": self.out_of_domain, "isolation_sum": self.isolation_sum,
                 "share_sum": self.share_sum, "share_count": self.share_count, "log_noise_sum": self.log_noise_sum,
                 "noise_count": self.noise_count, "t_first": self.t_first, "t_last": self.t_last,
-                "ranges": [v if math.isfinite(v) else None for v in self.ranges]}
+                "ranges": [v if math.isfinite(v) else None for v in self.ranges],
+                "baseline_log_sum": list(self.baseline_log_sum)}
 
     @classmethod
     def from_dict(cls, data: dict) -> "BinAccumulator":
@@ -575,7 +580,8 @@ class BinAccumulator:
         return cls(int(data["bin"]), DeviationSums.from_dict(data["deviations"]), int(data["accepted"]),
                    int(data["rejected"]), int(data["out_of_domain"]), float(data["isolation_sum"]),
                    float(data["share_sum"]), int(data["share_count"]), float(data["log_noise_sum"]),
-                   int(data["noise_count"]), data["t_first"], data["t_last"], ranges)
+                   int(data["noise_count"]), data["t_first"], data["t_last"], ranges,
+                   tuple(map(float, data["baseline_log_sum"])))
 
 
 def _min_opt(a, b):
@@ -604,6 +610,7 @@ class _BinBatch:
     operating: tuple
     r0: np.ndarray
     r1: np.ndarray
+    baseline_log: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -1014,12 +1021,13 @@ class Detector:
                 batch = _BinBatch(dev.residual[in_w], dev.window_covariance[in_w], dev.baseline_covariance[in_w],
                                   tw0[in_w], tw1[in_w], dev.usable[in_w], valid, dev.in_domain[in_w], iso[in_w],
                                   dev.rubber_share[in_w], np.log(rn / noise_ref) if noise_ref else np.zeros(0),
-                                  tuple(v[in_w][valid] for v in operating), tr0[in_r], tr1[in_r])
+                                  tuple(v[in_w][valid] for v in operating), tr0[in_r], tr1[in_r],
+                                  dev.baseline_log_values[in_w])
             else:
                 empty3 = np.zeros((0, 3))
                 batch = _BinBatch(empty3, np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0),
                                   np.zeros(0, bool), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0), np.zeros(0),
-                                  np.zeros(0), (np.zeros(0),) * 3, tr0[in_r], tr1[in_r])
+                                  np.zeros(0), (np.zeros(0),) * 3, tr0[in_r], tr1[in_r], np.zeros((0, 3)))
             if state.open_bin is not None and state.open_bin.bin != b:
                 state, outcome, closed = _commit(state, state.open_bin, ctx)
                 self._alerts.extend(closed)
@@ -1086,14 +1094,18 @@ def _bin_record(belt_id, acc: BinAccumulator, bin_s, t_first, t_last, pooled, st
     rec = {"belt_id": belt_id, "bin_start": pd.Timestamp(int(acc.bin * bin_s * 1e9), tz="UTC"),
            "t_first": pd.Timestamp(t_first, tz="UTC"), "t_last": pd.Timestamp(t_last, tz="UTC"),
            "n_windows": acc.accepted, "n_rejects": acc.rejected, "n_out_of_domain": acc.out_of_domain}
+    n = acc.deviations.n_windows
     for j, name in enumerate(OBSERVABLES):
         if pooled is not None:
             total = pooled[1] + pooled[2]
             rec[f"dev_{name}"] = pooled[0][j]
             rec[f"dev_{name}_se"] = math.sqrt(total[j, j])
             rec[f"baseline_{name}_sd"] = math.sqrt(pooled[2][j, j])
+            rec[f"baseline_{name}"] = math.exp(acc.baseline_log_sum[j] / n)
+            rec[f"measured_{name}"] = math.exp(acc.baseline_log_sum[j] / n + pooled[0][j])
         else:
-            rec[f"dev_{name}"] = rec[f"dev_{name}_se"] = rec[f"baseline_{name}_sd"] = np.nan
+            for key in ("dev_{}", "dev_{}_se", "baseline_{}_sd", "baseline_{}", "measured_{}"):
+                rec[key.format(name)] = np.nan
         rec[f"ewma_{name}"] = drift.ewma[j]
         rec[f"ewma_{name}_se"] = math.sqrt(max(drift.ewma_covariance[4 * j], 0.0))
     rec.update({

@@ -175,6 +175,8 @@ class Deviations:
         See :class:`Observations`.
     rubber_share : ndarray, (n,)
         See :class:`Observations`.
+    baseline_log_values : ndarray, (n, 3)
+        The baseline's prediction (natural logs), for plotting values against it.
     """
 
     residual: np.ndarray
@@ -183,6 +185,7 @@ class Deviations:
     in_domain: np.ndarray
     valid: np.ndarray
     rubber_share: np.ndarray
+    baseline_log_values: np.ndarray
 
     def __len__(self) -> int:
         return self.residual.shape[0]
@@ -220,7 +223,8 @@ def compute_deviations(windows: pd.DataFrame, baseline) -> Deviations:
     obs = observe(windows, baseline.geometry)
     pred = baseline.predict(obs.amplitude_mm, obs.frequency_Hz, obs.temperature_C)
     residual = np.where(obs.valid[:, None], obs.log_values - pred.log_values, 0.0)
-    return Deviations(residual, obs.covariance, pred.covariance, ~pred.extrapolated, obs.valid, obs.rubber_share)
+    return Deviations(residual, obs.covariance, pred.covariance, ~pred.extrapolated, obs.valid, obs.rubber_share,
+                      pred.log_values)
 
 
 @dataclass(frozen=True)
