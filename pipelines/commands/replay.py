@@ -1,0 +1,72 @@
+"""``belt-monitor replay FILE.mcap [FILE.mcap ...] --out DIR``: recorded logs in, per-window parameters out."""
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+
+from monitor.errors import ConfigError
+from monitor.recording import load_topic_map
+from monitor.windows import WindowSettings
+
+
+def register(subparsers) -> None:
+    """Add the ``replay`` subcommand."""
+    parser = subparsers.add_parser(
+        "replay",
+        help="replay MCAP recordings: windows.parquet, rejects.parquet, summary.json, results.mcap",
+        description=(
+            "Replay one or several MCAP recordings (several files of one logger replay as one "
+            "time-ordered stream): rolling windows of whole periods, quality gates, identification "
+            "of every window. Damaged files are replayed as far as they can be; what was lost is "
+            "reported in summary.json and on stderr."
+        ),
+    )
+    parser.add_argument("files", nargs="+", type=Path, metavar="FILE.mcap")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output directory")
+    parser.add_argument("--topic-map", type=Path, metavar="TOML",
+                        help="[topics] table mapping other topic names to 'belt_id/channel'")
+    parser.add_argument("--belt", type=Path, metavar="FILE.toml",
+                        help="belt descriptions ([belt], [belts.<id>]) overriding the recording's")
+    parser.add_argument("--windows", type=Path, metavar="TOML",
+                        help="[windows] table of window and quality-gate settings (see monitor.windows.WindowSettings)")
+    parser.add_argument("--periods", type=int, metavar="K", help="periods per window (default 3)")
+    parser.add_argument("--no-results-mcap", action="store_true", help="do not write results.mcap")
+    parser.add_argument("--quiet", action="store_true", help="no summary on stderr")
+    parser.set_defaults(func=run)
+
+
+def _settings(args) -> WindowSettings:
+    values = {}
+    if args.windows is not None:
+        try:
+            data = tomllib.loads(args.windows.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"window settings not found: {args.windows}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{args.windows}: not valid TOML ({exc})") from None
+        if set(data) - {"windows"}:
+            raise ConfigError(f"{args.windows}: expected a single [windows] table")
+        values.update(data.get("windows", {}))
+    if args.periods is not None:
+        values["periods"] = args.periods
+    return WindowSettings.from_mapping(values)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the replay; exit status 0 (also when part of a damaged file was lost)."""
+    from pipelines.replay import format_summary, replay
+
+    topic_map = load_topic_map(args.topic_map) if args.topic_map is not None else None
+    result = replay(
+        args.files,
+        args.out,
+        topic_map=topic_map,
+        belt_file=args.belt,
+        settings=_settings(args),
+        results_mcap=not args.no_results_mcap,
+    )
+    if not args.quiet:
+        print(format_summary(result), file=sys.stderr)
+    return 0

@@ -1,0 +1,80 @@
+"""``belt-monitor simulate``, and the fixtures it rebuilds deterministically."""
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from monitor.cli import main
+from monitor.scenario import Scenario
+from pipelines.replay import replay
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURES = ROOT / "fixtures"
+
+
+def _make_fixtures():
+    spec = importlib.util.spec_from_file_location("make_fixtures", FIXTURES / "make_fixtures.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("make_fixtures", module)  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_simulate_writes_recording_and_truth(tmp_path, capsys):
+    out = tmp_path / "rec" / "healthy.mcap"
+    code = main(["simulate", str(FIXTURES / "scenarios" / "healthy.toml"), "--out", str(out), "--duration", "6h",
+                 "--seed", "9"])
+    err = capsys.readouterr().err
+    assert code == 0 and str(out) in err
+    truth = pd.read_parquet(out.with_name("healthy.truth.parquet"))
+    assert truth["time"].max() < pd.Timestamp("2024-03-01T06:00:00Z") and set(truth["burst"]) == {0, 1, 2}
+    assert sorted(p.name for p in out.parent.iterdir()) == ["healthy.mcap", "healthy.truth.parquet"]
+
+
+def test_simulate_bad_scenarios_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('duration = "1h"\n[[belts]]\nbelt_id = "b1"\nrubber = { law = "magic" }\n')
+    for path in (bad, tmp_path / "missing.toml"):
+        code = main(["simulate", str(path), "--out", str(tmp_path / "x.mcap")])
+        err = capsys.readouterr().err
+        assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("name", ["sensor_fault", "truncated"])
+def test_fixtures_rebuild_byte_for_byte(tmp_path, name):
+    builder = {b.name: b for b in _make_fixtures().BUILDERS}[name]
+    for path in builder.build(tmp_path):
+        committed = FIXTURES / "recordings" / path.name
+        if path.suffix == ".parquet":
+            pd.testing.assert_frame_equal(pd.read_parquet(path), pd.read_parquet(committed))
+        else:
+            assert path.read_bytes() == committed.read_bytes(), path.name
+
+
+def test_fixtures_are_small():
+    sizes = [p.stat().st_size for p in (FIXTURES / "recordings").iterdir()]
+    assert len(sizes) >= 8 and sum(sizes) < 2.5 * 2**20
+
+
+def test_every_fixture_scenario_parses():
+    for path in (FIXTURES / "scenarios").glob("*.toml"):
+        assert Scenario.from_toml(path).belts
+
+
+def test_degumming_fixture_is_identified_through_the_loss(tmp_path):
+    result = replay(FIXTURES / "recordings" / "degumming.mcap", tmp_path / "out")
+    windows = pd.read_parquet(result.outputs["windows"])
+    truth = pd.read_parquet(FIXTURES / "recordings" / "degumming.truth.parquet")
+    mid = windows["t_start"] + (windows["t_end"] - windows["t_start"]) / 2
+    merged = pd.merge_asof(windows.assign(time=mid).sort_values("time"),
+                           truth[["time", "relaxed_MPa", "stiffness_loss"]].rename(columns={"relaxed_MPa": "true"}),
+                           on="time", direction="nearest")
+    z = (merged["relaxed_MPa"] - merged["true"]) / merged["relaxed_MPa_se"]
+    assert np.max(np.abs(z)) < 5 and abs(z.mean()) < 4 * math.sqrt(3 / len(z))
+    assert merged["stiffness_loss"].max() == pytest.approx(0.06)
+    assert (merged["stiffness_loss"] == 0).sum() > 100 and (merged["stiffness_loss"] > 0.05).sum() > 50
