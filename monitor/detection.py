@@ -391,13 +391,14 @@ class DataQualityParameters:
     noise_ratio : (float, float)
         Geometric-mean force-fit residual over the commissioning median (mapped in logs).
     missing_fraction : (float, float)
-        Fraction of the last ``history_bins`` bins with no data, beyond what commissioning
-        had.
+        Fraction of the expected bins missing over the last ``history_bins`` bins with data,
+        the expected cadence being the median interval between them (so a logger that
+        records every few hours has no gaps, one that skips its bursts has).
     history_bins : int
-        Bins looked back over for gaps.
+        Bins with data looked back over for gaps (at least 5 are needed).
     pooling_bins : int
-        Bins over which rejects and noise are pooled (a bin of a slow burst holds only a
-        few windows, too few for a reject fraction of its own).
+        Last bins with data over which rejects and noise are pooled (a bin of a slow burst
+        holds only a few windows, too few for a reject fraction of its own).
     default_reject_fraction : float
         Commissioning reject fraction assumed when the baseline does not know it.
     """
@@ -422,13 +423,14 @@ def data_quality_score(reject_fraction: float, reference_reject_fraction: float,
     Parameters
     ----------
     reject_fraction : float
-        Rejected / (rejected + accepted) windows, pooled over the last ``pooling_bins`` bins.
+        Rejected / (rejected + accepted) windows, pooled over the last ``pooling_bins`` bins
+        with data.
     reference_reject_fraction : float
         The same during commissioning.
     noise_ratio : float or None
         Force noise over the commissioning level (None when unknown).
     missing_fraction : float or None
-        Share of recent bins with no data beyond the commissioning share (None when unknown).
+        Share of the expected recent bins with no data (None when unknown).
     parameters : DataQualityParameters
 
     Returns
@@ -629,7 +631,7 @@ class BeltState:
     first_bin, last_bin : int or None
         Indices (``floor(t / bin_s)``) of the first and the last completed bin.
     recent : tuple of BinCounts
-        Completed bins with data among the last ``history_bins``, with their counts.
+        The last ``history_bins`` completed bins with data, with their counts.
     open_bin : BinAccumulator or None
         The bin still being filled; it is completed when data of a later bin arrives.
     """
@@ -745,7 +747,6 @@ class _Context:
     baseline: object
     parameters: DetectionParameters
     reject_reference: float
-    coverage_reference: float | None
 
 
 @dataclass(frozen=True)
@@ -762,14 +763,15 @@ def _commit(state: BeltState, acc: BinAccumulator, ctx: _Context) -> tuple[BeltS
     b = acc.bin
     first_bin = state.first_bin if state.first_bin is not None else b
     counts = BinCounts(b, acc.accepted, acc.rejected, acc.log_noise_sum, acc.noise_count)
-    recent = tuple(c for c in state.recent if c.bin > b - p.quality.history_bins and c.bin != b) + (counts,)
-    pooled_q = [c for c in recent if c.bin > b - p.quality.pooling_bins]
+    recent = (tuple(c for c in state.recent if c.bin != b) + (counts,))[-p.quality.history_bins:]
+    pooled_q = recent[-p.quality.pooling_bins:]
     n_noise = sum(c.noise_count for c in pooled_q)
     noise_ratio = math.exp(sum(c.log_noise_sum for c in pooled_q) / n_noise) if n_noise else None
     missing = None
-    if ctx.coverage_reference:
-        span = min(p.quality.history_bins, b - first_bin + 1)
-        missing = max(0.0, 1.0 - len(recent) / (span * ctx.coverage_reference))
+    if len(recent) >= 5:
+        intervals = np.diff([c.bin for c in recent])
+        expected = (recent[-1].bin - recent[0].bin) / float(np.median(intervals))
+        missing = max(0.0, 1.0 - (len(recent) - 1) / expected)
     pooled_acc = sum(c.accepted for c in pooled_q)
     pooled_rej = sum(c.rejected for c in pooled_q)
     reject_fraction = pooled_rej / max(pooled_acc + pooled_rej, 1)
@@ -858,7 +860,9 @@ class Detector:
     Parameters
     ----------
     baselines : mapping, optional
-        ``{belt_id: LearnedBaseline}``; belts without one use ``default_baseline``.
+        ``{belt_id: baseline}`` (learned, or a :class:`PaperBaseline` for that belt's cords and
+        geometry); belts without one use ``default_baseline``. Only learned baselines carry
+        the commissioning deviations of the isolation forest.
     parameters : DetectionParameters, optional
     state : DetectorState, optional
         From an earlier run, to resume.
@@ -889,16 +893,15 @@ class Detector:
         self._notes: dict = {}
 
     def baseline_for(self, belt_id: str):
-        """The baseline used for a belt (its own, or the default with a caution noted)."""
-        baseline = self.baselines.get(belt_id)
-        if baseline is None:
+        """The baseline used for a belt (its own, or the default); the paper's laws are noted with a caution."""
+        baseline = self.baselines.get(belt_id, self.default_baseline)
+        if baseline.kind == "paper":
             self._notes[belt_id] = f"belt {belt_id}: {PAPER_CAUTION}"
-            return self.default_baseline
         return baseline
 
     def _scorer(self, belt_id: str):
         baseline = self.baselines.get(belt_id)
-        if baseline is None:
+        if getattr(baseline, "isolation_training", None) is None:
             return None
         if belt_id not in self._scorers:
             p = self.parameters
@@ -910,8 +913,7 @@ class Detector:
         commissioning = getattr(baseline, "commissioning", None)
         reject_ref = (commissioning.reject_fraction if commissioning is not None and commissioning.reject_fraction is not None
                       else self.parameters.quality.default_reject_fraction)
-        coverage = commissioning.bin_coverage if commissioning is not None else None
-        return _Context(belt_id, baseline, self.parameters, reject_ref, coverage)
+        return _Context(belt_id, baseline, self.parameters, reject_ref)
 
     def update(self, windows: pd.DataFrame, rejects: pd.DataFrame | None = None) -> pd.DataFrame:
         """Process one batch; return its windows with the detection columns.

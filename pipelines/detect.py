@@ -1,0 +1,181 @@
+"""Detection wired for replays: baselines, the detection stage, ``alerts.jsonl``, ``report.html``.
+
+How ``belt-monitor replay ... --baseline BASELINE.json`` uses it (the replay owns the wiring)::
+
+    stage = DetectionStage.from_files(baseline_path)          # None: the paper's laws, with a caution
+    replay(paths, out_dir, window_sink=stage)
+
+The replay calls ``stage.update(windows, rejects)`` with each batch of one belt, in time
+order, and writes what it returns (the windows with ``risk``, ``alert_level``, ``cause`` and
+the deviation columns); then ``stage.finish(out_dir)``, which writes
+
+* ``alerts.jsonl`` - one record per alert episode (:mod:`monitor.alerts`);
+* ``report.html`` - the maintenance report (:mod:`monitor.report.maintenance`);
+* ``detection_state.json`` - the detector's state, to resume a later run from
+  (``DetectionStage.from_files(baseline, state_path=...)``);
+* ``bins.parquet`` - the hourly evidence the report is drawn from;
+
+and returns the ``"stage"`` entry of ``summary.json`` (alerts per belt, baselines used, notes).
+Everything is written under a temporary name and renamed when complete.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+from monitor.alerts import alerts_to_jsonl
+from monitor.baseline import PaperBaseline, baselines_from_json, baselines_to_json
+from monitor.detection import DetectionParameters, Detector, DetectorState
+from monitor.errors import InputDataError
+from monitor.report import write_maintenance_report
+
+__all__ = ["OUTPUT_NAMES", "DetectionStage", "read_baselines", "write_baselines", "read_state", "demo", "DEMO"]
+
+#: The bundled demonstration: a degumming recording and its belt's commissioning baseline.
+DEMO = {
+    "recording": Path(__file__).resolve().parent.parent / "fixtures" / "recordings" / "degumming.mcap",
+    "baseline": Path(__file__).resolve().parent.parent / "fixtures" / "baselines" / "b1.json",
+}
+
+#: Files the stage writes in the output directory.
+OUTPUT_NAMES = {"alerts": "alerts.jsonl", "report": "report.html", "state": "detection_state.json", "bins": "bins.parquet"}
+
+
+def _atomic_write_text(path: Path, text: str) -> Path:
+    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+def read_baselines(path: str | Path) -> dict:
+    """``{belt_id: LearnedBaseline}`` from a baseline JSON file.
+
+    Raises
+    ------
+    InputDataError
+        When the file is missing or not a baseline.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputDataError(f"baseline file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputDataError(f"cannot read baseline {path}: {exc}") from None
+    try:
+        return baselines_from_json(text)
+    except InputDataError as exc:
+        raise InputDataError(f"{path}: {exc}") from None
+
+
+def write_baselines(path: str | Path, baselines) -> Path:
+    """Write learned baselines as one JSON file (atomically)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _atomic_write_text(path, baselines_to_json(baselines) + "\n")
+
+
+def read_state(path: str | Path) -> DetectorState:
+    """A detector state written by :meth:`DetectionStage.finish`."""
+    path = Path(path)
+    try:
+        return DetectorState.from_dict(json.loads(path.read_text(encoding="utf-8")))
+    except FileNotFoundError:
+        raise InputDataError(f"detector state not found: {path}") from None
+    except json.JSONDecodeError as exc:
+        raise InputDataError(f"{path}: detector state is not valid JSON ({exc.msg})") from None
+
+
+class DetectionStage:
+    """The replay's detection stage (``window_sink``): ``update`` per batch, ``finish`` at the end.
+
+    Parameters
+    ----------
+    baselines : mapping, optional
+        ``{belt_id: LearnedBaseline}``.
+    parameters : DetectionParameters, optional
+    state : DetectorState, optional
+        To resume an earlier run.
+    descriptions : mapping, optional
+        ``{belt_id: BeltDescription}``: for belts without a learned baseline, the paper's laws
+        are applied with these cords and geometry (default the ST1600 specimen).
+    stream : file, optional
+        Where cautions are printed once per belt (default stderr; None to stay silent).
+    """
+
+    def __init__(self, baselines=None, parameters: DetectionParameters | None = None, state: DetectorState | None = None,
+                 descriptions=None, stream=sys.stderr):
+        baselines = dict(baselines or {})
+        for belt_id, description in (descriptions or {}).items():
+            baselines.setdefault(belt_id, PaperBaseline.from_paper(belt=description))
+        self.detector = Detector(baselines, parameters, state)
+        self.stream = stream
+        self._cautioned: set = set()
+
+    @classmethod
+    def from_files(cls, baseline_path=None, state_path=None, **kwargs) -> "DetectionStage":
+        """A stage from a baseline file (None: the paper's laws) and optionally a saved state."""
+        baselines = read_baselines(baseline_path) if baseline_path is not None else {}
+        state = read_state(state_path) if state_path is not None else None
+        return cls(baselines, state=state, **kwargs)
+
+    def update(self, windows: pd.DataFrame, rejects: pd.DataFrame) -> pd.DataFrame:
+        """Detection columns for one batch (the replay's hook)."""
+        if self.stream is not None:
+            ids = set()
+            for frame in (windows, rejects):
+                if frame is not None and len(frame):
+                    ids |= set(frame["belt_id"].astype(str))
+            for belt_id in sorted(ids - self._cautioned):
+                if self.detector.baseline_for(belt_id).kind == "paper":
+                    print(f"belt-monitor: caution: belt {belt_id}: {self.detector.baseline_for(belt_id).describe()['caution']}",
+                          file=self.stream)
+                self._cautioned.add(belt_id)
+        return self.detector.update(windows, rejects)
+
+    def finish(self, out_dir) -> dict:
+        """Write the detection outputs into ``out_dir``; return the summary entry."""
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        result = self.detector.finish()
+        paths = {name: out_dir / file for name, file in OUTPUT_NAMES.items()}
+        _atomic_write_text(paths["alerts"], alerts_to_jsonl(result.alerts))
+        _atomic_write_text(paths["state"], json.dumps(result.state.to_dict(), indent=1) + "\n")
+        tmp = paths["bins"].with_name(f".{paths['bins'].name}.partial-{os.getpid()}")
+        result.bins.to_parquet(tmp, index=False)
+        os.replace(tmp, paths["bins"])
+        belts = sorted(set(result.bins["belt_id"]) if len(result.bins) else set())
+        described = {b: self.detector.baseline_for(b).describe() for b in belts}
+        write_maintenance_report(paths["report"], result.bins, result.alerts, described, result.notes)
+        alerts = {b: sum(a.belt_id == b for a in result.alerts) for b in belts}
+        levels = {}
+        for b in belts:
+            last = result.bins[result.bins["belt_id"] == b].iloc[-1]
+            levels[b] = {"level": str(last["alert_level"]), "cause": None if pd.isna(last["cause"]) else str(last["cause"])}
+        return {
+            "alerts": alerts,
+            "now": levels,
+            "baselines": {b: described[b]["kind"] for b in belts},
+            "notes": list(result.notes),
+            "detector_rejects": int(len(result.rejects)),
+            "files": {name: str(p.name) for name, p in paths.items()},
+        }
+
+
+def demo(out_dir="reports/demo") -> Path:
+    """Replay the bundled degumming recording with its bundled baseline; return the report's path.
+
+    ``make demo`` should call this and print the path (the recording is issue 3's fixture, the
+    baseline ``fixtures/baselines/b1.json``, rebuilt by ``fixtures/baselines/make_baselines.py``).
+    """
+    from pipelines.replay import replay
+
+    out_dir = Path(out_dir)
+    stage = DetectionStage.from_files(DEMO["baseline"])
+    replay([DEMO["recording"]], out_dir, window_sink=stage)
+    return out_dir / OUTPUT_NAMES["report"]
