@@ -6,10 +6,12 @@ is simulated (``monitor.scenario``, 20 Hz, 1 s blocks, zstd), then measured in f
 * **bare**: ``mcap.reader.make_reader(...).iter_messages(log_time_order=False)``, ``json.loads``
   of each payload and, for packed blocks, ``base64`` decoding into ``np.frombuffer`` - the least a
   reader must do, nothing else;
+* **read**: :func:`monitor.recording.read_recordings` alone (aligned chunks), for context;
 * **replay**: :func:`pipelines.replay.replay` - reading, alignment, windows, quality gates,
   identification, ``windows.parquet``, ``rejects.parquet``, ``results.mcap``, ``summary.json``.
 
-Throughputs are samples per channel per second; the ratio is replay / bare (target: at least
+Each measurement runs ``--repeat`` times (default 2; the machine may be shared) and the fastest
+run is shown. Throughputs are samples per channel per second; the ratio is replay / bare (target: at least
 0.5 on packed blocks). Peak memory is the high-water mark of the measuring process's resident set; packed
 blocks are measured at two recording lengths to show that it does not grow with the length
 (target: under 500 MB at both). The full run uses 20 million samples per channel for packed
@@ -86,6 +88,16 @@ def _child_bare(path: str) -> dict:
     return {"seconds": elapsed, "samples": counts.get("/belt/bench/tension", 0)}
 
 
+def _child_read(path: str) -> dict:
+    from monitor.recording import read_recordings
+
+    start = time.perf_counter()
+    reader = read_recordings(path)
+    for _ in reader:
+        pass
+    return {"seconds": time.perf_counter() - start, "samples": reader.report.belts["bench"].samples["tension"]}
+
+
 def _child_replay(path: str, out: str) -> dict:
     from pipelines.replay import replay
 
@@ -115,31 +127,40 @@ def _run_child(*args: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _measure(path: Path, out_dir: Path) -> dict:
-    bare = _run_child("bare", str(path))
-    full = _run_child("replay", str(path), str(out_dir))
-    return {"bare": bare, "replay": full}
+def _measure(path: Path, out_dir: Path, repeat: int) -> dict:
+    """Each measurement ``repeat`` times in turn (the machine is shared): the fastest run, the largest peak."""
+    runs = {"bare": [], "read": [], "replay": []}
+    for _ in range(repeat):
+        runs["bare"].append(_run_child("bare", str(path)))
+        runs["read"].append(_run_child("read", str(path)))
+        runs["replay"].append(_run_child("replay", str(path), str(out_dir)))
+    out = {}
+    for kind, results in runs.items():
+        best = dict(min(results, key=lambda r: r["seconds"]))
+        best["peak_MB"] = max(r["peak_MB"] for r in results)
+        out[kind] = best
+    return out
 
 
 def _row(shape: str, m: dict) -> str:
     n = m["replay"]["samples"]
-    bare_rate = m["bare"]["samples"] / m["bare"]["seconds"]
-    replay_rate = n / m["replay"]["seconds"]
-    return (f"{shape:<8} {n:>11,d} {m['bare']['seconds']:>7.1f} {bare_rate:>12,.0f} {m['replay']['seconds']:>7.1f} "
-            f"{replay_rate:>12,.0f} {replay_rate / bare_rate:>6.2f} {m['bare']['peak_MB']:>7.0f} {m['replay']['peak_MB']:>8.0f}"
-            f" {m['replay']['windows']:>8,d}")
+    rate = {kind: m[kind]["samples"] / m[kind]["seconds"] for kind in ("bare", "read", "replay")}
+    return (f"{shape:<7} {n:>11,d} {m['bare']['seconds']:>7.1f} {rate['bare']:>10,.0f} {rate['read']:>10,.0f} "
+            f"{m['replay']['seconds']:>7.1f} {rate['replay']:>10,.0f} {rate['replay'] / rate['bare']:>6.2f} "
+            f"{m['bare']['peak_MB']:>7.0f} {m['replay']['peak_MB']:>7.0f} {m['replay']['windows']:>8,d}")
 
 
 def main(argv: list[str]) -> int:
     if argv and argv[0] == "--child":
         kind, *rest = argv[1:]
-        result = _child_bare(*rest) if kind == "bare" else _child_replay(*rest)
+        result = {"bare": _child_bare, "read": _child_read, "replay": _child_replay}[kind](*rest)
         result["peak_MB"] = _peak_rss_MB()
         print(json.dumps(result))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller recordings (2M packed samples)")
     parser.add_argument("--keep", type=Path, help="keep (and reuse) the generated recordings in this directory")
+    parser.add_argument("--repeat", type=int, default=2, help="runs of each measurement; the fastest is shown")
     args = parser.parse_args(argv)
     packed = 2_000_000 if args.quick else 20_000_000
     cases = [
@@ -155,11 +176,12 @@ def main(argv: list[str]) -> int:
         results = []
         for shape, message, samples in cases:
             path = _generate(directory, samples, message)
-            results.append((shape, _measure(path, Path(tmp) / f"out-{message}-{samples}")))
+            results.append((shape, _measure(path, Path(tmp) / f"out-{message}-{samples}", max(args.repeat, 1))))
         print()
-        print("samples per channel; rates in samples per channel per second; peak = max RSS of the process")
-        print(f"{'shape':<8} {'samples':>11} {'bare s':>7} {'bare rate':>12} {'replay s':>7} {'replay rate':>12} "
-              f"{'ratio':>6} {'bare MB':>7} {'replay MB':>8} {'windows':>8}")
+        print("samples per channel; rates in samples per channel per second; MB: peak resident memory")
+        print("bare: mcap reader + json + base64; read: monitor.recording alone (aligned chunks); replay: everything")
+        print(f"{'shape':<7} {'samples':>11} {'bare s':>7} {'bare/s':>10} {'read/s':>10} {'replay s':>7} {'replay/s':>10} "
+              f"{'ratio':>6} {'bare MB':>7} {'rep. MB':>7} {'windows':>8}")
         for shape, m in results:
             print(_row(shape, m))
         long, short = results[0][1], results[1][1]

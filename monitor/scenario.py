@@ -141,6 +141,7 @@ FAULT_KINDS: dict[str, tuple[str, ...]] = {
     "jitter": ("std_s",),
 }
 _FAULT_CHANNELS = ("tension", "displacement", "both", "temperature")
+_TEMPERATURE_FAULTS = ("dropout", "noise", "stuck", "nan")
 _UNITS = {"d": _DAY, "h": 3600.0, "min": 60.0, "s": 1.0, "ms": 1e-3}
 _DURATION = re.compile(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(d|h|min|ms|s)\s*")
 
@@ -607,6 +608,10 @@ def _fault(data, name: str, start_ns: int) -> Fault:
         raise ConfigError(f"{name}.channel must be one of {', '.join(_FAULT_CHANNELS)}")
     if kind == "gain" and channel != "tension":
         raise ConfigError(f"{name}: a gain error applies to the tension channel")
+    if kind == "jitter" and channel != "both":
+        raise ConfigError(f"{name}: timestamp jitter applies to the logger's clock: channel must be 'both'")
+    if channel == "temperature" and kind not in _TEMPERATURE_FAULTS:
+        raise ConfigError(f"{name}: a {kind} fault does not apply to temperature (use one of {', '.join(_TEMPERATURE_FAULTS)})")
     params = {}
     for key in FAULT_KINDS[kind]:
         if key in d:

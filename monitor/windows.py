@@ -25,9 +25,19 @@ rejected (``operating_point_change``).
 **Quality gates**, in this order, each failure a rejected window with its reason
 (:data:`GATE_REASONS`): non-finite samples, flat line (stuck sensor), clipping/saturation,
 spikes, timing jitter, operating-point change, harmonic distortion (a specific cause of a poor
-fit, so checked before the general ones), fit R^2, signal-to-noise ratio. Windows that pass are identified together (one call of
-:func:`monitor.inversion.identify` per chunk); the inversion's own rejections
-(:data:`monitor.inversion.REASONS`) are added.
+fit, so checked before the general ones), fit R^2, signal-to-noise ratio. The windows that pass
+are identified together, one call of :func:`monitor.inversion.identify` per chunk; the
+inversion's own rejections (:data:`monitor.inversion.REASONS`) are added.
+
+Thresholds (:class:`WindowSettings`) and why: R^2 0.99 and SNR 20 sit far below healthy
+windows (15 N of noise on a force amplitude of 2-4 kN gives an SNR of 150-280) and reject a
+window whose residual exceeds about 5 % of its amplitude; harmonic distortion 5 %, a linear
+model's windows having none; clipping at a run of 4 equal samples, which a sampled sinusoid
+never gives (at most 2 equal samples at a peak between two instants); a flat line at 10 % of a
+period or half the window; a spike at 12 times the median per-period RMS second difference
+(white noise gives 3 to 5 over a period of 200 samples); timing jitter 5 % of an interval (a
+5 % timing error at 20 Hz and 0.1 Hz moves a sample of a 3 kN sinusoid by up to 5 N, the size
+of the noise).
 
 **Temperature** is joined at each window's midpoint by
 :func:`monitor.recording.join_temperature` (flag ``ok``, ``stale`` or ``absent``).
@@ -45,7 +55,7 @@ import pandas as pd
 from .config import BeltDescription
 from .errors import ConfigError, InputDataError
 from .fourier import HarmonicFit, estimate_frequency, fit_rolling
-from .inversion import Identification, identify
+from .inversion import identify
 from .recording.assemble import AlignedChunk, TemperatureSamples, join_temperature
 
 __all__ = [
@@ -707,10 +717,17 @@ def _second_differences(y: np.ndarray, L: int, n: int):
 
 def empty_windows_frame() -> pd.DataFrame:
     """A windows frame with no rows (the columns of a real one, float where unknown)."""
-    from .fourier import HarmonicFit as _Fit
+    if not _EMPTY_WINDOWS:
+        _EMPTY_WINDOWS.append(_empty_windows())
+    return _EMPTY_WINDOWS[0].copy()
 
-    empty_fit = _Fit(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0),
-                     np.zeros((0, 2)), np.zeros(0, dtype=np.int64))
+
+_EMPTY_WINDOWS: list[pd.DataFrame] = []
+
+
+def _empty_windows() -> pd.DataFrame:
+    empty_fit = HarmonicFit(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0),
+                            np.zeros((0, 2)), np.zeros(0, dtype=np.int64))
     frame = identify(empty_fit, empty_fit, BeltDescription().geometry, BeltDescription().cords).to_frame()
     head = pd.DataFrame({
         "belt_id": pd.Series([], dtype="string"), "segment": pd.Series([], dtype="int64"),

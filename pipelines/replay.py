@@ -15,21 +15,24 @@ renamed when complete, so a failed run leaves no half-written file.
 The optional stage (``window_sink``) is any object with
 ``update(windows: DataFrame, rejects: DataFrame) -> DataFrame`` (called with the batches of
 one belt in time order; batches of several belts interleave; the returned frame is written),
-and optionally ``finish(out_dir: Path) -> dict | None`` (called once at the end; a returned
-dict is merged into ``summary.json`` under ``"stage"``, and its ``"alerts"`` entry, a
-``{belt_id: count}`` mapping, fills the per-belt alert counts). A plain callable
+and optionally ``finish(out_dir: Path)`` or ``finish()``, called once at the end (before the
+outputs are renamed into place, so a stage may write its own files in ``out_dir``). What it
+returns is kept in :attr:`ReplayResult.stage`; plain JSON data goes into ``summary.json`` under
+``"stage"``; the per-belt alert counts come from its ``"alerts"`` entry (a ``{belt_id: n}``
+mapping) or ``alerts`` attribute (a sequence of alerts with a ``belt_id``). A plain callable
 ``f(windows, rejects) -> windows`` is accepted too.
 """
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import sys
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Iterable
 
 import pandas as pd
 import pyarrow as pa
@@ -70,6 +73,8 @@ class ReplayResult:
     summary : dict
         The content of ``summary.json``.
     elapsed_s : float
+    stage : object
+        What the stage's ``finish`` returned (``None`` without a stage).
     """
 
     out_dir: Path
@@ -78,6 +83,7 @@ class ReplayResult:
     report: RecordingReport
     summary: dict
     elapsed_s: float
+    stage: object = None
 
     @property
     def windows(self) -> int:
@@ -133,6 +139,7 @@ class _ParquetStream:
 
 
 def _sink_calls(window_sink):
+    """``(update, finish)`` of a stage; ``finish(out_dir)`` even when the stage's takes no argument."""
     if window_sink is None:
         return None, None
     update = getattr(window_sink, "update", None)
@@ -140,7 +147,30 @@ def _sink_calls(window_sink):
         if not callable(window_sink):
             raise ConfigError("window_sink must be callable or have an update(windows, rejects) method")
         return window_sink, None
-    return update, getattr(window_sink, "finish", None)
+    finish = getattr(window_sink, "finish", None)
+    if finish is None:
+        return update, None
+    try:
+        takes_dir = bool(inspect.signature(finish).parameters)
+    except (TypeError, ValueError):
+        takes_dir = True
+    return update, (finish if takes_dir else (lambda out_dir: finish()))
+
+
+def _alert_counts(stage_result) -> dict:
+    """``{belt_id: n}`` from a stage's result: a dict's ``"alerts"`` mapping, or an ``alerts`` sequence."""
+    if isinstance(stage_result, dict):
+        alerts = stage_result.get("alerts", {})
+        if isinstance(alerts, dict):
+            return {str(k): int(v) for k, v in alerts.items()}
+    else:
+        alerts = getattr(stage_result, "alerts", None)
+    counts: Counter = Counter()
+    for alert in alerts or ():
+        belt = alert.get("belt_id") if isinstance(alert, dict) else getattr(alert, "belt_id", None)
+        if belt is not None:
+            counts[str(belt)] += 1
+    return dict(counts)
 
 
 def replay(
@@ -259,7 +289,7 @@ def replay(
         if bar is not None:
             bar.close()
     belts = {belt_id: summary["belts"][belt_id]["counts"] for belt_id in summary["belts"]}
-    return ReplayResult(out_dir, final, belts, report, summary, time.perf_counter() - started)
+    return ReplayResult(out_dir, final, belts, report, summary, time.perf_counter() - started, stage_summary)
 
 
 def _progress_bar(total: int, show: bool):
@@ -271,7 +301,7 @@ def _progress_bar(total: int, show: bool):
 
 
 def _summary(paths, report: RecordingReport, counts, settings, windowers, stage_summary, final, elapsed) -> dict:
-    alerts = (stage_summary or {}).get("alerts", {}) if isinstance(stage_summary, dict) else {}
+    alerts = _alert_counts(stage_summary)
     recorded = report.to_dict()
     belts = {}
     for belt_id, belt in recorded["belts"].items():
@@ -312,11 +342,22 @@ def _summary(paths, report: RecordingReport, counts, settings, windowers, stage_
         "invalid_examples": recorded["invalid_examples"],
         "warnings": recorded["warnings"],
         "detection": "none" if stage_summary is None else "stage",
-        "stage": stage_summary,
+        "stage": _json_ready(stage_summary),
         "settings": asdict(settings),
         "outputs": {name: path.name for name, path in final.items()},
         "elapsed_s": round(elapsed, 3),
     }
+
+
+def _json_ready(value):
+    """A stage's result for summary.json: kept when it is plain JSON data, else described."""
+    if value is None:
+        return None
+    try:
+        json.dumps(value, allow_nan=False)
+        return value
+    except (TypeError, ValueError):
+        return {"result": type(value).__name__}
 
 
 def format_summary(result: ReplayResult) -> str:

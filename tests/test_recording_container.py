@@ -3,7 +3,6 @@ import struct
 import zlib
 from pathlib import Path
 
-import numpy as np
 import pytest
 from mcap.writer import CompressionType
 

@@ -8,7 +8,7 @@ from conftest import read_messages, read_metadata, scenario, write_messages
 from monitor.errors import ConfigError, InputDataError
 from monitor.recording import TemperatureSamples, join_temperature, load_time_series, read_recordings
 from monitor.recording.assemble import cubic_at
-from monitor.recording.payload import encode_block, encode_packed, encode_scalar
+from monitor.recording.payload import encode_block, encode_scalar
 from monitor.scenario import write_scenario
 
 T0 = 1_709_251_200_000_000_000  # 2024-03-01T00:00:00Z
@@ -309,3 +309,29 @@ def test_load_time_series(tmp_path, packed64):
     assert load_time_series(two, belt_id="b")[0].belt_id == "b"
     with pytest.raises(InputDataError, match="no data for belt"):
         load_time_series(two, belt_id="c")
+
+
+def test_log_times_far_from_the_timestamps_are_reported(packed64, tmp_path):
+    reference, _ = samples_of(read_recordings(packed64))
+    # a logger that stamps log_time when it wrote the file, an hour later, in file order
+    messages = [(t, lt + 3600 * 10**9, d) for t, lt, d in read_messages(packed64)]
+    path = write_messages(tmp_path / "late.mcap", messages, metadata=read_metadata(packed64))
+    reader = read_recordings(path)
+    samples, _ = samples_of(reader)
+    assert samples == reference
+    assert any("log_time more than 1 s" in w for w in reader.report.warnings)
+
+
+def test_chunks_claiming_wrong_time_ranges_do_not_hold_everything(packed64, tmp_path, monkeypatch):
+    import monitor.recording.reader as reader_module
+
+    monkeypatch.setattr(reader_module, "MAX_HELD_MESSAGES", 50)
+    messages = read_messages(packed64)
+    # every log_time 0 but the last: the watermark cannot advance until the end of the file
+    rewritten = [(t, 0 if i < len(messages) - 1 else lt, d) for i, (t, lt, d) in enumerate(messages)]
+    path = write_messages(tmp_path / "zero.mcap", rewritten, metadata=read_metadata(packed64), chunk_size=2048)
+    reader = read_recordings(path)
+    samples, _ = samples_of(reader)
+    assert samples == samples_of(read_recordings(packed64))[0]  # the file was in time order anyway
+    assert any("out of log-time order" in w for w in reader.report.warnings)
+    assert 0 < reader.peak_held_messages <= 50

@@ -138,6 +138,35 @@ def test_a_stage_sees_each_belt_in_time_order_and_adds_columns(tmp_path):
     assert set(pd.read_parquet(plain.outputs["windows"])["cause"]) == {"none"}
 
 
+class Alert:
+    def __init__(self, belt_id):
+        self.belt_id = belt_id
+
+
+class Outcome:
+    alerts = (Alert("b1"), Alert("b1"), Alert("b2"))
+
+
+class ObjectStage:
+    """A stage whose finish() takes no argument and returns an object with alerts."""
+
+    def update(self, windows, rejects):
+        return windows
+
+    def finish(self):
+        return Outcome()
+
+
+def test_a_stage_result_object_gives_the_alert_counts(tmp_path):
+    sc = scenario({"belts": [{"belt_id": "b1"}, {"belt_id": "b2"}]})
+    recording, _ = write_scenario(sc, tmp_path / "two.mcap")
+    result = replay(recording, tmp_path / "out", window_sink=ObjectStage())
+    assert isinstance(result.stage, Outcome)
+    counts = {b: result.belts[b]["alerts"] for b in ("b1", "b2")}
+    assert counts == {"b1": 2, "b2": 1} and result.summary["totals"]["alerts"] == 3
+    assert result.summary["stage"] == {"result": "Outcome"}
+
+
 def test_a_failed_run_leaves_no_partial_files(tmp_path, round_trip):
     recording, _, _ = round_trip
     out = tmp_path / "out"

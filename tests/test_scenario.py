@@ -51,6 +51,8 @@ BAD = [
     ({"belts": {"b1": {"faults": [{"kind": "nan", "fraction": 1.5}]}}}, "fraction"),
     ({"belts": {"b1": {"faults": [{"kind": "clip"}]}}}, "high and/or low"),
     ({"belts": {"b1": {"faults": [{"kind": "noise", "std": 1.0, "colour": "pink"}]}}}, "unknown key"),
+    ({"belts": {"b1": {"faults": [{"kind": "jitter", "std_s": 0.01, "channel": "tension"}]}}}, "clock"),
+    ({"belts": {"b1": {"faults": [{"kind": "clip", "high": 30.0, "channel": "temperature"}]}}}, "does not apply"),
 ]
 
 

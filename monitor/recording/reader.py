@@ -21,6 +21,10 @@ __all__ = ["RecordingReader"]
 
 _IGNORED = ("ignored",)
 _BY_TIME = itemgetter(0)
+#: Messages held back for time order (MCAP chunks overlapping in time) before they are let go
+#: regardless: a file whose chunks claim wrong time ranges cannot make the reader hold it all.
+MAX_HELD_MESSAGES = 200_000
+_ONE_SECOND = 1_000_000_000
 
 
 class RecordingReader:
@@ -60,6 +64,9 @@ class RecordingReader:
         self._units_lost = [0] * len(self.scans)
         self._complete = False
         self._started = False
+        self._log_time_mismatch = 0
+        #: Most messages held back at once for time order (bounded by MAX_HELD_MESSAGES).
+        self.peak_held_messages = 0
         self._config_default, self._config_overrides = belt_config or (None, {})
         self._recorded = self._recorded_descriptions()
         for scan in self.scans:
@@ -222,17 +229,28 @@ class RecordingReader:
             except PayloadError as err:
                 builder.invalid(route[2], err.reason, err.detail)
                 continue
+            if not -_ONE_SECOND < log_time - t0 < _ONE_SECOND:
+                self._log_time_mismatch += 1
             pending[route[0], route[1]].append((t0, fs, values, log_time))
         if undefined:
             builder.losses.append(Loss(scan.path, "undefined_channel", f"{undefined} message(s) at byte {unit.offset} refer to a channel never defined; skipped", unit.offset, 0, unit.start_ns, unit.end_ns))
 
     def _release(self, pending: dict, watermark: int | None) -> Iterator[AlignedChunk]:
-        for (belt_id, channel), messages in list(pending.items()):
+        split = {}
+        for key, messages in pending.items():
             if watermark is None:
-                ready, held = messages, []
+                split[key] = (messages, [])
             else:
                 ready = [m for m in messages if m[3] < watermark]
-                held = [m for m in messages if m[3] >= watermark] if len(ready) < len(messages) else []
+                split[key] = (ready, [m for m in messages if m[3] >= watermark] if len(ready) < len(messages) else [])
+        held_now = sum(len(held) for _, held in split.values())
+        if held_now > MAX_HELD_MESSAGES:
+            self._builder.warn(f"more than {MAX_HELD_MESSAGES} messages out of log-time order (chunks overlap in time "
+                               "or claim wrong time ranges); read in file order, late samples dropped")
+            split = {key: (ready + held, []) for key, (ready, held) in split.items()}
+            held_now = 0
+        self.peak_held_messages = max(self.peak_held_messages, held_now)
+        for (belt_id, channel), (ready, held) in split.items():
             if held:
                 pending[belt_id, channel] = held
             else:
@@ -301,6 +319,10 @@ class RecordingReader:
                 self._builder.warn(f"belt {belt_id}: no temperature topic; windows are flagged 'absent'")
             if source == "default":
                 self._builder.warn(f"belt {belt_id}: no 'belt' metadata record; ST1600 specimen defaults used")
+        warnings = list(self._builder.warnings)
+        if self._log_time_mismatch:
+            warnings.append(f"{self._log_time_mismatch} message(s) have a log_time more than 1 s from their "
+                            "timestamp; reading follows log_time, samples their timestamps")
         files = tuple(
             FileSummary(scan.path, scan.size, scan.complete, len(scan.units), self._units_lost[scan.index])
             for scan in self.scans
@@ -313,7 +335,7 @@ class RecordingReader:
             losses=tuple(b.losses),
             invalid_messages={t: dict(r) for t, r in b.invalid_messages.items()},
             invalid_examples=dict(b.invalid_examples),
-            warnings=tuple(b.warnings),
+            warnings=tuple(warnings),
             messages=b.messages,
             complete=self._complete,
         )
