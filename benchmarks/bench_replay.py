@@ -54,6 +54,31 @@ def _scenario(samples: int, message: str):
     })
 
 
+def _bursty(days: float) -> str:
+    """Generation and replay time of the bursty scenario issue 4 evaluates on (one belt)."""
+    from monitor.scenario import Scenario, write_scenario
+    from pipelines.replay import replay
+
+    scenario = Scenario.from_mapping({
+        "name": "bursty", "start": "2024-01-01T00:00:00Z", "duration": f"{days}d", "seed": 12,
+        "recording": {"sample_rate_hz": FS, "message": "packed"},
+        "logging": {"mode": "bursts", "every": "1h", "burst": "5min"},
+        "belts": [{"belt_id": "b1", "schedule": {
+            "amplitude_mm": {"random": [0.75, 1.5]}, "frequency_Hz": {"random": [0.02, 0.12]}, "offset_mm": 1.9,
+            "temperature_C": {"daily": {"mean": 20.0, "amplitude": 20.0, "peak": "15:00"}}}}],
+    })
+    with tempfile.TemporaryDirectory(prefix="bench-bursty-") as tmp:
+        start = time.perf_counter()
+        path, _ = write_scenario(scenario, Path(tmp) / "bursty.mcap")
+        generated = time.perf_counter() - start
+        start = time.perf_counter()
+        result = replay(path, Path(tmp) / "out", progress=False)
+        replayed = time.perf_counter() - start
+    return (f"{days:g}-day bursty scenario (5 min every hour, {FS:g} Hz, M and f random, T daily 0-40 degC): "
+            f"generation {generated:.1f} s, replay {replayed:.1f} s, {result.windows:,d} windows, "
+            f"{result.rejects:,d} rejects")
+
+
 def _generate(directory: Path, samples: int, message: str) -> Path:
     from monitor.scenario import write_scenario
 
@@ -191,6 +216,7 @@ def main(argv: list[str]) -> int:
               f"{short['replay']['peak_MB']:.0f} MB at {short['replay']['samples']:,d} (target < 500 MB, flat)")
         print(f"samples buffered at most by the reader: {long['replay']['peak_buffered_samples']:,d} and "
               f"{short['replay']['peak_buffered_samples']:,d}")
+        print(_bursty(7 if args.quick else 30))
     return 0
 
 

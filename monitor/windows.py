@@ -148,14 +148,19 @@ class WindowSettings:
     temperature_max_age_s: float = 120.0
 
     def __post_init__(self) -> None:
-        if int(self.periods) != self.periods or self.periods < 1:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"window setting {f.name} must be a finite number >= 0, got {value!r}")
+        for name in ("periods", "clip_run", "min_samples_per_period"):
+            value = getattr(self, name)
+            if int(value) != value:
+                raise ConfigError(f"window setting {name} must be an integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if self.periods < 1:
             raise ConfigError(f"periods must be a positive integer, got {self.periods!r}")
         if self.clip_run < 2 or self.min_samples_per_period < 8:
             raise ConfigError("clip_run must be >= 2 and min_samples_per_period >= 8")
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ConfigError(f"window setting {f.name} must be a finite number >= 0, got {value!r}")
 
     @classmethod
     def from_mapping(cls, values: dict) -> "WindowSettings":

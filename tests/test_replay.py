@@ -290,3 +290,25 @@ def test_nothing_usable_raises(tmp_path):
     path = write_messages(tmp_path / "lonely.mcap", messages)
     with pytest.raises(InputDataError, match="no usable displacement"):
         replay(path, tmp_path / "out")
+
+
+def test_operating_point_steps_inside_a_continuous_recording(tmp_path):
+    sc = scenario({"duration": "24min", "logging": {"mode": "continuous"}, "belts": {"b1": {"schedule": {
+        "frequency_Hz": {"steps": [["0s", 0.1], ["10min", 0.05]]},
+        "amplitude_mm": {"steps": [["0s", 1.25], ["17min", 1.0]]},
+    }}}})
+    recording, truth_path = write_scenario(sc, tmp_path / "steps.mcap")
+    result = replay(recording, tmp_path / "out")
+    windows = pd.read_parquet(result.outputs["windows"])
+    rejects = pd.read_parquet(result.outputs["rejects"])
+    start = pd.Timestamp("2024-03-01T00:00:00Z")
+    for change, reason in ((start + pd.Timedelta("10min"), "frequency_change"),
+                           (start + pd.Timedelta("17min"), "operating_point_change")):
+        assert not ((windows["t_start"] < change) & (windows["t_end"] > change)).any()
+        straddling = rejects[(rejects["t_start"] < change) & (rejects["t_end"] > change)]
+        assert len(straddling) >= 1 and reason in set(straddling["reason"])
+    late = windows[windows["t_start"] > start + pd.Timedelta("10min")]
+    assert np.allclose(late["frequency_Hz"], 0.05, rtol=1e-3)
+    merged = _with_truth(windows, pd.read_parquet(truth_path))
+    z = (merged["storage_MPa"] - merged["storage_MPa_true"]) / merged["storage_MPa_se"]
+    assert np.max(np.abs(z)) < 5

@@ -236,3 +236,6 @@ def test_every_gate_has_a_description_and_settings_are_validated():
         WindowSettings(min_r2=float("nan"))
     with pytest.raises(ConfigError):
         WindowSettings.from_mapping({"window_length": 3})
+    with pytest.raises(ConfigError):
+        WindowSettings(periods=2.5)
+    assert WindowSettings.from_mapping({"periods": 4.0}).periods == 4 and isinstance(WindowSettings(periods=4.0).periods, int)
