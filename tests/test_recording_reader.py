@@ -335,3 +335,17 @@ def test_chunks_claiming_wrong_time_ranges_do_not_hold_everything(packed64, tmp_
     assert samples == samples_of(read_recordings(packed64))[0]  # the file was in time order anyway
     assert any("out of log-time order" in w for w in reader.report.warnings)
     assert 0 < reader.peak_held_messages <= 50
+
+
+def test_a_message_repeated_much_later_is_counted_as_a_repeat(packed64, tmp_path):
+    messages = [m for m in read_messages(packed64) if "temperature" not in m[0]]
+    # the 100th block re-sent a minute later: logged then (log_time), its samples long aligned
+    topic, _, payload = messages[100]
+    again = (topic, messages[100 + 2 * 60][1], payload)
+    later = messages[: 100 + 2 * 60] + [again] + messages[100 + 2 * 60 :]
+    path = write_messages(tmp_path / "again.mcap", later, metadata=read_metadata(packed64), chunk_size=2048)
+    reader = read_recordings(path)
+    list(reader)
+    belt = reader.report.belts["b1"]
+    channel = again[0].rsplit("/", 1)[1]
+    assert belt.repeated[channel] == 20 and belt.overlapping[channel] == 0 == belt.conflicting[channel]

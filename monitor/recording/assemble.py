@@ -50,6 +50,8 @@ _NS = 1_000_000_000
 _INTERVALS_FOR_RATE = 64
 #: Samples within this fraction of an interval of a grid instant count as on the grid.
 _ON_GRID = 1e-4
+#: Accepted samples remembered per channel to classify later repeats (about 3 minutes at 20 Hz).
+_RECENT = 4096
 
 
 @dataclass(frozen=True)
@@ -255,6 +257,10 @@ class ChannelStream:
         self.overlapping = 0
         self.first_ns: int | None = None
         self.last_ns: int | None = None
+        # the latest accepted samples, to tell a repeat from an overlap (kept apart from the runs,
+        # which the alignment trims)
+        self._recent_t = np.zeros(0, np.int64)
+        self._recent_v = np.zeros(0)
 
     @property
     def buffered(self) -> int:
@@ -292,6 +298,8 @@ class ChannelStream:
         self.first_ns = int(t[0]) if self.first_ns is None else self.first_ns
         self.last_ns = int(t[-1])
         self.last_t = int(t[-1])
+        self._recent_t = np.concatenate([self._recent_t, t[-_RECENT:]])[-_RECENT:]
+        self._recent_v = np.concatenate([self._recent_v, values[-_RECENT:]])[-_RECENT:]
         self._extend_runs(t, values, interval, fs)
 
     def _drop_old(self, t: np.ndarray, v: np.ndarray, tol: float):
@@ -307,8 +315,9 @@ class ChannelStream:
         return t[keep], v[keep]
 
     def _classify_dropped(self, t, v, keep) -> None:
-        kept_t = np.concatenate([r.t[-4:] for r in self.runs[-1:]] + [t[keep]])
-        kept_v = np.concatenate([r.v[-4:] for r in self.runs[-1:]] + [v[keep]])
+        """Count dropped samples as repeats, conflicts (same instant) or overlaps."""
+        kept_t = np.concatenate([self._recent_t, t[keep]])
+        kept_v = np.concatenate([self._recent_v, v[keep]])
         order = np.argsort(kept_t, kind="stable")
         kept_t, kept_v = kept_t[order], kept_v[order]
         dt, dv = t[~keep], v[~keep]
