@@ -1,9 +1,18 @@
 """Degumming detection on simulated belts: false alarms, detection times, causes, an oracle.
 
 Every belt is commissioned on its own healthy week (the seven days before its evaluation
-period, its own noise) and then evaluated on 30 days of hourly 5-minute bursts, M and f drawn
-across the laws' domain, temperature cycling daily within 0-40 degC, 15 N force noise
-(``monitor.evaluation``: window-level simulation through the physics core):
+period, its own noise) and then evaluated on 30 days of hourly 5-minute bursts at 20 Hz, M and
+f drawn across the laws' domain, temperature cycling daily within 0-40 degC, 15 N force noise.
+Two sources of data (``--source``):
+
+* ``scenario`` (default): the replay issue's scenarios - MCAP recordings written by
+  :func:`monitor.scenario.write_scenario`, replayed by :func:`pipelines.replay.replay` with the
+  detection stage (:class:`pipelines.detect.DetectionStage`), exactly as ``belt-monitor replay
+  --baseline`` runs;
+* ``synthetic``: the window-level generator :mod:`monitor.evaluation` (same physics core, no
+  MCAP), faster.
+
+Figures:
 
 (a) healthy: counts of watch / warning / alarm episodes (target: no warning, no alarm);
 (b) degumming from day 10, loss growing linearly to 5 % by day 20: the first warning and the
@@ -21,33 +30,155 @@ across the laws' domain, temperature cycling daily within 0-40 degC, 15 N force 
 
 It also prints the speed of detection (windows per second).
 
-Run: ``python -m benchmarks.bench_detection [--quick]`` (quick: 16 days, onset day 4).
+Run: ``python -m benchmarks.bench_detection [--quick] [--source scenario|synthetic]``
+(quick: 16 days, onset day 4).
 """
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import tempfile
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from monitor.alerts import alerts_from_jsonl
 from monitor.baseline import fit_baseline
+from monitor.config import BeltDescription
 from monitor.deviation import OBSERVABLES, times_ns
-from monitor.detection import Detector, DetectionParameters
+from monitor.detection import DetectionParameters, Detector
 from monitor.evaluation import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
+from monitor.laws import CombinedLaw
+from monitor.model import StandardLinearSolid
 
 START = pd.Timestamp("2024-03-01T00:00:00+00:00")
+BAD_NOISE_N = 150.0
 
 
-def commissioned(belt_id: str, seed: int, days: float, **conditions):
-    """Commission a belt on its healthy week, then generate its evaluation period."""
+@dataclass
+class Case:
+    """One belt: commissioning, evaluation data, detection result, and its truth per bin."""
+
+    baseline: object
+    commissioning_windows: pd.DataFrame
+    windows: pd.DataFrame
+    bins: pd.DataFrame
+    alerts: list
+    true_change: pd.Series  # mean true log change of the two stiffnesses, per bin index
+    detect_s: float
+    make_s: float
+
+
+def bin_index(times, bin_s: float) -> np.ndarray:
+    return np.floor(times_ns(times) / (bin_s * 1e9)).astype(np.int64)
+
+
+# --- the synthetic source ---------------------------------------------------------------------
+
+def synthetic_case(belt_id, seed, days, conditions, params) -> Case:
+    t0 = time.perf_counter()
     base = EvaluationScenario(belt_id=belt_id, start=(START - pd.Timedelta(days=7)).isoformat(), days=7, seed=seed)
     com = generate(base)
-    baseline = fit_baseline(com.windows, belt=None, rejects=com.rejects)
-    scenario = replace(base, start=START.isoformat(), days=days, seed=seed + 1000, **conditions)
-    return com, baseline, scenario, generate(scenario)
+    baseline = fit_baseline(com.windows, rejects=com.rejects)
+    kw = {}
+    if "degumming" in conditions:
+        kw["degumming"] = Degumming(*conditions["degumming"])
+    if "gain" in conditions:
+        kw["gain_error"] = GainError(*conditions["gain"])
+    if "bad" in conditions:
+        kw["data_fault"] = DataFault(*conditions["bad"], force_noise_N=BAD_NOISE_N)
+    data = generate(replace(base, start=START.isoformat(), days=days, seed=seed + 1000, **kw))
+    t1 = time.perf_counter()
+    res = Detector({belt_id: baseline}, params).process(data.windows, data.rejects)
+    t2 = time.perf_counter()
+    truth = data.truth
+    change = (truth["true_dev_static_stiffness"] + truth["true_dev_dynamic_stiffness"]) / 2
+    true_change = pd.Series(change.to_numpy(), index=bin_index(truth["t"], params.drift.bin_s)).groupby(level=0).mean()
+    return Case(baseline, com.windows, data.windows, res.bins, list(res.alerts), true_change, t2 - t1, t1 - t0)
 
+
+# --- the scenario source (MCAP recordings through the replay) ----------------------------------
+
+def scenario_mapping(belt_id: str, start: pd.Timestamp, days: float, seed: int, conditions: dict) -> dict:
+    belt = {
+        "belt_id": belt_id,
+        "noise": {"tension_N": 15.0, "displacement_mm": 0.001, "temperature_C": 0.05},
+        "schedule": {"amplitude_mm": {"random": [0.75, 1.5]}, "frequency_Hz": {"random": [0.02, 0.12]},
+                     "offset_mm": 1.9, "temperature_C": {"daily": {"mean": 20.0, "amplitude": 19.5, "peak": "15:00"}}},
+        "faults": [],
+    }
+    if "degumming" in conditions:
+        onset, ramp, final, g = conditions["degumming"]
+        belt["degumming"] = {"onset": onset * DAY_S, "rate_per_day": final / ramp, "max": final, "dissipation_gain": g}
+    if "gain" in conditions:
+        onset, gain = conditions["gain"]
+        belt["faults"].append({"kind": "gain", "start": onset * DAY_S, "gain": gain})
+    if "bad" in conditions:
+        start_day, length = conditions["bad"]
+        belt["faults"].append({"kind": "noise", "start": start_day * DAY_S, "duration": length * DAY_S, "std": BAD_NOISE_N})
+        rng = np.random.default_rng(seed)
+        for t in np.sort(rng.uniform(start_day * DAY_S, (start_day + length) * DAY_S, 60)):
+            belt["faults"].append({"kind": "dropout", "start": float(t), "duration": float(rng.uniform(60, 3600))})
+    return {"name": belt_id, "start": start.isoformat(), "duration": days * DAY_S, "seed": seed,
+            "recording": {"sample_rate_hz": 20.0, "message": "packed", "dtype": "float32", "block_s": 1.0,
+                          "compression": "zstd", "temperature_every_s": 60.0},
+            "logging": {"mode": "bursts", "every": "1h", "burst": "5min"},
+            "belts": [belt]}
+
+
+def true_change_from_truth(truth: pd.DataFrame, bin_s: float) -> pd.Series:
+    """True log change of the whole-belt stiffnesses against the healthy, calibrated belt."""
+    law = CombinedLaw.from_paper()
+    belt = BeltDescription()
+    rows = []
+    for r in truth.itertuples(index=False):
+        healthy = law.predict(r.amplitude_mm, r.frequency_Hz, r.temperature_C).rubber()
+        actual = StandardLinearSolid(r.E_m1_MPa, r.E_m2_MPa, r.eta_m_MPa_s)
+        h = belt.belt(healthy).steady_state(r.amplitude_mm, r.frequency_Hz, 1.0)
+        a = belt.belt(actual).steady_state(r.amplitude_mm, r.frequency_Hz, 1.0)
+        change = (math.log(a.a0_N / h.a0_N) + math.log(a.b1_N / h.b1_N)) / 2 + math.log1p(r.gain_error)
+        rows.append(change)
+    return pd.Series(rows, index=bin_index(truth["time"], bin_s)).groupby(level=0).mean()
+
+
+def scenario_case(belt_id, seed, days, conditions, params) -> Case:
+    from monitor.scenario import Scenario, write_scenario
+    from pipelines.detect import DetectionStage
+    from pipelines.replay import replay
+
+    with tempfile.TemporaryDirectory(prefix="bench-detection-") as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        com_rec, _ = write_scenario(Scenario.from_mapping(scenario_mapping(belt_id, START - pd.Timedelta(days=7), 7, seed, {})),
+                                    tmp / "commissioning.mcap")
+        com = replay([com_rec], tmp / "commissioning", results_mcap=False, progress=False)
+        com_windows = pd.read_parquet(tmp / "commissioning" / "windows.parquet")
+        description = BeltDescription.from_mapping(com.summary["belts"][belt_id]["description"])
+        baseline = fit_baseline(com_windows, belt=description, rejects=pd.read_parquet(tmp / "commissioning" / "rejects.parquet"))
+        rec, truth_path = write_scenario(Scenario.from_mapping(scenario_mapping(belt_id, START, days, seed + 1000, conditions)),
+                                         tmp / "evaluation.mcap")
+        t1 = time.perf_counter()
+        stage = DetectionStage({belt_id: baseline}, params, stream=None)
+        replay([rec], tmp / "evaluation", window_sink=stage, results_mcap=False, progress=False)
+        t2 = time.perf_counter()
+        out = tmp / "evaluation"
+        windows = pd.read_parquet(out / "windows.parquet")
+        bins = pd.read_parquet(out / "bins.parquet")
+        alerts = alerts_from_jsonl((out / "alerts.jsonl").read_text())
+        true_change = true_change_from_truth(pd.read_parquet(truth_path), params.drift.bin_s)
+    # the replay time includes reading, windowing and identification: detection alone is
+    # timed on the windows it produced
+    t3 = time.perf_counter()
+    Detector({belt_id: baseline}, params).process(windows.drop(columns=["risk", "alert_level", "cause"]))
+    detect_s = time.perf_counter() - t3
+    return Case(baseline, com_windows, windows, bins, alerts, true_change, detect_s, (t1 - t0) + (t2 - t1))
+
+
+# --- figures ------------------------------------------------------------------------------------
 
 def first(alerts, levels):
     hits = [a for a in alerts if a.level in levels]
@@ -62,30 +193,23 @@ def naive(commissioning_windows: pd.DataFrame, windows: pd.DataFrame, threshold_
     """Hourly mean raw static stiffness against a fixed threshold below the commissioning mean."""
     def hourly(frame):
         k = np.log(frame["a0_N"].to_numpy() / frame["offset_mm"].to_numpy())
-        bins = np.floor(times_ns(frame["t_start"]) / (bin_s * 1e9)).astype(np.int64)
-        s = pd.Series(k).groupby(bins).mean()
-        return s
+        return pd.Series(k).groupby(bin_index(frame["t_start"], bin_s)).mean()
 
     ref = hourly(commissioning_windows)
     drop = threshold_drop if threshold_drop is not None else 3 * ref.std()
     values = hourly(windows)
-    alarms = values[values < ref.mean() - drop]
-    return drop, alarms
+    return drop, values[values < ref.mean() - drop]
 
 
-def oracle_delay(bins: pd.DataFrame, truth: pd.DataFrame, threshold: float, bin_s: float):
+def oracle_time(bins: pd.DataFrame, true_change: pd.Series, threshold: float, bin_s: float):
     """First bin end at which the LLR CUSUM with the true shift of every bin crosses ``threshold``."""
-    tb = np.floor(times_ns(truth["t"]) / (bin_s * 1e9)).astype(np.int64)
-    true_change = pd.Series(
-        (truth["true_dev_static_stiffness"].to_numpy() + truth["true_dev_dynamic_stiffness"].to_numpy()) / 2, index=tb
-    ).groupby(level=0).mean()
-    b = np.floor(times_ns(bins["bin_start"]) / (bin_s * 1e9)).astype(np.int64)
+    b = bin_index(bins["bin_start"], bin_s)
     S = 0.0
     for i in range(len(bins)):
         z, se = bins["z"].iloc[i], bins["stiffness_change_se"].iloc[i]
         if not np.isfinite(z):
             continue
-        delta = -true_change.get(b[i], 0.0) / se  # true mean of -z: positive for softening
+        delta = -true_change.get(b[i], 0.0) / se  # the true mean of -z: positive for softening
         S = max(0.0, S + delta * (-z) - delta**2 / 2)
         if S >= threshold:
             return bins["t_last"].iloc[i]
@@ -95,6 +219,8 @@ def oracle_delay(bins: pd.DataFrame, truth: pd.DataFrame, threshold: float, bin_
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="16 days with the change from day 4")
+    ap.add_argument("--source", choices=("scenario", "synthetic"), default="scenario",
+                    help="MCAP recordings through the replay (default) or the window-level generator")
     args = ap.parse_args(argv)
     days, onset = (16.0, 4.0) if args.quick else (30.0, 10.0)
     params = DetectionParameters()
@@ -102,97 +228,90 @@ def main(argv=None) -> int:
     ramp = Degumming(onset_day=onset, ramp_days=10.0, final_loss=0.05)
     cases = {
         "a_healthy": ("belt-healthy", 11, {}),
-        "b_degumming": ("belt-degumming", 21, {"degumming": ramp}),
-        "e_gain": ("belt-gain", 31, {"gain_error": GainError(onset, 0.03)}),
-        "e_bad_data": ("belt-bad-data", 41, {"data_fault": DataFault(onset, 7.0)}),
+        "b_degumming": ("belt-degumming", 21, {"degumming": (onset, 10.0, 0.05, 1.0)}),
+        "e_gain": ("belt-gain", 31, {"gain": (onset, 0.03)}),
+        "e_bad_data": ("belt-bad-data", 41, {"bad": (onset, 7.0)}),
     }
-    print(f"scenarios: {days:g} days of hourly 5-min bursts at 20 Hz, 15 N noise, each belt commissioned on its own healthy week")
-    results, commissioning = {}, {}
-    gen_s = det_s = n_windows = 0.0
+    make = scenario_case if args.source == "scenario" else synthetic_case
+    print(f"source: {args.source}; {days:g} days of hourly 5-min bursts at 20 Hz, 15 N noise, "
+          "each belt commissioned on its own healthy week")
+    results = {}
     for key, (belt_id, seed, cond) in cases.items():
-        t0 = time.perf_counter()
-        com, baseline, scenario, data = commissioned(belt_id, seed, days, **cond)
-        t1 = time.perf_counter()
-        res = Detector({belt_id: baseline}, params).process(data.windows, data.rejects)
-        t2 = time.perf_counter()
-        gen_s += t1 - t0
-        det_s += t2 - t1
-        n_windows += len(data.windows)
-        results[key] = (baseline, scenario, data, res)
-        commissioning[key] = com
-        cv = baseline.commissioning.cross_validation
-        print(f"  {key}: {len(data.windows)} windows, {len(data.rejects)} rejects; baseline degrees "
-              f"{[cv[o]['degree'] for o in OBSERVABLES]}, spread % {np.round(100 * np.sqrt(np.diag(baseline.spread)), 4).tolist()}")
-    print(f"detection speed: {n_windows / det_s:,.0f} windows/s ({det_s:.1f} s for {n_windows:,.0f} windows; "
-          f"generation {gen_s:.1f} s)")
+        results[key] = case = make(belt_id, seed, days, cond, params)
+        cv = case.baseline.commissioning.cross_validation
+        print(f"  {key}: {len(case.windows)} windows; baseline from {case.baseline.commissioning.n_bins} bins, degrees "
+              f"{[cv[o]['degree'] for o in OBSERVABLES]}, spread % {np.round(100 * np.sqrt(np.diag(case.baseline.spread)), 4).tolist()}"
+              f"; data {case.make_s:.1f} s")
+    n = sum(len(c.windows) for c in results.values())
+    det_s = sum(c.detect_s for c in results.values())
+    print(f"detection speed: {n / det_s:,.0f} windows/s ({det_s:.1f} s for {n:,} windows)")
 
-    def episodes(res, level):
-        return sum(a.level == level for a in res.alerts)
+    def episodes(case, level):
+        return sum(a.level == level for a in case.alerts)
 
-    _, _, data_a, res_a = results["a_healthy"]
-    print("\n(a) healthy 30 days:" if not args.quick else "\n(a) healthy:")
-    print(f"    episodes: watch {episodes(res_a, 'watch')}, warning {episodes(res_a, 'warning')}, alarm {episodes(res_a, 'alarm')}"
-          f"  [target: no warning, no alarm] max CUSUM {res_a.bins[['cusum_softening', 'cusum_stiffening']].max().max():.2f}, "
-          f"bin z: mean {res_a.bins.z.mean():+.3f}, sd {res_a.bins.z.std():.3f}")
+    a = results["a_healthy"]
+    print(f"\n(a) healthy, {days:g} days:")
+    print(f"    episodes: watch {episodes(a, 'watch')}, warning {episodes(a, 'warning')}, alarm {episodes(a, 'alarm')}"
+          f"  [target: no warning, no alarm] max CUSUM {a.bins[['cusum_softening', 'cusum_stiffening']].max().max():.2f}, "
+          f"bin z: mean {a.bins.z.mean():+.3f}, sd {a.bins.z.std():.3f}")
 
-    baseline_b, scen_b, data_b, res_b = results["b_degumming"]
-    print("\n(b) degumming from day %g, linear to 5 %% by day %g:" % (onset, onset + 10))
+    b = results["b_degumming"]
+    print(f"\n(b) degumming from day {onset:g}, linear to 5 % by day {onset + 10:g}:")
     for name, levels, target in (("warning", ("warning", "alarm"), 0.01), ("alarm", ("alarm",), 0.02)):
-        a = first(res_b.alerts, levels)
-        if a is None:
-            print(f"    first {name}: none  [target: before {100 * target:g} %]")
+        alert = first(b.alerts, levels)
+        if alert is None:
+            print(f"    first {name}: none  [target: before {100 * target:g} %: MISSED]")
             continue
-        day = days_since_start(a.t_raised)
+        day = days_since_start(alert.t_raised)
         loss = float(ramp.loss(day))
-        ok = "ok" if loss < target else "MISSED TARGET"
-        print(f"    first {name}: {a.t_raised} (day {day:.3f}, {24 * (day - onset):.1f} h after onset), loss {100 * loss:.3f} %, "
-              f"cause {a.cause}  [target: before {100 * target:g} %: {ok}]")
-    causes_b = sorted({a.cause for a in res_b.alerts})
-    print(f"    causes of all alerts: {causes_b}")
-    last = res_b.alerts[-1].evidence["latest"]
+        ok = "ok" if loss < target else "MISSED"
+        print(f"    first {name}: {alert.t_raised[:19]} (day {day:.3f}, {24 * (day - onset):.1f} h after onset), "
+              f"loss {100 * loss:.3f} %, cause {alert.cause}  [target: before {100 * target:g} %: {ok}]")
+    print(f"    causes of all alerts: {sorted({x.cause for x in b.alerts})}")
+    last = b.alerts[-1].evidence["latest"] if b.alerts else {}
     print(f"    at the end: stiffness {last.get('stiffness_change_percent')} % (se {last.get('stiffness_change_se_percent')}), "
-          f"loss factor {last.get('loss_factor_change_percent')} % (se {last.get('loss_factor_change_se_percent')}), "
+          f"loss factor {last.get('loss_factor_change_percent')} % (se {last.get('loss_factor_change_se_percent')}); "
           f"rubber stiffness loss: mean since the change began {last.get('rubber_stiffness_loss_percent')} % (truth "
           f"{100 * float(np.mean(ramp.loss(np.linspace(onset, days, 2001)))):.2f} %), current (EWMA) "
           f"{last.get('current_rubber_stiffness_loss_percent')} % (truth {100 * float(ramp.loss(days)):.2f} %)")
 
-    com_a, com_b = commissioning["a_healthy"], commissioning["b_degumming"]
     print("\n(c) naive detector (fixed threshold on the raw hourly static stiffness, no M/f/T compensation):")
-    share = float(np.nanmedian(res_b.bins["rubber_share"]))
+    share = float(np.nanmedian(b.bins["rubber_share"]))
+    onset_s = START.value / 1e9 + onset * DAY_S
     for label, drop in (("at the 2 % degumming drop", 0.02 * share), ("at 3 commissioning sd", None)):
-        d_a, alarms_a = naive(com_a.windows, data_a.windows, drop, bin_s)
-        d_b, alarms_b = naive(com_b.windows, data_b.windows, drop, bin_s)
-        after = alarms_b[alarms_b.index * bin_s >= START.value / 1e9 + onset * DAY_S]
-        first_b = (f"day {(after.index[0] * bin_s - START.value / 1e9) / DAY_S:.2f}" if len(after) else "never")
+        d_a, alarms_a = naive(a.commissioning_windows, a.windows, drop, bin_s)
+        _, alarms_b = naive(b.commissioning_windows, b.windows, drop, bin_s)
+        after = alarms_b[alarms_b.index * bin_s >= onset_s]
+        when = f"day {(after.index[0] * bin_s - START.value / 1e9) / DAY_S:.2f}" if len(after) else "never"
         print(f"    threshold {label} ({100 * d_a:.2f} % below the commissioning mean): false alarms on (a) "
-              f"{len(alarms_a)} of {len(res_a.bins)} hours; first alarm on (b) after the onset: {first_b}")
+              f"{len(alarms_a)} of {a.bins.shape[0]} hours; first alarm on (b) after the onset: {when}")
 
     print("\n(d) detection delay against an oracle CUSUM knowing the true post-change mean:")
     onset_ts = START + pd.Timedelta(days=onset)
+    hours = lambda t: (pd.Timestamp(t) - onset_ts).total_seconds() / 3600  # noqa: E731
     for name, levels, h in (("warning", ("warning", "alarm"), params.threshold.thresholds[1]),
                             ("alarm", ("alarm",), params.threshold.thresholds[2])):
-        a = first(res_b.alerts, levels)
-        t_oracle = oracle_delay(res_b.bins, data_b.truth, h, bin_s)
-        crossed = res_b.bins.loc[res_b.bins["cusum_softening"] >= h, "t_last"]
-        if a is None or t_oracle is None or crossed.empty:
-            print(f"    {name}: not detected (ours {a}, oracle {t_oracle})")
+        alert = first(b.alerts, levels)
+        t_oracle = oracle_time(b.bins, b.true_change, h, bin_s)
+        crossed = b.bins.loc[b.bins["cusum_softening"] >= h, "t_last"]
+        if alert is None or t_oracle is None or crossed.empty:
+            print(f"    {name}: not detected (ours {alert}, oracle {t_oracle})")
             continue
-        hours = lambda t: (pd.Timestamp(t) - onset_ts).total_seconds() / 3600  # noqa: E731
-        ours, tracker, best = hours(a.t_raised), hours(crossed.iloc[0]), hours(t_oracle)
+        ours, tracker, best = hours(alert.t_raised), hours(crossed.iloc[0]), hours(t_oracle)
         print(f"    {name} (h = {h:g}): oracle {best:.2f} h; our CUSUM crosses at {tracker:.2f} h (ratio {tracker / best:.2f}); "
               f"our alert (with persistence) at {ours:.2f} h, ratio {ours / best:.2f}  [target <= 1.5]")
 
     fault_end = onset_ts + pd.Timedelta(days=7)
     for key, expected in (("e_gain", "calibration"), ("e_bad_data", "data_quality")):
-        _, scen, data, res = results[key]
+        case = results[key]
         label = f"3 % gain error from day {onset:g}" if key == "e_gain" else f"noisy, gappy week from day {onset:g}"
-        during = [a for a in res.alerts if key == "e_gain" or onset_ts <= pd.Timestamp(a.t_raised) < fault_end]
-        causes = sorted({a.cause for a in during})
+        during = [x for x in case.alerts if key == "e_gain" or onset_ts <= pd.Timestamp(x.t_raised) < fault_end]
+        causes = sorted({x.cause for x in during})
         verdict = "ok" if causes == [expected] else "CHECK"
         scope = "" if key == "e_gain" else " raised during the bad week"
         print(f"\n(e) {label}: causes of the alerts{scope} {causes} [expected only {expected!r}: {verdict}]")
-        for a in res.alerts:
-            print(f"    {a.level:8s} {a.cause:13s} raised {a.t_raised[:16]}, last {a.t_last[:16]}")
+        for x in case.alerts:
+            print(f"    {x.level:8s} {x.cause:13s} raised {x.t_raised[:16]}, last {x.t_last[:16]}")
     return 0
 
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -256,28 +256,60 @@ class PolynomialModel:
         One row per term (scikit-learn's ``PolynomialFeatures.powers_`` without the bias).
     coefficients : tuple of float
     intercept : float
+    information_inverse : ndarray, (k + 1, k + 1), optional
+        ``(F'WF)^-1`` of the fit (``F`` the terms with a leading 1, ``W`` the bin weights), for
+        the leverage of a new point.
+    leverage_gain : float
+        ``g``: how much faster than the fit's own variance the baseline's error grows with
+        leverage (learned from the commissioning residuals; see :func:`fit_baseline`).
+    leverage_mean : float
+        Mean leverage of the commissioning bins, at which the spread is the stated one.
     """
 
     degree: int
     powers: tuple[tuple[int, ...], ...]
     coefficients: tuple[float, ...]
     intercept: float
+    information_inverse: np.ndarray | None = field(default=None, compare=False)
+    leverage_gain: float = 0.0
+    leverage_mean: float = 0.0
+
+    def terms(self, z: np.ndarray) -> np.ndarray:
+        """The regression terms ``prod_j z_j^p_kj``, (n, k)."""
+        P = np.asarray(self.powers, dtype=float)
+        return np.prod(z[:, None, :] ** P[None, :, :], axis=2)
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
-        P = np.asarray(self.powers, dtype=float)
-        terms = np.prod(z[:, None, :] ** P[None, :, :], axis=2)
-        return terms @ np.asarray(self.coefficients) + self.intercept
+        return self.terms(z) @ np.asarray(self.coefficients) + self.intercept
+
+    def leverage(self, z: np.ndarray) -> np.ndarray:
+        """``f(z)' (F'WF)^-1 f(z)`` with ``f = (1, terms)``: the fit's variance at ``z`` in bins."""
+        F = np.column_stack([np.ones(len(z)), self.terms(z)])
+        return np.einsum("ij,jk,ik->i", F, self.information_inverse, F)
+
+    def spread_factor(self, z: np.ndarray) -> np.ndarray:
+        """Factor on the spread's variance at ``z``: ``(1 + g h) / (1 + g h_mean)`` (1 without leverage data)."""
+        if self.information_inverse is None:
+            return np.ones(len(z))
+        return (1.0 + self.leverage_gain * self.leverage(z)) / (1.0 + self.leverage_gain * self.leverage_mean)
 
     def to_dict(self) -> dict:
         """Plain data."""
-        return {"degree": self.degree, "powers": [list(p) for p in self.powers],
-                "coefficients": list(self.coefficients), "intercept": self.intercept}
+        out = {"degree": self.degree, "powers": [list(p) for p in self.powers],
+               "coefficients": list(self.coefficients), "intercept": self.intercept}
+        if self.information_inverse is not None:
+            out.update(information_inverse=self.information_inverse.tolist(), leverage_gain=self.leverage_gain,
+                       leverage_mean=self.leverage_mean)
+        return out
 
     @classmethod
     def from_dict(cls, data: dict) -> "PolynomialModel":
         """Inverse of :meth:`to_dict`."""
+        inverse = data.get("information_inverse")
         return cls(int(data["degree"]), tuple(tuple(int(v) for v in p) for p in data["powers"]),
-                   tuple(float(c) for c in data["coefficients"]), float(data["intercept"]))
+                   tuple(float(c) for c in data["coefficients"]), float(data["intercept"]),
+                   None if inverse is None else np.asarray(inverse, dtype=float),
+                   float(data.get("leverage_gain", 0.0)), float(data.get("leverage_mean", 0.0)))
 
 
 @dataclass(frozen=True)
@@ -330,7 +362,8 @@ class LearnedBaseline:
     models : tuple of PolynomialModel
         One per observable.
     spread : ndarray, (3, 3)
-        Covariance of the baseline's error at an operating point.
+        Covariance of the baseline's error at an operating point of average leverage
+        (:meth:`spread_at` scales it to each point).
     domain : OperatingDomain
         Of the commissioning data.
     commissioning : CommissioningSummary
@@ -369,15 +402,31 @@ class LearnedBaseline:
         """
         return self.spread / max(self.commissioning.n_bins, 1)
 
+    def _standardise(self, M, f, T) -> np.ndarray:
+        return (np.stack([M, f, T], axis=1) - np.asarray(self.feature_mean)) / np.asarray(self.feature_scale)
+
     def _predict_log(self, M, f, T) -> np.ndarray:
-        z = (np.stack([M, f, T], axis=1) - np.asarray(self.feature_mean)) / np.asarray(self.feature_scale)
+        z = self._standardise(M, f, T)
         return np.stack([model(z) for model in self.models], axis=1)
+
+    def spread_at(self, amplitude_mm, frequency_Hz, temperature_C) -> np.ndarray:
+        """The spread at each operating point, (n, 3, 3): larger where commissioning was sparse.
+
+        Each variance is scaled by its model's :meth:`PolynomialModel.spread_factor`; the
+        correlations are those of :attr:`spread`. A missing temperature takes the middle of
+        the domain.
+        """
+        M, f, T = (np.asarray(a, dtype=float) for a in np.broadcast_arrays(amplitude_mm, frequency_Hz, temperature_C))
+        T = np.where(np.isfinite(T), T, np.mean(self.domain.temperature_C))
+        z = self._standardise(M, f, T)
+        scale = np.sqrt(np.stack([model.spread_factor(z) for model in self.models], axis=1))
+        return self.spread[None] * scale[:, :, None] * scale[:, None, :]
 
     def predict(self, amplitude_mm, frequency_Hz, temperature_C) -> BaselinePrediction:
         """Baseline at operating points (1-D arrays of one length)."""
         values, extra = _temperature_averaged(self._predict_log, amplitude_mm, frequency_Hz, temperature_C, self.domain)
         extrapolated = ~self.domain.contains(amplitude_mm, frequency_Hz, temperature_C)
-        return BaselinePrediction(values, self.spread + extra, extrapolated)
+        return BaselinePrediction(values, self.spread_at(amplitude_mm, frequency_Hz, temperature_C) + extra, extrapolated)
 
     def describe(self) -> dict:
         """What a report shows about this baseline."""
@@ -450,6 +499,32 @@ def _psd(matrix: np.ndarray, floor: float) -> np.ndarray:
     return (vecs * np.maximum(vals, floor)) @ vecs.T
 
 
+def _information_inverse(F: np.ndarray, weight: np.ndarray, alpha: float) -> np.ndarray:
+    """``(F'WF + alpha I)^-1`` (no penalty on the constant, as the ridge's intercept)."""
+    penalty = alpha * np.eye(F.shape[1])
+    penalty[0, 0] = 0.0
+    return np.linalg.inv(F.T @ (F * weight[:, None]) + penalty)
+
+
+#: Largest leverage gain allowed (the error variance may grow at most this much per unit leverage).
+_MAX_LEVERAGE_GAIN = 20.0
+
+
+def _leverage_gain(leverage: np.ndarray, excess: np.ndarray) -> float:
+    """``g`` of ``E[excess] ~ B0 (1 + g h)``, least squares, clipped to ``[0, 20]``.
+
+    ``excess`` is a bin's squared out-of-fold residual less its noise variance, ``h`` its
+    leverage. With ``g = 0`` the spread is the same everywhere.
+    """
+    A = np.column_stack([np.ones_like(leverage), leverage])
+    (b0, b1), *_ = np.linalg.lstsq(A, excess, rcond=None)
+    if b1 <= 0:
+        return 0.0
+    if b0 <= 0:
+        return _MAX_LEVERAGE_GAIN
+    return float(min(b1 / b0, _MAX_LEVERAGE_GAIN))
+
+
 def _spread_from_bins(residual: np.ndarray, noise: np.ndarray) -> np.ndarray:
     """Covariance of the baseline's error from out-of-fold bin residuals and their noise.
 
@@ -498,7 +573,10 @@ def fit_baseline(
     cross-validation (the folds never split a bin), minimising the out-of-fold RMS of the bin
     means. The spread is the covariance of the out-of-fold bin-mean residuals less the mean
     noise covariance of those means; it is what the baseline will miss at an operating point
-    it has not seen.
+    it has not seen. That error is larger where commissioning was sparse (near the corners of
+    the domain): the squared out-of-fold residuals of the bins are regressed on their
+    out-of-fold leverage, and each variance is scaled by ``(1 + g h)/(1 + g h_mean)`` at a
+    point of leverage ``h`` (:meth:`PolynomialModel.spread_factor`).
 
     Parameters
     ----------
@@ -574,6 +652,14 @@ def fit_baseline(
             pred[test] = model.predict(Z[test])
         return pred
 
+    def out_of_fold_leverage(model: PolynomialModel) -> np.ndarray:
+        F = np.column_stack([np.ones(len(Z)), model.terms(Z)])
+        lev = np.zeros(len(Z))
+        for train, test in splits:
+            A = _information_inverse(F[train], weight[train], ridge_alpha)
+            lev[test] = np.einsum("ij,jk,ik->i", F[test], A, F[test])
+        return lev
+
     def bin_rms(residual: np.ndarray) -> float:
         sums = np.bincount(bin_of, weights=residual * weight, minlength=n_bins)
         return float(np.sqrt(np.mean(sums**2)))
@@ -585,14 +671,26 @@ def fit_baseline(
         oof[:, j] = scores[best][1]
         final = _polynomial_pipeline(best, ridge_alpha).fit(Z, Y[:, j], ridge__sample_weight=weight)
         poly, ridge = final.named_steps["polynomialfeatures"], final.named_steps["ridge"]
-        models.append(PolynomialModel(best, tuple(tuple(int(v) for v in p) for p in poly.powers_),
-                                      tuple(float(c) for c in ridge.coef_), float(ridge.intercept_)))
+        model = PolynomialModel(best, tuple(tuple(int(v) for v in p) for p in poly.powers_),
+                                tuple(float(c) for c in ridge.coef_), float(ridge.intercept_))
+        F = np.column_stack([np.ones(len(Z)), model.terms(Z)])
+        models.append(replace(model, information_inverse=_information_inverse(F, weight, ridge_alpha)))
         cv[name] = {"degree": best, "oof_bin_rms_percent": {str(d): round(100 * s[0], 5) for d, s in scores.items()}}
 
     residual = Y - oof
     base_zero = np.zeros_like(window_cov)
     pooled = pool_bins(bins, residual, window_cov, base_zero, t0[keep], t1[keep])
     spread = _spread_from_bins(pooled.residual, pooled.noise_covariance)
+    # the baseline is worse where commissioning was sparse: learn how its error grows with the
+    # (out-of-fold) leverage of the bins, on the scale of the final fit's leverage
+    inflation = folds / (folds - 1)
+    for j, model in enumerate(models):
+        lev = np.bincount(bin_of, weights=out_of_fold_leverage(model) * weight, minlength=n_bins)
+        excess = pooled.residual[:, j] ** 2 - pooled.noise_covariance[:, j, j]
+        gain = _leverage_gain(lev, excess)
+        models[j] = replace(model, information_inverse=model.information_inverse * inflation,
+                            leverage_gain=gain, leverage_mean=float(np.mean(lev)))
+        cv[OBSERVABLES[j]]["leverage_gain"] = round(gain, 4)
     z_bins = pooled.residual / np.sqrt(np.diagonal(pooled.noise_covariance + spread, axis1=1, axis2=2))
     for j, name in enumerate(OBSERVABLES):
         cv[name]["fraction_beyond_3_sd"] = round(float(np.mean(np.abs(z_bins[:, j]) > 3)), 5)

@@ -18,13 +18,13 @@ Per belt, in time order, each evidence bin (:mod:`monitor.drift`) goes through:
    unlike commissioning (in any direction), but knows nothing of uncertainty or persistence,
    so it may raise a ``watch`` alone and only corroborates the drift detector beyond that.
 3. **Fusion**: ``risk = 1 - (1 - r_drift)(1 - w r_iso)``, ``w = 0.3``.
-4. **Alert level with hysteresis** (:func:`step_level`): an alert is raised when the risk has
-   been at or above the watch threshold (0.25) for ``persist_enter`` consecutive bins (2), at
-   the level the risk then reaches (entry thresholds 0.25, 0.5, 0.75); a raised alert
-   escalates when the risk reaches a higher threshold (``persist_escalate``, 1 bin). A level
-   is left only after ``persist_leave`` consecutive bins (3) below a lower exit threshold
-   (0.15, 0.4, 0.65). A single bad bin cannot raise an alert, and a noisy risk near a
-   threshold does not flap.
+4. **Alert level with hysteresis** (:func:`step_level`): an alert is raised when the risk
+   reaches the watch threshold (0.25) after ``persist_enter`` consecutive bins (2) at or above
+   the watch's exit threshold (0.15), at the level the risk then reaches (entry thresholds
+   0.25, 0.5, 0.75); a raised alert escalates when the risk reaches a higher threshold
+   (``persist_escalate``, 1 bin). A level is left only after ``persist_leave`` consecutive
+   bins (3) below a lower exit threshold (0.15, 0.4, 0.65). A single bad bin cannot raise an
+   alert, and a noisy risk near a threshold does not flap.
 5. **Cause** (:func:`classify_cause`), from the change evidence since the CUSUM left zero:
 
    =============== ======================================================================
@@ -129,9 +129,10 @@ class Hysteresis:
     leave : tuple of float
         Score below which level ``i + 1`` may be left (each below its entry threshold).
     persist_enter : int
-        Consecutive bins at or above the lowest entry threshold before an alert is raised
-        from ``ok``; it is raised at the level the score then reaches (held for
-        ``persist_escalate`` bins).
+        An alert is raised from ``ok`` only after this many consecutive bins at or above the
+        lowest *exit* threshold (the evidence has been building), the last of them at or
+        above the lowest entry threshold; it is raised at the level the score then reaches
+        (held for ``persist_escalate`` bins).
     persist_leave : int
         Consecutive bins below the exit threshold before the level is left.
     persist_escalate : int
@@ -173,11 +174,14 @@ class LevelState:
         Consecutive bins at or above each entry threshold.
     leave_count : int
         Consecutive bins below the exit threshold of the current level.
+    armed_count : int
+        Consecutive bins at or above the lowest exit threshold.
     """
 
     level: int = 0
     enter_counts: tuple[int, ...] = ()
     leave_count: int = 0
+    armed_count: int = 0
 
 
 def step_level(state: LevelState, score: float, hysteresis: Hysteresis) -> LevelState:
@@ -197,8 +201,9 @@ def step_level(state: LevelState, score: float, hysteresis: Hysteresis) -> Level
     n = hysteresis.max_level
     previous = state.enter_counts or (0,) * n
     counts = tuple(c + 1 if score >= hysteresis.enter[i] else 0 for i, c in enumerate(previous))
+    armed = state.armed_count + 1 if score >= hysteresis.leave[0] else 0
     level, leave = state.level, 0
-    persistent = level > 0 or counts[0] >= hysteresis.persist_enter
+    persistent = level > 0 or armed >= hysteresis.persist_enter
     risen = max([i + 1 for i in range(n) if counts[i] >= hysteresis.persist_escalate], default=0) if persistent else 0
     if risen > level:
         level = risen
@@ -207,7 +212,7 @@ def step_level(state: LevelState, score: float, hysteresis: Hysteresis) -> Level
         if leave >= hysteresis.persist_leave:
             level = max([i + 1 for i in range(level - 1) if score >= hysteresis.leave[i]], default=0)
             leave = 0
-    return LevelState(level, counts, leave)
+    return LevelState(level, counts, leave, armed)
 
 
 @dataclass(frozen=True)
@@ -660,7 +665,8 @@ class BeltState:
     def from_dict(cls, data: dict) -> "BeltState":
         """Inverse of :meth:`to_dict`."""
         def level(d):
-            return LevelState(int(d["level"]), tuple(int(c) for c in d["enter_counts"]), int(d["leave_count"]))
+            return LevelState(int(d["level"]), tuple(int(c) for c in d["enter_counts"]), int(d["leave_count"]),
+                              int(d["armed_count"]))
 
         return cls(DriftState.from_dict(data["drift"]), level(data["condition"]), level(data["data_quality"]),
                    level(data["domain"]), data["cause"],

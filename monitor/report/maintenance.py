@@ -235,8 +235,8 @@ _GLOSSARY = (
     "<li><b>Risk</b> (0 to 1) combines the accumulated evidence of a change (a CUSUM of the hourly deviations, "
     "each weighed by its uncertainty) with an isolation forest that flags hours unlike commissioning.</li>"
     "<li><b>Levels</b>: watch (early evidence), warning (a change is established), alarm (a strong, "
-    "persistent change). A level needs two hours of evidence to be raised and three quiet hours to be "
-    "lowered.</li>"
+    "persistent change). A level needs two hours of building evidence to be raised and three quiet hours "
+    "to be lowered.</li>"
     "<li><b>Causes</b>: " + "; ".join(f"<i>{k}</i>: {html.escape(v)}" for k, v in CAUSES.items()) + ".</li></ul>"
 )
 
