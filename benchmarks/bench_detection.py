@@ -272,8 +272,9 @@ def main(argv=None) -> int:
     print(f"    at the end: stiffness {last.get('stiffness_change_percent')} % (se {last.get('stiffness_change_se_percent')}), "
           f"loss factor {last.get('loss_factor_change_percent')} % (se {last.get('loss_factor_change_se_percent')}); "
           f"rubber stiffness loss: mean since the change began {last.get('rubber_stiffness_loss_percent')} % (truth "
-          f"{100 * float(np.mean(ramp.loss(np.linspace(onset, days, 2001)))):.2f} %), current (EWMA) "
-          f"{last.get('current_rubber_stiffness_loss_percent')} % (truth {100 * float(ramp.loss(days)):.2f} %)")
+          f"{100 * float(np.mean(ramp.loss(np.linspace(onset, days, 2001)))):.2f} %), last hour "
+          f"{last.get('current_rubber_stiffness_loss_percent')} % (se {last.get('current_rubber_stiffness_loss_se_percent')}; "
+          f"truth {100 * float(ramp.loss(days)):.2f} %)")
 
     print("\n(c) naive detector (fixed threshold on the raw hourly static stiffness, no M/f/T compensation):")
     share = float(np.nanmedian(b.bins["rubber_share"]))

@@ -1070,14 +1070,16 @@ def _evidence(drift: DriftState, step, diagnosis, risk, drift_risk, iso_bin, dq,
                            "reject_fraction": round(reject_fraction, 3)},
           "out_of_domain_fraction": round(ood_fraction, 3), "n_windows": acc.accepted, "n_rejects": acc.rejected,
           "baseline": baseline.kind}
-    ewma_s, ewma_se = stiffness_change(np.asarray(drift.ewma), np.asarray(drift.ewma_covariance).reshape(3, 3)
-                                       + 1e-18 * np.eye(3))
     if drift.n_bins:
-        ev["current_stiffness_change_percent"] = round(100 * float(ewma_s), 4)
-        ev["current_stiffness_change_se_percent"] = round(100 * float(ewma_se), 4)
+        trend, trend_se = stiffness_change(np.asarray(drift.ewma), np.asarray(drift.ewma_covariance).reshape(3, 3)
+                                           + 1e-18 * np.eye(3))
+        ev["trend_stiffness_change_percent"] = round(100 * float(trend), 4)
+        ev["trend_stiffness_change_se_percent"] = round(100 * float(trend_se), 4)
     if step is not None:
         ev["bin_stiffness_change_percent"] = round(100 * step.stiffness_change, 4)
         ev["bin_stiffness_change_se_percent"] = round(100 * step.stiffness_change_se, 4)
+        ev["bin_loss_factor_change_percent"] = round(100 * step.loss_factor_change, 4)
+        ev["bin_loss_factor_change_se_percent"] = round(100 * step.loss_factor_change_se, 4)
     if diagnosis is not None:
         ev.update({
             "stiffness_change_percent": round(100 * diagnosis.stiffness_change, 4),
@@ -1088,8 +1090,11 @@ def _evidence(drift: DriftState, step, diagnosis, risk, drift_risk, iso_bin, dq,
             "cause_reason": diagnosis.reason, "cause_ambiguous": diagnosis.ambiguous,
         })
         if diagnosis.cause == "degumming" and math.isfinite(share) and share > 0:
+            # the rubber's share of the static stiffness turns a stiffness loss into a debonded fraction
             ev["rubber_stiffness_loss_percent"] = round(-100 * diagnosis.stiffness_change / share, 3)
-            ev["current_rubber_stiffness_loss_percent"] = round(-100 * float(ewma_s) / share, 3)
+            if step is not None:
+                ev["current_rubber_stiffness_loss_percent"] = round(-100 * step.stiffness_change / share, 3)
+                ev["current_rubber_stiffness_loss_se_percent"] = round(100 * step.stiffness_change_se / share, 3)
     if acc.accepted:
         names = ("amplitude_mm", "frequency_Hz", "temperature_C")
         ev["operating_range"] = {name: [round(acc.ranges[2 * j], 4), round(acc.ranges[2 * j + 1], 4)]

@@ -185,9 +185,13 @@ def test_degumming_warns_before_1_percent_and_alarms_before_2_percent(degumming)
 def test_degumming_evidence_estimates_the_loss(degumming):
     ramp, data, res = degumming
     latest = res.alerts[-1].evidence["latest"]
-    # the EWMA (lambda 0.1, ~10 h memory) lags a ramp of 0.5 %/day by ~10 h, i.e. ~0.2 %
+    # the last hour's estimate: its se is ~0.02 % (the baseline spread over the rubber share
+    # 0.62); it is first order in d (log(1 - 0.62 d) and a share measured on the degraded belt
+    # bias it by ~0.62 d / 2, 1 % relative at d = 2.5 %): allow 4 se plus 3 % of the truth
     truth = loss_at(ramp, res.alerts[-1].t_last)
-    assert latest["current_rubber_stiffness_loss_percent"] == pytest.approx(100 * truth, abs=0.4)
+    se = latest["current_rubber_stiffness_loss_se_percent"]
+    assert se < 0.05
+    assert latest["current_rubber_stiffness_loss_percent"] == pytest.approx(100 * truth, abs=4 * se + 0.03 * 100 * truth)
     assert latest["loss_factor_change_percent"] > 0 and latest["stiffness_change_percent"] < 0
     assert res.alerts[-1].open
 

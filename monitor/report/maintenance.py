@@ -197,11 +197,15 @@ def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict 
         f"Period: {bins['t_first'].min():%Y-%m-%d %H:%M} to {bins['t_last'].max():%Y-%m-%d %H:%M} UTC, "
         f"{int(bins['n_windows'].sum())} windows analysed in {len(bins)} hours, {int(bins['n_rejects'].sum())} rejected.",
     ]
-    ewma = bins[["ewma_static_stiffness", "ewma_static_stiffness_se"]].iloc[-1]
-    facts.append(f"Static stiffness now: {100 * ewma.iloc[0]:+.3f} % ± {200 * ewma.iloc[1]:.3f} % against the baseline "
-                 "(trend, 95 % interval).")
+    measured = bins.dropna(subset=["stiffness_change"])
+    if len(measured):
+        last_bin = measured.iloc[-1]
+        facts.append(f"Stiffness in the last hour with data ({last_bin['bin_start']:%Y-%m-%d %H:%M}): "
+                     f"{100 * last_bin['stiffness_change']:+.3f} % ± {200 * last_bin['stiffness_change_se']:.3f} % against "
+                     "the baseline (95 % interval).")
     if "current_rubber_stiffness_loss_percent" in latest:
-        facts.append(f"Estimated loss of rubber stiffness (debonded fraction): {latest['current_rubber_stiffness_loss_percent']:.2f} %.")
+        facts.append(f"Estimated loss of rubber stiffness (debonded fraction): {latest['current_rubber_stiffness_loss_percent']:.2f} %"
+                     f" ± {2 * latest['current_rubber_stiffness_loss_se_percent']:.2f} %.")
     if latest.get("cause_reason"):
         facts.append("Evidence: " + latest["cause_reason"] + ".")
     if baseline:
