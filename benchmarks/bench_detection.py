@@ -36,7 +36,6 @@ Run: ``python -m benchmarks.bench_detection [--quick] [--source scenario|synthet
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import tempfile
 import time

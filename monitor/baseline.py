@@ -43,7 +43,7 @@ from .config import BeltDescription
 from .deviation import OBSERVABLES, observe, pool_bins, times_ns
 from .errors import InputDataError
 from .laws import VARIABLES, CombinedLaw
-from .model import Belt, BeltGeometry, StandardLinearSolid
+from .model import BeltGeometry, StandardLinearSolid
 
 __all__ = [
     "SCHEMA_VERSION",

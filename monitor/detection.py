@@ -77,7 +77,7 @@ from .deviation import (
     MEAN_CONTRASTS, OBSERVABLES, DeviationSums, compute_deviations, loss_factor_change, signature_contrasts,
     stiffness_change, times_ns,
 )
-from .drift import ChangeEvidence, DriftParameters, DriftState, update_drift
+from .drift import DriftParameters, DriftState, update_drift
 from .errors import ConfigError, InputDataError
 
 __all__ = [

@@ -6,7 +6,6 @@ Evaluation data: :mod:`monitor.evaluation` (hourly 5-minute bursts across the la
 temperature cycling 0-40 degC, 15 N force noise), the belt commissioned on its own healthy week.
 """
 import json
-import math
 
 import numpy as np
 import pandas as pd
