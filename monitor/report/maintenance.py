@@ -195,7 +195,8 @@ def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict 
     latest = belt_alerts[-1].evidence.get("latest", {}) if belt_alerts else {}
     facts = [
         f"Period: {bins['t_first'].min():%Y-%m-%d %H:%M} to {bins['t_last'].max():%Y-%m-%d %H:%M} UTC, "
-        f"{int(bins['n_windows'].sum())} windows analysed in {len(bins)} hours, {int(bins['n_rejects'].sum())} rejected.",
+        f"{int(bins['n_windows'].sum())} windows analysed in {len(bins)} hourly bins with data, "
+        f"{int(bins['n_rejects'].sum())} rejected.",
     ]
     measured = bins.dropna(subset=["stiffness_change"])
     if len(measured):
@@ -207,7 +208,9 @@ def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict 
         facts.append(f"Estimated loss of rubber stiffness (debonded fraction): {latest['current_rubber_stiffness_loss_percent']:.2f} %"
                      f" ± {2 * latest['current_rubber_stiffness_loss_se_percent']:.2f} %.")
     if latest.get("cause_reason"):
-        facts.append("Evidence: " + latest["cause_reason"] + ".")
+        since = latest.get("change_since")
+        when = f" (averaged since the change began, {since[:16].replace('T', ' ')} UTC)" if since else ""
+        facts.append(f"Evidence{when}: " + latest["cause_reason"] + ".")
     if baseline:
         if baseline.get("kind") == "paper":
             facts.append("<b>Caution:</b> " + html.escape(baseline.get("caution", "")))
