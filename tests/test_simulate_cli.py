@@ -11,6 +11,7 @@ import pytest
 from monitor.cli import main
 from monitor.scenario import Scenario
 from pipelines.replay import replay
+from tests.conftest import read_messages, read_metadata
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "fixtures"
@@ -45,15 +46,36 @@ def test_simulate_bad_scenarios_exit_2(tmp_path, capsys):
     assert not (tmp_path / "x.mcap").exists()
 
 
-@pytest.mark.parametrize("name", ["sensor_fault", "truncated"])
-def test_fixtures_rebuild_byte_for_byte(tmp_path, name):
+@pytest.mark.parametrize("name", ["healthy", "sensor_fault"])
+def test_fixtures_rebuild_to_the_same_messages(tmp_path, name):
+    """The generator is deterministic: rebuilt recordings hold the committed messages exactly
+    (compared decoded, so that another zstandard or mcap version, which may compress the same
+    messages into other bytes, does not matter)."""
     builder = {b.name: b for b in _make_fixtures().BUILDERS}[name]
     for path in builder.build(tmp_path):
         committed = FIXTURES / "recordings" / path.name
         if path.suffix == ".parquet":
             pd.testing.assert_frame_equal(pd.read_parquet(path), pd.read_parquet(committed))
         else:
-            assert path.read_bytes() == committed.read_bytes(), path.name
+            assert read_messages(path) == read_messages(committed), path.name
+            assert read_metadata(path) == read_metadata(committed), path.name
+
+
+def test_truncated_fixture_rebuilds_cut_recording(tmp_path):
+    """The cut lands where 60 % of the compressed bytes end (which depends on the compressor's
+    version), so compare what matters: the truth table, the cut, and that a replay recovers the
+    data before it and reports the loss."""
+    builder = {b.name: b for b in _make_fixtures().BUILDERS}["truncated"]
+    rebuilt = {p.suffix: p for p in builder.build(tmp_path)}
+    committed = FIXTURES / "recordings"
+    pd.testing.assert_frame_equal(pd.read_parquet(rebuilt[".parquet"]), pd.read_parquet(committed / "truncated.truth.parquet"))
+    truth = pd.read_parquet(committed / "truncated.truth.parquet")
+    for path in (rebuilt[".mcap"], committed / "truncated.mcap"):
+        result = replay(path, tmp_path / path.parent.name / "out", results_mcap=False)
+        windows = pd.read_parquet(result.outputs["windows"])
+        assert result.summary["data_lost"] and len(windows) > 0
+        # what survives is the start of the recording: the last bursts are lost with the cut
+        assert windows["t_end"].max() < truth["t_end"].max() and windows["t_start"].min() < truth["t_start"].quantile(0.2)
 
 
 def test_fixtures_are_small():
