@@ -1,0 +1,23 @@
+"""Discovery of missing effects: where simulation and measurement disagree, and why.
+
+``Discovery().fit(data)`` takes a recording (:class:`TimeSeriesRecord`) or a sweep
+(:class:`SweepRecord`), fits the base model (Kelvin cords and one standard linear solid),
+measures the disagreement on held-out data, and adds effects from the library
+(:data:`LIBRARY`, the contract's table) one at a time while they reduce the held-out gap
+significantly. See :mod:`monitor.discovery.workflow` for the method and
+:mod:`monitor.discovery.evidence` for the metric and the test.
+
+Modules: ``data`` (input values), ``io`` (readers), ``viscoelastic`` (relaxation branches),
+``fitting`` (separable least squares), ``timedomain`` and ``sweep`` (the models),
+``effects`` (the library), ``evidence`` (gap and significance), ``diagnostics`` (residual
+signatures), ``workflow`` (forward selection), ``synthetic`` (data with hidden effects and
+their truth), ``report`` (JSON, Markdown and plots).
+"""
+from .data import Run, SweepRecord, TimeSeriesRecord
+from .effects import EFFECT_NAMES, LIBRARY, Effect, effect_by_name
+from .workflow import CandidateScore, Discovery, DiscoveryResult, Step
+
+__all__ = [
+    "Run", "TimeSeriesRecord", "SweepRecord", "Effect", "LIBRARY", "EFFECT_NAMES", "effect_by_name",
+    "Discovery", "DiscoveryResult", "Step", "CandidateScore",
+]

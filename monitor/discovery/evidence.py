@@ -1,0 +1,230 @@
+"""How big the disagreement is on held-out data, and whether an extension reduces it.
+
+Time domain (recordings)
+    The gap is the **systematic held-out force residual**, in N: each held-out run's residual
+    is split by an orthonormal discrete cosine transform into the band up to ``f_c`` (ten times
+    the run's load frequency, at least 1 Hz, at most a quarter of the sample rate; the load
+    cycle and its harmonics lie there) and the band above (noise only). The noise power per
+    coefficient is estimated from the high band by its median (robust to the few lines a
+    step-like residual puts there: ``median(c^2) = 0.4549 s^2`` for white noise), and
+    subtracted from the low band:
+
+        gap^2 = (sum_runs [sum_low c^2 - n_low s^2]) / n_samples.
+
+    It is the RMS of what the model gets wrong, with the measurement noise removed, and tends
+    to zero when the model is right, whatever the noise level.
+
+Frequency domain (sweeps)
+    The gap is the RMS relative error of storage and loss modulus on held-out points,
+    ``sqrt(mean((E'_p/E'_m - 1)^2 and (E''_p/E''_m - 1)^2))``, as a fraction (noise included).
+    The noise of the test below is taken, as in an F test, from the extended model's own
+    residual on the data it was fitted to, ``s^2 = RSS / (2 n - p)`` (``p`` its free
+    parameters): unbiased when the current model is right, larger (so the test is
+    conservative) when the extension is not enough. Too few frequencies per curve (often 10)
+    leave no model-free estimate: a smooth curve through them absorbs or inflates the noise.
+
+Significance of an extension (both domains)
+    An extension is added only when **both** hold:
+
+    1. a test that its held-out improvement is not chance: with held-out residuals ``r0``
+       (current model) and ``r1`` (extended) and ``e = r0 - r1``,
+       ``z = (|r0|^2 - |r1|^2) / (2 s |e|)`` (each held-out group weighted by its noise ``s``).
+       If the current model is right, ``r0`` is white noise independent of ``e`` (fitted on
+       other groups), so ``z`` has mean ``-|e|/(2s)`` and unit variance: at most standard
+       normal. It must exceed :data:`Z_CRITICAL`;
+    2. a material reduction: the held-out gap (its square) falls by at least
+       :data:`MIN_RELATIVE_REDUCTION` of its value before, so that a candidate is never named
+       for a sliver of misfit a better extension would explain;
+    3. a reduction that matters against the noise: the systematic RMS it removes,
+       ``sqrt(gap_before^2 - gap_after^2)``, is at least :data:`MIN_EXPLAINED_TO_NOISE` of the
+       noise RMS (a smaller effect changes the prediction error by less than 1 % of the noise
+       variance, and what an extension explains at that level is more likely the misfit of
+       another extension than an effect of its own).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+from scipy import stats
+from scipy.fft import dct
+
+__all__ = [
+    "Z_CRITICAL",
+    "MIN_RELATIVE_REDUCTION",
+    "MIN_EXPLAINED_TO_NOISE",
+    "GapEstimate",
+    "Comparison",
+    "band_limit_Hz",
+    "noise_level",
+    "time_gap",
+    "compare",
+    "sweep_gap",
+
+    "TIME_GAP_METRIC",
+    "SWEEP_GAP_METRIC",
+]
+
+#: One-sided threshold of the held-out z statistic (p about 3e-5 under the current model).
+Z_CRITICAL = 4.0
+#: Smallest fraction of the squared held-out gap an extension must remove.
+MIN_RELATIVE_REDUCTION = 0.2
+#: Smallest systematic RMS an extension must remove, relative to the noise RMS.
+MIN_EXPLAINED_TO_NOISE = 0.1
+#: ``median`` of a chi-square variable with one degree of freedom.
+_CHI2_1_MEDIAN = float(stats.chi2.median(1))
+
+TIME_GAP_METRIC = {
+    "name": "systematic held-out force residual",
+    "unit": "N",
+    "definition": (
+        "RMS over held-out runs (leave one run out) of measured minus predicted force, restricted by a "
+        "discrete cosine transform to frequencies up to ten times the load frequency (at least 1 Hz), with the "
+        "noise power estimated from the higher frequencies subtracted"
+    ),
+}
+
+SWEEP_GAP_METRIC = {
+    "name": "RMS relative modulus error on held-out temperatures",
+    "unit": "1 (fraction; x100 for %)",
+    "definition": (
+        "square root of the mean over held-out points (leave one temperature level out) of (E'_pred/E'_meas - 1)^2 "
+        "and (E''_pred/E''_meas - 1)^2"
+    ),
+}
+
+
+def band_limit_Hz(frequency_Hz: float, sample_rate_Hz: float) -> float:
+    """``f_c``: ten load harmonics, at least 1 Hz, at most a quarter of the sample rate."""
+    return float(min(max(1.0, 10.0 * frequency_Hz), 0.25 * sample_rate_Hz))
+
+
+def _split(residual: np.ndarray, frequency_Hz: float, sample_rate_Hz: float):
+    c = dct(residual, norm="ortho")
+    n = residual.size
+    k_limit = int(np.floor(2 * n * band_limit_Hz(frequency_Hz, sample_rate_Hz) / sample_rate_Hz)) + 1
+    return c[:k_limit], c[k_limit:]
+
+
+def noise_level(residual: np.ndarray, frequency_Hz: float, sample_rate_Hz: float) -> float:
+    """Standard deviation of white noise in ``residual``, from its high band (robust median)."""
+    _, high = _split(np.asarray(residual, dtype=float), frequency_Hz, sample_rate_Hz)
+    if high.size < 8:
+        raise ValueError("too few samples above the load band to estimate the noise")
+    return float(np.sqrt(np.median(high**2) / _CHI2_1_MEDIAN))
+
+
+@dataclass(frozen=True)
+class GapEstimate:
+    """Held-out disagreement of one model.
+
+    Attributes
+    ----------
+    gap : float
+        The metric (N for recordings, a fraction for sweeps).
+    mean_square : float
+        ``gap^2`` before clipping at zero (may be slightly negative when the model is right).
+    raw_rms : float
+        RMS of the held-out residual, noise included.
+    per_group : dict
+        ``{group id: gap of that held-out run or temperature}``.
+    """
+
+    gap: float
+    mean_square: float
+    raw_rms: float
+    per_group: dict
+
+
+def time_gap(residuals: Mapping[int, np.ndarray], frequency_Hz: Mapping[int, float], sample_rate_Hz: Mapping[int, float],
+             noise_N: Mapping[int, float]) -> GapEstimate:
+    """Systematic held-out force residual of a set of runs (see the module notes)."""
+    total, n_total, raw = 0.0, 0, 0.0
+    per_run = {}
+    for i, r in residuals.items():
+        low, _ = _split(r, frequency_Hz[i], sample_rate_Hz[i])
+        systematic = float(low @ low) - low.size * noise_N[i] ** 2
+        total += systematic
+        n_total += r.size
+        raw += float(r @ r)
+        per_run[i] = float(np.sqrt(max(systematic, 0.0) / r.size))
+    ms = total / n_total
+    return GapEstimate(float(np.sqrt(max(ms, 0.0))), float(ms), float(np.sqrt(raw / n_total)), per_run)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Held-out evidence that an extended model beats the current one.
+
+    Attributes
+    ----------
+    statistic : float
+        ``z`` (recordings) or ``t`` (sweeps).
+    p_value : float
+        One-sided, under the hypothesis that the extension adds nothing.
+    relative_reduction : float
+        ``1 - gap_after^2 / gap_before^2`` (of the mean squares; ``-inf`` when nothing is left).
+    explained_to_noise : float
+        ``sqrt(gap_before^2 - gap_after^2) / noise`` (gaps clipped at zero).
+    significant : bool
+        The three criteria of the module notes hold.
+    test : str
+    """
+
+    statistic: float
+    p_value: float
+    relative_reduction: float
+    explained_to_noise: float
+    significant: bool
+    test: str
+
+    def as_dict(self) -> dict:
+        return {
+            "test": self.test,
+            "statistic": _finite(self.statistic),
+            "p_value": _finite(self.p_value),
+            "relative_reduction": _finite(self.relative_reduction),
+            "explained_to_noise": _finite(self.explained_to_noise),
+            "significant": bool(self.significant),
+        }
+
+
+def _finite(value: float):
+    return float(value) if np.isfinite(value) else None
+
+
+def _relative_reduction(before: GapEstimate, after: GapEstimate) -> float:
+    if before.mean_square <= 0:
+        return float("-inf")
+    return float(1.0 - after.mean_square / before.mean_square)
+
+
+def compare(
+    before: Mapping[int, np.ndarray], after: Mapping[int, np.ndarray], noise: Mapping[int, float],
+    gap_before: GapEstimate, gap_after: GapEstimate,
+) -> Comparison:
+    """Held-out z test of an extension, with the material-reduction criterion (module notes)."""
+    gain, spread, n, noise_power = 0.0, 0.0, 0, 0.0
+    for i, r0 in before.items():
+        r1 = after[i]
+        s2 = noise[i] ** 2
+        e = r0 - r1
+        gain += (float(r0 @ r0) - float(r1 @ r1)) / s2
+        spread += float(e @ e) / s2
+        n += r0.size
+        noise_power += r0.size * s2
+    z = gain / (2.0 * np.sqrt(spread)) if spread > 0 else 0.0
+    p = float(stats.norm.sf(z))
+    reduction = _relative_reduction(gap_before, gap_after)
+    explained = np.sqrt(max(max(gap_before.mean_square, 0.0) - max(gap_after.mean_square, 0.0), 0.0) / (noise_power / n))
+    significant = z > Z_CRITICAL and reduction >= MIN_RELATIVE_REDUCTION and explained >= MIN_EXPLAINED_TO_NOISE
+    return Comparison(float(z), p, reduction, float(explained), bool(significant), "held-out z")
+
+
+def sweep_gap(relative_residuals: Mapping[int, np.ndarray]) -> GapEstimate:
+    """RMS relative modulus error of held-out groups (``{group: residuals}``, storage and loss)."""
+    all_r = np.concatenate(list(relative_residuals.values()))
+    ms = float(np.mean(all_r**2))
+    per = {g: float(np.sqrt(np.mean(r**2))) for g, r in relative_residuals.items()}
+    return GapEstimate(float(np.sqrt(ms)), ms, float(np.sqrt(ms)), per)

@@ -1,0 +1,173 @@
+"""Separable least squares: nonlinear parameters outside, linear coefficients solved exactly.
+
+Every model of the workflow is linear in most of its coefficients (moduli, slopes, offsets)
+once a few nonlinear parameters are fixed (relaxation times, a time skew, a shift factor).
+For given nonlinear parameters the linear coefficients are the (bounded) least-squares
+solution; the nonlinear ones minimise the projected residual (variable projection), started
+from a small grid for any parameter new to the model and polished by trust-region least
+squares (``scipy.optimize.least_squares``).
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+from scipy.optimize import least_squares, lsq_linear, nnls
+
+__all__ = ["Nonlinear", "solve_linear", "minimise", "LinearSolution"]
+
+#: Evaluations of the brief polish from each grid start.
+_GRID_POLISH = 4
+
+
+@dataclass(frozen=True)
+class Nonlinear:
+    """A nonlinear parameter of a model extension.
+
+    Parameters
+    ----------
+    name : str
+        Unique within a model, with its unit (``second_relaxation_time_s``).
+    initial : float
+        Start value when no grid point is better.
+    lower, upper : float
+        Bounds (for a ``log`` parameter both positive).
+    log : bool
+        Optimise ``log(value)`` (positive, scale-free quantities such as times).
+    grid : tuple of float
+        Values tried when the parameter is first added.
+    """
+
+    name: str
+    initial: float
+    lower: float
+    upper: float
+    log: bool = False
+    grid: tuple[float, ...] = ()
+
+    def to_internal(self, value: float) -> float:
+        value = float(np.clip(value, self.lower, self.upper))
+        return float(np.log(value)) if self.log else value
+
+    def to_value(self, internal: float) -> float:
+        return float(np.exp(internal)) if self.log else float(internal)
+
+    @property
+    def internal_bounds(self) -> tuple[float, float]:
+        if self.log:
+            return float(np.log(self.lower)), float(np.log(self.upper))
+        return float(self.lower), float(self.upper)
+
+
+@dataclass(frozen=True)
+class LinearSolution:
+    """Least-squares coefficients and the residual they leave."""
+
+    coefficients: np.ndarray
+    residual: np.ndarray
+
+
+def solve_linear(design: np.ndarray, target: np.ndarray, lower: np.ndarray | None = None) -> LinearSolution:
+    """``min |target - design c|`` subject to ``c >= lower`` (``-inf`` where unbounded).
+
+    Columns are scaled to unit norm first; an unconstrained solution that already meets the
+    bounds is returned as is, otherwise the bounded problem is solved (non-negative least
+    squares when every bound is zero, bounded-variable least squares otherwise).
+    """
+    if design.shape[1] == 0:
+        return LinearSolution(np.zeros(0), target.copy())
+    norms = np.linalg.norm(design, axis=0)
+    norms[norms == 0] = 1.0
+    scaled = design / norms
+    coef, *_ = np.linalg.lstsq(scaled, target, rcond=None)
+    if lower is not None:
+        lo = np.asarray(lower, dtype=float) * norms
+        if np.any(coef < lo - 1e-12 * np.abs(lo)):
+            if np.all(lo == 0):
+                coef = nnls(scaled, target, maxiter=50 * scaled.shape[1])[0]
+            else:
+                coef = lsq_linear(scaled, target, bounds=(lo, np.full_like(lo, np.inf)), method="bvls").x
+    coef = coef / norms
+    return LinearSolution(coef, target - design @ coef)
+
+
+def minimise(
+    residual: Callable[[dict], np.ndarray],
+    parameters: tuple[Nonlinear, ...],
+    start: Mapping[str, float] | None = None,
+    max_nfev: int | None = None,
+) -> dict:
+    """Nonlinear parameters minimising ``|residual(theta)|^2``.
+
+    Parameters
+    ----------
+    residual : callable
+        ``theta -> residual vector`` (the linear coefficients already solved inside).
+    parameters : tuple of Nonlinear
+    start : mapping, optional
+        Known good values (from a previous fit). Parameters without one start from every point
+        of their grid (all combinations of the grids of the new parameters), each start briefly
+        polished together with the known ones; the best is then polished fully.
+    max_nfev : int, optional
+        Budget of the polish (a warm start needs few evaluations).
+
+    Returns
+    -------
+    dict
+        ``{name: value}``.
+    """
+    if not parameters:
+        return {}
+    start = dict(start or {})
+    names = [p.name for p in parameters]
+    lo, hi = map(np.array, zip(*(p.internal_bounds for p in parameters)))
+    steps = np.array([1e-4 if p.log else 1e-4 * max(abs(p.upper - p.lower), 1e-9) for p in parameters])
+
+    def polish(theta, budget):
+        x0 = np.array([p.to_internal(theta[p.name]) for p in parameters])
+        x0 = np.clip(x0, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+        memo = _Memo(lambda u: residual({n: p.to_value(v) for n, p, v in zip(names, parameters, u)}))
+        result = least_squares(
+            memo, x0, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=budget,
+            jac=lambda u: _forward_jacobian(memo, u, steps, hi),
+        )
+        return {n: p.to_value(v) for n, p, v in zip(names, parameters, result.x)}, 2 * float(result.cost)
+
+    fresh = [p for p in parameters if p.name not in start]
+    base = {p.name: start.get(p.name, p.initial) for p in parameters}
+    if fresh:
+        # every start of the new parameters' grid, each briefly polished with all the others
+        # (an old parameter may have to move far once the new one is free)
+        best, best_cost = None, np.inf
+        for combo in itertools.product(*(p.grid or (p.initial,) for p in fresh)):
+            theta, cost = polish(dict(base, **{p.name: v for p, v in zip(fresh, combo)}), _GRID_POLISH)
+            if cost < best_cost:
+                best, best_cost = theta, cost
+        base = best
+    return polish(base, max_nfev)[0]
+
+
+class _Memo:
+    """The residual function, remembering its last evaluation (the Jacobian's base point)."""
+
+    def __init__(self, fun):
+        self.fun, self.last_u, self.last_f = fun, None, None
+
+    def __call__(self, u):
+        if self.last_u is None or not np.array_equal(u, self.last_u):
+            self.last_u, self.last_f = np.array(u, dtype=float), self.fun(u)
+        return self.last_f
+
+
+def _forward_jacobian(fun, u, steps, upper):
+    """Forward differences with absolute steps in the internal parameterisation (backward at the upper bound)."""
+    f0 = fun(u)
+    out = np.empty((f0.size, u.size))
+    for j in range(u.size):
+        step = steps[j] if u[j] + steps[j] <= upper[j] else -steps[j]
+        du = np.zeros_like(u)
+        du[j] = step
+        out[:, j] = (fun(u + du) - f0) / step
+    return out

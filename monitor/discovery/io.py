@@ -1,0 +1,302 @@
+"""Readers for the discovery workflow: lab CSV, sweep CSV, MCAP recordings, model files.
+
+Lab CSV (CONTRACT.md)
+    Header ``time_s, displacement_mm, tension_N``, optional ``temperature_C`` and ``run``.
+    Rows of one ``run`` value form one run (in time order); without a ``run`` column the file
+    is one run. A gap longer than two sample intervals ends a run (CONTRACT.md's segment
+    rule), so each part becomes a run of its own.
+
+Sweep CSV (CONTRACT.md)
+    Header ``frequency_Hz, temperature_C, storage_MPa, loss_MPa``, optional ``amplitude_mm``;
+    a second header row of units is tolerated, and converted when it names another unit
+    (``Pa, kPa, MPa, GPa``; ``C, degC, K``; ``Hz, rad/s``; ``mm, m, um``). Other exports are
+    read through a column mapping (``{"frequency_Hz": "f", ...}``) or recognised
+    automatically (:data:`KNOWN_EXPORTS`: the Netzsch EPLEXOR export ``f, E_stor, E_loss, T,
+    Set`` with its units row ``Hz, MPa, MPa, C, -``). Unmapped columns (``Set``) are ignored.
+
+MCAP
+    Through :func:`monitor.recording.load_time_series` (imported when needed): each gap-free
+    segment becomes a run.
+
+Model file (``--model``)
+    JSON holding a :class:`monitor.laws.CombinedLaw` (its ``to_dict()``), at the top level or
+    under ``"law"``; or the words ``paper`` / ``paper-printed`` for the paper's ST1600 law
+    (refit from the tables, or as printed).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import pandas as pd
+
+from ..config import BeltDescription
+from ..errors import ConfigError, InputDataError
+from ..laws import CombinedLaw
+from .data import Run, SweepRecord, TimeSeriesRecord
+
+__all__ = [
+    "load_input",
+    "load_lab_csv",
+    "load_sweep_csv",
+    "load_mcap",
+    "load_model",
+    "parse_column_mapping",
+    "KNOWN_EXPORTS",
+    "SWEEP_COLUMNS",
+    "LAB_COLUMNS",
+]
+
+LAB_COLUMNS = ("time_s", "displacement_mm", "tension_N")
+SWEEP_COLUMNS = ("frequency_Hz", "temperature_C", "storage_MPa", "loss_MPa")
+_SWEEP_OPTIONAL = ("amplitude_mm",)
+
+#: Exports recognised without a mapping: ``{name: {contract column: export column}}``.
+KNOWN_EXPORTS: dict[str, dict[str, str]] = {
+    "Netzsch EPLEXOR frequency/temperature sweep (f, E_stor, E_loss, T, Set)": {
+        "frequency_Hz": "f", "storage_MPa": "E_stor", "loss_MPa": "E_loss", "temperature_C": "T",
+    },
+}
+
+#: Factors to the contract's unit, by the unit each column may be given in.
+_UNITS = {
+    "frequency_Hz": {"hz": 1.0, "1/s": 1.0, "rad/s": 1.0 / (2 * np.pi)},
+    "storage_MPa": {"pa": 1e-6, "kpa": 1e-3, "mpa": 1.0, "gpa": 1e3, "n/mm2": 1.0, "n/mm^2": 1.0},
+    "loss_MPa": {"pa": 1e-6, "kpa": 1e-3, "mpa": 1.0, "gpa": 1e3, "n/mm2": 1.0, "n/mm^2": 1.0},
+    "amplitude_mm": {"mm": 1.0, "m": 1e3, "um": 1e-3, "µm": 1e-3},
+    "time_s": {"s": 1.0},
+    "displacement_mm": {"mm": 1.0},
+    "tension_N": {"n": 1.0},
+}
+_TEMPERATURE_UNITS = {"c": 0.0, "°c": 0.0, "degc": 0.0, "deg c": 0.0, "k": -273.15}
+
+
+def _read_frame(path: Path) -> pd.DataFrame:
+    if not path.is_file():
+        raise InputDataError(f"{path}: no such file")
+    try:
+        frame = pd.read_csv(path, dtype=str, skipinitialspace=True, encoding="utf-8-sig")
+    except pd.errors.EmptyDataError:
+        raise InputDataError(f"{path}: the file is empty") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise InputDataError(f"{path}: not a readable CSV ({' '.join(str(exc).split())})") from None
+    frame.columns = [str(c).strip().lstrip("\ufeff") for c in frame.columns]
+    return frame
+
+
+def _units_row(frame: pd.DataFrame, columns) -> dict | None:
+    """The first row's units, if it is a units row (not a number in any of ``columns``)."""
+    if not len(frame):
+        return None
+    first = frame.iloc[0]
+    if all(pd.isna(pd.to_numeric(first[c], errors="coerce")) for c in columns):
+        return {c: ("" if pd.isna(first[c]) else str(first[c]).strip()) for c in frame.columns}
+    return None
+
+
+def _numbers(frame: pd.DataFrame, source: str, name: str, path: Path, header_rows: int) -> np.ndarray:
+    column = frame[source]
+    numbers = pd.to_numeric(column.str.strip(), errors="coerce")
+    bad = numbers.isna().to_numpy()
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputDataError(f"{path}: non-numeric or empty value {column.iloc[i]!r} in {source} at line {i + 1 + header_rows}")
+    values = numbers.to_numpy(dtype=float)
+    if not np.all(np.isfinite(values)):
+        i = int(np.flatnonzero(~np.isfinite(values))[0])
+        raise InputDataError(f"{path}: non-finite value in {source} at line {i + 1 + header_rows}")
+    return values
+
+
+def _convert(values: np.ndarray, name: str, unit: str, path: Path, source: str) -> np.ndarray:
+    unit = unit.strip().lower().replace(" ", "") if unit else ""
+    if unit in ("", "-"):
+        return values
+    if name == "temperature_C":
+        if unit.replace(" ", "") not in {u.replace(" ", "") for u in _TEMPERATURE_UNITS}:
+            raise InputDataError(f"{path}: unknown unit {unit!r} for {source} (temperature: C or K)")
+        offset = {u.replace(" ", ""): o for u, o in _TEMPERATURE_UNITS.items()}[unit]
+        return values + offset
+    table = _UNITS.get(name, {})
+    if unit not in table:
+        raise InputDataError(f"{path}: unknown unit {unit!r} for {source} (known: {', '.join(table)})")
+    return values * table[unit]
+
+
+def parse_column_mapping(text: str | None) -> dict[str, str] | None:
+    """``"frequency_Hz=f,storage_MPa=E_stor,..."`` to a mapping (``ConfigError`` if malformed)."""
+    if not text:
+        return None
+    mapping = {}
+    for item in text.split(","):
+        if "=" not in item:
+            raise ConfigError(f"column mapping item {item!r} is not NAME=COLUMN")
+        key, value = (part.strip() for part in item.split("=", 1))
+        if key not in SWEEP_COLUMNS + _SWEEP_OPTIONAL:
+            raise ConfigError(f"column mapping names {key!r}; known: {', '.join(SWEEP_COLUMNS + _SWEEP_OPTIONAL)}")
+        mapping[key] = value
+    return mapping
+
+
+def _sweep_mapping(columns, mapping: Mapping[str, str] | None) -> tuple[dict[str, str], str]:
+    if mapping:
+        full = {c: c for c in SWEEP_COLUMNS + _SWEEP_OPTIONAL if c in columns}
+        full.update(mapping)
+        return full, "column mapping"
+    if all(c in columns for c in SWEEP_COLUMNS):
+        return {c: c for c in SWEEP_COLUMNS + _SWEEP_OPTIONAL if c in columns}, "contract columns"
+    for name, known in KNOWN_EXPORTS.items():
+        if all(v in columns for v in known.values()):
+            return dict(known), name
+    return {}, ""
+
+
+def load_sweep_csv(path: str | Path, mapping: Mapping[str, str] | None = None) -> SweepRecord:
+    """Read a sweep CSV (module notes).
+
+    Parameters
+    ----------
+    path : path
+    mapping : mapping, optional
+        ``{contract column: column in the file}`` for other exports.
+
+    Raises
+    ------
+    InputDataError
+        Missing file or columns, non-numeric values, unknown units, unusable moduli.
+    """
+    path = Path(path)
+    frame = _read_frame(path)
+    columns, how = _sweep_mapping(frame.columns, mapping)
+    missing = [c for c in SWEEP_COLUMNS if c not in columns or columns[c] not in frame.columns]
+    if missing:
+        raise InputDataError(
+            f"{path}: missing sweep column(s) {', '.join(missing)} (found {', '.join(frame.columns)}); "
+            "give a column mapping, e.g. --columns frequency_Hz=f,storage_MPa=E_stor,loss_MPa=E_loss,temperature_C=T"
+        )
+    units = _units_row(frame, [columns[c] for c in SWEEP_COLUMNS])
+    header_rows = 1
+    if units is not None:
+        frame = frame.iloc[1:].reset_index(drop=True)
+        header_rows = 2
+    values = {}
+    for name, source in columns.items():
+        raw = _numbers(frame, source, name, path, header_rows)
+        values[name] = _convert(raw, name, units.get(source, "") if units else "", path, source)
+    ignored = [c for c in frame.columns if c not in columns.values()]
+    note = f"{path.name} ({how}" + (f"; ignored {', '.join(ignored)})" if ignored else ")")
+    try:
+        return SweepRecord(values["frequency_Hz"], values["temperature_C"], values["storage_MPa"], values["loss_MPa"],
+                           values.get("amplitude_mm"), source=note)
+    except InputDataError as exc:
+        raise InputDataError(f"{path}: {exc}") from None
+
+
+def load_lab_csv(path: str | Path, belt: BeltDescription | None = None) -> TimeSeriesRecord:
+    """Read a lab CSV into runs (module notes).
+
+    Raises
+    ------
+    InputDataError
+        Missing file or columns, non-numeric values, runs that are too short or not uniform.
+    """
+    path = Path(path)
+    frame = _read_frame(path)
+    missing = [c for c in LAB_COLUMNS if c not in frame.columns]
+    if missing:
+        raise InputDataError(f"{path}: missing column(s) {', '.join(missing)}; found {', '.join(frame.columns) or 'none'}")
+    units = _units_row(frame, LAB_COLUMNS)
+    header_rows = 1
+    if units is not None:
+        frame = frame.iloc[1:].reset_index(drop=True)
+        header_rows = 2
+    names = list(LAB_COLUMNS) + (["temperature_C"] if "temperature_C" in frame.columns else [])
+    values = {n: _convert(_numbers(frame, n, n, path, header_rows), n, units.get(n, "") if units else "", path, n)
+              for n in names}
+    run_ids = frame["run"].fillna("").astype(str).str.strip().to_numpy() if "run" in frame.columns else np.full(len(frame), "run")
+    runs = []
+    for run_id in dict.fromkeys(run_ids):
+        rows = np.flatnonzero(run_ids == run_id)
+        rows = rows[np.argsort(values["time_s"][rows], kind="stable")]
+        t = values["time_s"][rows]
+        if t.size < 2 or np.any(np.diff(t) <= 0):
+            raise InputDataError(f"{path}: run {run_id!r}: time_s must increase strictly within a run")
+        h = float(np.median(np.diff(t)))
+        cuts = np.flatnonzero(np.diff(t) > 2 * h) + 1
+        pieces = np.split(np.arange(rows.size), cuts)
+        for k, piece in enumerate(pieces):
+            label = run_id if len(pieces) == 1 else f"{run_id}/{k + 1}"
+            sel = rows[piece]
+            temp = values["temperature_C"][sel] if "temperature_C" in values else None
+            runs.append(Run(label, values["time_s"][sel], values["displacement_mm"][sel], values["tension_N"][sel], temp))
+    return TimeSeriesRecord(tuple(runs), belt or BeltDescription(), source=path.name)
+
+
+def load_mcap(path: str | Path, belt_id: str | None = None) -> TimeSeriesRecord:
+    """A recording's gap-free segments of one belt as runs (via :mod:`monitor.recording`).
+
+    Temperature gaps inside a segment are filled from the nearest measured value; a segment
+    with no temperature at all has none.
+    """
+    from ..recording import load_time_series  # the MCAP reader is optional for sweeps and CSV
+
+    segments = load_time_series(path, belt_id=belt_id)
+    if not segments:
+        raise InputDataError(f"{path}: no belt segment in the recording")
+    t0 = min(s.start_ns for s in segments)
+    runs = []
+    for seg in segments:
+        t = (seg.start_ns - t0) / 1e9 + np.asarray(seg.t_s, dtype=float)
+        temp = np.asarray(seg.temperature_C, dtype=float)
+        known = np.isfinite(temp)
+        if not known.any():
+            temp = None
+        elif not known.all():
+            temp = np.interp(t, t[known], temp[known])
+        runs.append(Run(f"{seg.belt_id}:segment{seg.segment}", t, seg.displacement_mm, seg.tension_N, temp))
+    return TimeSeriesRecord(tuple(runs), segments[0].description, source=Path(path).name)
+
+
+def load_input(path: str | Path, mapping: Mapping[str, str] | None = None, belt: BeltDescription | None = None,
+               belt_id: str | None = None) -> TimeSeriesRecord | SweepRecord:
+    """A recording (``.mcap``), a lab CSV (``time_s`` column) or a sweep CSV."""
+    path = Path(path)
+    if path.suffix.lower() == ".mcap":
+        return load_mcap(path, belt_id)
+    frame_columns = _read_frame(path).columns
+    if "time_s" in frame_columns and mapping is None:
+        return load_lab_csv(path, belt)
+    return load_sweep_csv(path, mapping)
+
+
+def load_model(spec: str) -> CombinedLaw:
+    """The law to start from: ``paper``, ``paper-printed`` or a JSON file (module notes).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, or JSON that holds no combined law.
+    """
+    if spec in ("paper", "paper-refit"):
+        return CombinedLaw.from_paper("refit")
+    if spec == "paper-printed":
+        return CombinedLaw.from_paper("printed")
+    path = Path(spec)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"model file not found: {path}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    if isinstance(data, dict) and data.get("kind") == "belt-monitor baseline":
+        raise ConfigError(
+            f"{path}: a learned baseline predicts whole-belt observables, not rubber parameters; "
+            "give a combined law (CombinedLaw.to_dict()) or 'paper'"
+        )
+    law = data.get("law", data) if isinstance(data, dict) else None
+    try:
+        return CombinedLaw.from_dict(law)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise ConfigError(f"{path}: holds no combined law (keys rule, reference_point, reference_values, laws)") from None

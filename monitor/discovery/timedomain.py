@@ -1,0 +1,519 @@
+"""The composite belt model in the time domain, with model extensions, fitted by runs.
+
+The force predicted for a run is
+
+    F(t) = S_c (E_f eps + eta_f deps/dt)                          cords (known, PHYSICS.md 1)
+         + S_m [q0 eps + sum_k Delta_k m_tau_k(eps)]               rubber, Wiechert form
+         + sum_j modulator_j(t) * (each rubber term)               e.g. temperature, softening
+         + additive columns                                        e.g. friction, drift
+         + c exp(-(t - t_first)/tau_1)                             unknown initial state
+
+with the strain ``eps = x(t - skew)/L`` of the measured displacement. For fixed nonlinear
+parameters (relaxation times, skew, ...) the force is linear in every other coefficient.
+The initial-state coefficient ``c`` of the base model's branch belongs to each run (or time
+block) and is fitted on every run, held out or not: it is the run's initial condition, not
+a property of the belt (only in runs at least five relaxation times long). Branches added by extensions start relaxed at the start of a run.
+
+The base model (CONTRACT.md) is the cords and one standard linear solid with constant
+parameters, fitted (:class:`FittedBase`), or the standard linear solid a baseline's law
+predicts for each run's amplitude, frequency and temperature (:class:`LawBase`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Mapping, Sequence
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from ..errors import InputDataError
+from ..fourier import estimate_frequency
+from ..laws import CombinedLaw
+from .data import Run, TimeSeriesRecord
+from .fitting import Nonlinear, minimise, solve_linear
+from .viscoelastic import branches_from_sls, maxwell_stress, sls_from_branches
+
+__all__ = ["RunData", "TimeProblem", "FittedBase", "LawBase", "TimeModel", "TimeFit", "fit_time_model"]
+
+#: A recording of a single run is cut into this many time blocks (of whole cycles).
+_BLOCKS_OF_A_SINGLE_RUN = 4
+#: A branch's initial state is fitted only in runs at least this many relaxation times long
+#: (where its transient is seen to decay); in shorter runs the branch starts relaxed. Over a
+#: run much shorter than ``tau`` the column ``exp(-t/tau)`` is an offset and a slope, and
+#: would let the model explain per-run offsets by a relaxation.
+INITIAL_STATE_RUN_FRACTION = 5.0
+
+
+@dataclass(frozen=True, eq=False)
+class RunData:
+    """One run (or one time block of a run) prepared for the model.
+
+    Attributes
+    ----------
+    index : int
+    run_id : str
+    t_s : ndarray
+        Absolute sample times.
+    run_start_s : float
+        Start of the run it belongs to (cycles of a run are counted from here).
+    displacement_mm, velocity_mm_s, force_N : ndarray
+    temperature_C : ndarray or None
+    frequency_Hz, amplitude_mm, offset_mm : float
+        Of the dominant sinusoid of the displacement.
+    """
+
+    index: int
+    run_id: str
+    t_s: np.ndarray
+    run_start_s: float
+    displacement_mm: np.ndarray
+    velocity_mm_s: np.ndarray
+    force_N: np.ndarray
+    temperature_C: np.ndarray | None
+    frequency_Hz: float
+    amplitude_mm: float
+    offset_mm: float
+    spline: CubicSpline = field(repr=False)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def mean_temperature_C(self) -> float:
+        return float(np.mean(self.temperature_C)) if self.temperature_C is not None else float("nan")
+
+    @property
+    def cycles(self) -> np.ndarray:
+        """Load cycles since the start of the run."""
+        return (self.t_s - self.run_start_s) * self.frequency_Hz
+
+    @property
+    def sample_rate_Hz(self) -> float:
+        return float((self.t_s.size - 1) / (self.t_s[-1] - self.t_s[0]))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0])
+
+    def kinematics(self, skew_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Displacement and velocity at ``t - skew``, from the cubic spline of the samples.
+
+        Beyond the ends the spline's end polynomials extrapolate (a skew is a fraction of a
+        load cycle, a few samples at most).
+        """
+        if skew_s == 0.0:
+            return self.displacement_mm, self.velocity_mm_s
+        t = self.t_s - skew_s
+        return self.spline(t), self.spline(t, 1)
+
+
+def _prepare_run(index: int, run: Run, t_s, x, force, temperature, run_start: float, run_id: str) -> RunData:
+    spline = CubicSpline(t_s, x)
+    try:
+        est = estimate_frequency(t_s, x)
+    except InputDataError as exc:
+        raise InputDataError(f"run {run.run_id}: {exc}") from None
+    omega = 2 * np.pi * est.frequency_Hz
+    tt = t_s - t_s[0]
+    design = np.column_stack([np.ones_like(tt), np.cos(omega * tt), np.sin(omega * tt)])
+    coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+    return RunData(
+        index, run_id, t_s, run_start, x, spline(t_s, 1), force, temperature,
+        float(est.frequency_Hz), float(np.hypot(coef[1], coef[2])), float(coef[0]), spline,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class TimeProblem:
+    """A recording prepared for discovery: runs, the belt, reference values and folds.
+
+    Parameters
+    ----------
+    record : TimeSeriesRecord
+
+    Notes
+    -----
+    Held-out data are whole runs (leave one run out). A recording of one run is cut into
+    :data:`_BLOCKS_OF_A_SINGLE_RUN` time blocks of whole cycles, each then treated as a run
+    with its own unknown initial state (cycles still count from the start of the run).
+    """
+
+    record: TimeSeriesRecord
+    runs: tuple[RunData, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        prepared = []
+        for run in self.record.runs:
+            pieces = [(run.t_s, run.displacement_mm, run.force_N, run.temperature_C, run.run_id)]
+            if len(self.record.runs) == 1:
+                pieces = _split_single_run(run)
+            for t, x, force, temp, rid in pieces:
+                prepared.append(_prepare_run(len(prepared), run, t, x, force, temp, float(run.t_s[0]), rid))
+        object.__setattr__(self, "runs", tuple(prepared))
+
+    @property
+    def geometry(self):
+        return self.record.belt.geometry
+
+    @property
+    def cords(self):
+        return self.record.belt.cords
+
+    @cached_property
+    def folds(self) -> tuple[tuple[int, ...], ...]:
+        """Held-out groups of run indices: one run each."""
+        return tuple((r.index,) for r in self.runs)
+
+    @cached_property
+    def reference_temperature_C(self) -> float:
+        temps = [r.mean_temperature_C for r in self.runs if r.temperature_C is not None]
+        return float(np.median(temps)) if temps else float("nan")
+
+    @cached_property
+    def reference_amplitude_mm(self) -> float:
+        return float(np.median([r.amplitude_mm for r in self.runs]))
+
+    @cached_property
+    def time_span_s(self) -> tuple[float, float]:
+        return float(self.runs[0].t_s[0]), float(max(r.t_s[-1] for r in self.runs))
+
+    @cached_property
+    def frequencies_Hz(self) -> np.ndarray:
+        return np.array([r.frequency_Hz for r in self.runs])
+
+    def maxwell(self, run: RunData, tau_s: float, skew_s: float, relaxed_start: bool = False) -> np.ndarray:
+        """Unit Maxwell-branch stress of a run.
+
+        The branch is simulated once for all runs of the run's sample rate, strung together
+        on one uniform grid (the simulator's cost is mostly per call, not per sample). The
+        state a run inherits from the one before differs from any other initial state by
+        exactly ``c exp(-(t - t_first)/tau)``: a branch whose initial state is fitted (an
+        initial-state column) may keep it; with ``relaxed_start`` it is removed so that the
+        branch starts unstressed at the start of each run (a later time block of the same run
+        continues from the block before).
+        """
+        key = (run.sample_rate_Hz, float(tau_s), float(skew_s))
+        cache = self._maxwell_cache
+        if key not in cache:
+            if len(cache) > 64:
+                cache.pop(next(iter(cache)))
+            group = [r for r in self.runs if r.sample_rate_Hz == run.sample_rate_Hz]
+            x = np.concatenate([self.kinematics(r, skew_s)[0] for r in group])
+            v = np.concatenate([self.kinematics(r, skew_s)[1] for r in group])
+            t = np.arange(x.size) / run.sample_rate_Hz
+            stress = maxwell_stress(t, x, v, tau_s, self.geometry)
+            edges = np.cumsum([0] + [r.n_samples for r in group])
+            cache[key] = {r.index: stress[a:b] for r, a, b in zip(group, edges[:-1], edges[1:])}
+        stress = cache[key][run.index]
+        if relaxed_start and run.t_s[0] == run.run_start_s:
+            stress = stress - stress[0] * np.exp(-(run.t_s - run.t_s[0]) / tau_s)
+        return stress
+
+    def kinematics(self, run: RunData, skew_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Displacement and velocity of a run at ``t - skew`` (memoised)."""
+        key = (run.index, float(skew_s))
+        cache = self._kinematics_cache
+        if key not in cache:
+            if len(cache) > 8 * len(self.runs):
+                cache.pop(next(iter(cache)))
+            cache[key] = run.kinematics(skew_s)
+        return cache[key]
+
+    def initial_state_basis(self, run: RunData, taus: tuple[float, ...]) -> np.ndarray:
+        """Orthonormal basis of ``exp(-(t - t_first)/tau_k)`` over the run (memoised)."""
+        key = (run.index, taus)
+        cache = self._basis_cache
+        if key not in cache:
+            if len(cache) > 16 * len(self.runs):
+                cache.pop(next(iter(cache)))
+            if taus:
+                start = run.t_s - run.t_s[0]
+                cache[key] = np.linalg.qr(np.column_stack([np.exp(-start / tau) for tau in taus]))[0]
+            else:
+                cache[key] = np.zeros((run.n_samples, 0))
+        return cache[key]
+
+    @cached_property
+    def _basis_cache(self) -> dict:
+        return {}
+
+    @cached_property
+    def _maxwell_cache(self) -> dict:
+        return {}
+
+    @cached_property
+    def _kinematics_cache(self) -> dict:
+        return {}
+
+
+def _split_single_run(run: Run):
+    est = estimate_frequency(run.t_s, run.displacement_mm)
+    period_samples = run.sample_rate_Hz / est.frequency_Hz
+    cycles = int(run.n_samples // period_samples)
+    blocks = min(_BLOCKS_OF_A_SINGLE_RUN, cycles)
+    if blocks < 2:
+        return [(run.t_s, run.displacement_mm, run.force_N, run.temperature_C, run.run_id)]
+    per_block = cycles // blocks
+    edges = [int(round(k * per_block * period_samples)) for k in range(blocks)] + [run.n_samples]
+    out = []
+    for k in range(blocks):
+        sl = slice(edges[k], edges[k + 1])
+        temp = None if run.temperature_C is None else run.temperature_C[sl]
+        out.append((run.t_s[sl], run.displacement_mm[sl], run.force_N[sl], temp, f"{run.run_id}#{k + 1}"))
+    return out
+
+
+@dataclass(frozen=True)
+class RubberTerm:
+    """One term of the rubber stress in a run: a column and whether its coefficient is free.
+
+    A term with a ``relaxation_time_s`` has an unknown initial state in every run long enough
+    to see it decay (an initial-state column ``exp(-(t - t_first)/tau)``, see
+    :data:`INITIAL_STATE_RUN_FRACTION`); the base model's branch is such a term.
+    Branches added by an extension start relaxed at the start of each run instead: a free
+    initial state per run would let a slow branch stand in for a per-run offset.
+    """
+
+    label: str
+    column: np.ndarray
+    free: bool
+    relaxation_time_s: float | None = None
+
+
+@dataclass(frozen=True)
+class FittedBase:
+    """Cords and one standard linear solid with constant, fitted parameters."""
+
+    name: str = "standard linear solid (constant parameters, fitted)"
+
+    def parameters(self, problem: TimeProblem) -> tuple[Nonlinear, ...]:
+        f = float(np.median(problem.frequencies_Hz))
+        centre = 1.0 / (2 * np.pi * f)
+        return (
+            Nonlinear(
+                "relaxation_time_s", centre, 1e-3 * centre, 1e3 * centre, log=True,
+                grid=tuple(centre * 10.0 ** np.arange(-1.5, 1.51, 0.5)),
+            ),
+        )
+
+    def rubber_terms(self, problem: TimeProblem, run: RunData, theta, skew_s: float, tau_factor: float):
+        strain = problem.kinematics(run, skew_s)[0] / problem.geometry.gauge_length_mm
+        tau = theta["relaxation_time_s"] * tau_factor
+        area = problem.geometry.matrix_area_mm2
+        return [
+            RubberTerm("relaxed_MPa", area * strain, True),
+            RubberTerm("branch_MPa", area * problem.maxwell(run, tau, skew_s), True, tau),
+        ]
+
+    def describe(self, theta: Mapping[str, float], coefficients: Mapping[str, float]) -> dict:
+        if "relaxed_MPa" not in coefficients or coefficients.get("branch_MPa", 0) <= 0:
+            return {}
+        rubber = sls_from_branches(coefficients["relaxed_MPa"], coefficients["branch_MPa"], theta["relaxation_time_s"])
+        return {"E_m1_MPa": rubber.E_m1_MPa, "E_m2_MPa": rubber.E_m2_MPa, "eta_m_MPa_s": rubber.eta_m_MPa_s}
+
+
+@dataclass(frozen=True)
+class LawBase:
+    """The standard linear solid of a baseline law ``P(M, f, T)``, per run (no free parameter)."""
+
+    law: CombinedLaw
+    name: str = "standard linear solid from the baseline law"
+
+    def parameters(self, problem: TimeProblem) -> tuple[Nonlinear, ...]:
+        return ()
+
+    def rubber_terms(self, problem: TimeProblem, run: RunData, theta, skew_s: float, tau_factor: float):
+        temperature = run.mean_temperature_C
+        if not np.isfinite(temperature):
+            temperature = self.law.reference_point["temperature_C"]
+        rubber = self.law.predict(run.amplitude_mm, run.frequency_Hz, temperature).rubber()
+        q0, delta, tau = branches_from_sls(rubber)
+        strain = problem.kinematics(run, skew_s)[0] / problem.geometry.gauge_length_mm
+        area = problem.geometry.matrix_area_mm2
+        tau = tau * tau_factor
+        return [
+            RubberTerm("law_relaxed", area * q0 * strain, False),
+            RubberTerm("law_branch", area * delta * problem.maxwell(run, tau, skew_s), False, tau),
+        ]
+
+    def describe(self, theta, coefficients) -> dict:
+        return {"law": self.law.to_dict()}
+
+
+@dataclass(frozen=True)
+class RunDesign:
+    """The design of one run: known force, free columns by label, initial-state basis (orthonormal)."""
+
+    known: np.ndarray
+    labels: tuple[str, ...]
+    columns: np.ndarray
+    lower: np.ndarray
+    nuisance: np.ndarray
+
+
+@dataclass(frozen=True)
+class TimeModel:
+    """A base model and the effects added to it (in the order they were added)."""
+
+    base: FittedBase | LawBase
+    effects: tuple = ()
+
+    def with_effect(self, effect) -> "TimeModel":
+        return TimeModel(self.base, self.effects + (effect,))
+
+    def parameters(self, problem: TimeProblem) -> tuple[Nonlinear, ...]:
+        params = list(self.base.parameters(problem))
+        for effect in self.effects:
+            params += effect.time_parameters(problem)
+        return tuple(params)
+
+    def design(self, problem: TimeProblem, run: RunData, theta: Mapping[str, float]) -> RunDesign:
+        """Columns of one run at nonlinear parameters ``theta``."""
+        skew = float(sum(e.time_shift_s(theta) for e in self.effects))
+        tau_factor = float(np.prod([e.relaxation_factor(problem, run, theta) for e in self.effects]))
+        x, v = problem.kinematics(run, skew)
+        g, cords = problem.geometry, problem.cords
+        strain, rate = x / g.gauge_length_mm, v / g.gauge_length_mm
+        known = g.total_cord_area_mm2 * (cords.modulus_MPa * strain + cords.damping_MPa_s * rate)
+        terms = list(self.base.rubber_terms(problem, run, theta, skew, tau_factor))
+        for effect in self.effects:
+            for label, tau in effect.extra_branches(theta):
+                column = g.matrix_area_mm2 * problem.maxwell(run, tau * tau_factor, skew, relaxed_start=True)
+                terms.append(RubberTerm(label, column, True))
+        labels, columns, lower = [], [], []
+        for term in terms:
+            if term.free:
+                labels.append(term.label)
+                columns.append(term.column)
+                lower.append(0.0)
+            else:
+                known = known + term.column
+        for effect in self.effects:
+            for mod_label, modulator in effect.modulators(problem, run, theta):
+                for term in terms:
+                    labels.append(f"{term.label}*{mod_label}")
+                    columns.append(modulator * term.column)
+                    lower.append(-np.inf)
+            for label, column in effect.additive_columns(problem, run, strain, rate, theta):
+                labels.append(label)
+                columns.append(column)
+                lower.append(-np.inf)
+        limit = run.duration_s / INITIAL_STATE_RUN_FRACTION
+        taus = tuple(t.relaxation_time_s for t in terms if t.relaxation_time_s is not None and t.relaxation_time_s <= limit)
+        nuisance = problem.initial_state_basis(run, taus)
+        cols = np.column_stack(columns) if columns else np.zeros((run.n_samples, 0))
+        return RunDesign(known, tuple(labels), cols, np.array(lower), nuisance)
+
+
+@dataclass(frozen=True)
+class TimeFit:
+    """A model fitted to some runs.
+
+    Attributes
+    ----------
+    model : TimeModel
+    theta : dict
+        Nonlinear parameters.
+    coefficients : dict
+        Linear coefficients by label (shared by all runs).
+    runs : tuple of int
+        Runs it was fitted to.
+    """
+
+    model: TimeModel
+    theta: dict
+    coefficients: dict
+    runs: tuple[int, ...]
+
+    def residual(self, problem: TimeProblem, run: RunData) -> np.ndarray:
+        """Measured minus predicted force of ``run``, its initial state fitted on the run itself."""
+        d = self.model.design(problem, run, self.theta)
+        beta = np.array([self.coefficients[label] for label in d.labels])
+        return _project_out(d.nuisance, run.force_N - d.known - d.columns @ beta)
+
+    def prediction(self, problem: TimeProblem, run: RunData) -> np.ndarray:
+        return run.force_N - self.residual(problem, run)
+
+
+def _project_out(basis: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` less their projection on the orthonormal columns of ``basis``."""
+    if basis.shape[1] == 0:
+        return values
+    return values - basis @ (basis.T @ values)
+
+
+def _stacked(problem: TimeProblem, model: TimeModel, theta, runs: Sequence[int]):
+    """Shared columns and target of ``runs``, with each run's initial-state columns profiled out."""
+    designs = [model.design(problem, problem.runs[i], theta) for i in runs]
+    X = np.vstack([_project_out(d.nuisance, d.columns) for d in designs])
+    y = np.concatenate([_project_out(d.nuisance, problem.runs[i].force_N - d.known) for i, d in zip(runs, designs)])
+    return designs[0].labels, X, y, designs[0].lower
+
+
+def fit_time_model(
+    problem: TimeProblem,
+    model: TimeModel,
+    runs: Sequence[int],
+    start: Mapping[str, float] | None = None,
+    max_nfev: int | None = None,
+) -> TimeFit:
+    """Fit ``model`` to ``runs`` by separable least squares.
+
+    Parameters
+    ----------
+    problem : TimeProblem
+    model : TimeModel
+    runs : sequence of int
+        Indices of the runs to fit.
+    start : mapping, optional
+        Nonlinear parameters to start from (a fit of a smaller model or on more runs).
+    max_nfev : int, optional
+        Budget of the nonlinear polish.
+
+    Returns
+    -------
+    TimeFit
+    """
+    runs = tuple(runs)
+
+    def residual(theta):
+        _, X, y, lower = _stacked(problem, model, theta, runs)
+        return solve_linear(X, y, lower).residual
+
+    theta = minimise(residual, model.parameters(problem), start, max_nfev)
+    labels, X, y, lower = _stacked(problem, model, theta, runs)
+    coef = solve_linear(X, y, lower).coefficients
+    return TimeFit(model, theta, dict(zip(labels, map(float, coef))), runs)
+
+
+def parameter_table(problem: TimeProblem, fit: TimeFit, noise_N: Mapping[int, float]) -> list[dict]:
+    """Every fitted parameter with its standard error, ``s^2 (J'J)^-1`` on whitened residuals.
+
+    The Jacobian is taken with respect to the nonlinear parameters (forward differences) and
+    the shared linear coefficients, the runs' initial-state coefficients profiled out (exact
+    for coefficients that enter linearly).
+    """
+    model, runs = fit.model, fit.runs
+    params = model.parameters(problem)
+    labels, X, y, lower = _stacked(problem, model, fit.theta, runs)
+    sol = solve_linear(X, y, lower)
+    weights = np.concatenate([np.full(problem.runs[i].n_samples, 1.0 / noise_N[i]) for i in runs])
+    jac = [-(X * weights[:, None])]
+    for p in params:
+        step = 1e-5 * (abs(fit.theta[p.name]) if p.log else max(abs(p.upper - p.lower), 1e-9))
+        shifted = dict(fit.theta, **{p.name: fit.theta[p.name] + step})
+        _, X2, y2, _ = _stacked(problem, model, shifted, runs)
+        r2 = y2 - X2 @ sol.coefficients
+        jac.append(((r2 - sol.residual) / step * weights)[:, None])
+    J = np.hstack(jac)
+    try:
+        cov = np.linalg.pinv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = np.full((J.shape[1], J.shape[1]), np.nan)
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    n_lin = X.shape[1]
+    out = [{"name": label, "value": float(sol.coefficients[i]), "standard_error": float(se[i])} for i, label in enumerate(labels)]
+    out += [{"name": p.name, "value": float(fit.theta[p.name]), "standard_error": float(se[n_lin + j])} for j, p in enumerate(params)]
+    return out
