@@ -117,6 +117,15 @@ class DetectionStage:
         self.stream = stream
         self._cautioned: set = set()
 
+    def describe(self, belt_id: str, description) -> None:
+        """Tell the stage a belt's description (the replay knows it when it first meets the belt).
+
+        A belt without a learned baseline then gets the paper's laws with its own cords and
+        geometry instead of the ST1600 specimen's. Call before the belt's first batch.
+        """
+        if belt_id not in self.detector.baselines:
+            self.detector.baselines[belt_id] = PaperBaseline.from_paper(belt=description)
+
     @classmethod
     def from_files(cls, baseline_path=None, state_path=None, **kwargs) -> "DetectionStage":
         """A stage from a baseline file (None: the paper's laws) and optionally a saved state."""

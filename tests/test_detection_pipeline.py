@@ -68,6 +68,18 @@ def test_without_a_baseline_the_paper_laws_are_used_with_a_printed_caution(tmp_p
     assert summary["stage"]["baselines"] == {"b1": "paper"} and "paper" in summary["stage"]["notes"][0]
 
 
+def test_a_described_belt_without_baseline_gets_the_paper_laws_for_its_own_geometry():
+    from monitor.config import BeltDescription
+    from monitor.model import BeltGeometry
+
+    stage = DetectionStage.from_files(DEMO["baseline"], stream=None)
+    stage.describe("b1", BeltDescription(belt_id="b1"))  # has a learned baseline: kept
+    stage.describe("b2", BeltDescription(belt_id="b2", geometry=BeltGeometry(width_mm=1200.0)))
+    assert stage.detector.baseline_for("b1").kind == "learned"
+    other = stage.detector.baseline_for("b2")
+    assert other.kind == "paper" and other.geometry.width_mm == 1200.0
+
+
 def test_baseline_fit_command_from_a_recording_and_from_windows(tmp_path, degumming_run, capsys):
     out = tmp_path / "b.json"
     assert main(["baseline", "fit", str(RECORDINGS / "healthy.mcap"), "--out", str(out)]) == 0
