@@ -109,12 +109,12 @@ class DetectionStage:
     """
 
     def __init__(self, baselines=None, parameters: DetectionParameters | None = None, state: DetectorState | None = None,
-                 descriptions=None, stream=sys.stderr):
+                 descriptions=None, stream="stderr"):
         baselines = dict(baselines or {})
         for belt_id, description in (descriptions or {}).items():
             baselines.setdefault(belt_id, PaperBaseline.from_paper(belt=description))
         self.detector = Detector(baselines, parameters, state)
-        self.stream = stream
+        self.stream = sys.stderr if stream == "stderr" else stream  # looked up now, not at import
         self._cautioned: set = set()
 
     def describe(self, belt_id: str, description) -> None:
@@ -176,15 +176,18 @@ class DetectionStage:
         }
 
 
-def demo(out_dir="reports/demo") -> Path:
-    """Replay the bundled degumming recording with its bundled baseline; return the report's path.
+def demo(out_dir="reports/demo"):
+    """Replay the bundled degumming recording with its bundled baseline.
 
-    ``make demo`` should call this and print the path (the recording is issue 3's fixture, the
-    baseline ``fixtures/baselines/b1.json``, rebuilt by ``fixtures/baselines/make_baselines.py``).
+    The recording is ``fixtures/recordings/degumming.mcap``; the baseline
+    ``fixtures/baselines/b1.json`` is rebuilt by ``fixtures/baselines/make_baselines.py``.
+
+    Returns
+    -------
+    ReplayResult
+        Its ``out_dir`` holds ``report.html``.
     """
     from pipelines.replay import replay
 
-    out_dir = Path(out_dir)
     stage = DetectionStage.from_files(DEMO["baseline"])
-    replay([DEMO["recording"]], out_dir, window_sink=stage)
-    return out_dir / OUTPUT_NAMES["report"]
+    return replay([DEMO["recording"]], Path(out_dir), window_sink=stage)

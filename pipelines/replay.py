@@ -220,6 +220,7 @@ def replay(
     started = time.perf_counter()
     settings = settings or WindowSettings()
     update, finish = _sink_calls(window_sink)
+    describe = getattr(window_sink, "describe", None)  # a stage may want each belt's description
     reader = read_recordings(paths, topic_map=topic_map, belt_file=belt_file, chunk_samples=chunk_samples,
                              temperature_lookahead_s=settings.temperature_max_age_s)
     out_dir = Path(out_dir)
@@ -262,6 +263,8 @@ def replay(
             if windower is None:
                 description, _ = reader.description(chunk.belt_id)
                 windower = windowers[chunk.belt_id] = BeltWindower(description, settings)
+                if describe is not None:
+                    describe(chunk.belt_id, description)
             emit(chunk.belt_id, windower.process(chunk))
         for belt_id, windower in windowers.items():
             emit(belt_id, windower.finish())

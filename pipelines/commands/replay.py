@@ -32,6 +32,12 @@ def register(subparsers) -> None:
     parser.add_argument("--windows", type=Path, metavar="TOML",
                         help="[windows] table of window and quality-gate settings (see monitor.windows.WindowSettings)")
     parser.add_argument("--periods", type=int, metavar="K", help="periods per window (default 3)")
+    parser.add_argument("--baseline", type=Path, metavar="BASELINE.json",
+                        help="the belts' own baselines (belt-monitor baseline fit); default: the paper's laws, with a caution")
+    parser.add_argument("--state", type=Path, metavar="STATE.json",
+                        help="resume detection from the detection_state.json of an earlier replay")
+    parser.add_argument("--no-detection", action="store_true",
+                        help="identification only: no risk, alerts or report")
     parser.add_argument("--no-results-mcap", action="store_true", help="do not write results.mcap")
     parser.add_argument("--quiet", action="store_true", help="no summary on stderr")
     parser.set_defaults(func=run)
@@ -59,6 +65,13 @@ def run(args: argparse.Namespace) -> int:
     from pipelines.replay import format_summary, replay
 
     topic_map = load_topic_map(args.topic_map) if args.topic_map is not None else None
+    stage = None
+    if not args.no_detection:
+        from pipelines.detect import DetectionStage
+
+        stage = DetectionStage.from_files(args.baseline, state_path=args.state)
+    elif args.baseline is not None or args.state is not None:
+        raise ConfigError("--baseline and --state need detection; drop --no-detection")
     result = replay(
         args.files,
         args.out,
@@ -66,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         belt_file=args.belt,
         settings=_settings(args),
         results_mcap=not args.no_results_mcap,
+        window_sink=stage,
     )
     if not args.quiet:
         print(format_summary(result), file=sys.stderr)

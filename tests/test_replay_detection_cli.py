@@ -1,0 +1,55 @@
+"""``belt-monitor replay --baseline``: detection wired into the replay, and ``make demo``."""
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from monitor.cli import main
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
+DEGUMMING = FIXTURES / "recordings" / "degumming.mcap"
+BASELINE = FIXTURES / "baselines" / "b1.json"
+
+
+def test_replay_with_baseline_detects_degumming(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["replay", str(DEGUMMING), "--out", str(out), "--baseline", str(BASELINE), "--no-results-mcap"]) == 0
+    err = capsys.readouterr().err
+    assert "caution" not in err
+    windows = pd.read_parquet(out / "windows.parquet")
+    assert {"risk", "alert_level", "cause"} <= set(windows.columns)
+    assert windows["risk"].between(0, 1).all()
+    alerts = [json.loads(line) for line in (out / "alerts.jsonl").read_text().splitlines()]
+    assert {"warning", "alarm"} <= {a["level"] for a in alerts if a["cause"] == "degumming"}
+    truth = pd.read_parquet(DEGUMMING.with_name("degumming.truth.parquet"))
+    onset = truth.loc[truth["stiffness_loss"] > 0, "time"].min()
+    first_warning = min(pd.Timestamp(a["t_raised"]) for a in alerts if a["level"] in ("warning", "alarm"))
+    assert first_warning > onset  # no warning while the belt is healthy
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["belts"]["b1"]["counts"]["alerts"] == len(alerts)
+    assert (out / "report.html").read_text().startswith("<!DOCTYPE html>")
+
+
+def test_replay_without_baseline_uses_paper_laws_with_a_caution(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["replay", str(FIXTURES / "recordings" / "healthy.mcap"), "--out", str(out), "--no-results-mcap"]) == 0
+    assert "caution: belt b1: no commissioning baseline" in capsys.readouterr().err
+    assert "risk" in pd.read_parquet(out / "windows.parquet").columns
+
+
+def test_no_detection_is_identification_only(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["replay", str(FIXTURES / "recordings" / "healthy.mcap"), "--out", str(out), "--no-detection", "--quiet"]) == 0
+    assert "risk" not in pd.read_parquet(out / "windows.parquet").columns
+    assert not (out / "alerts.jsonl").exists()
+    assert main(["replay", str(DEGUMMING), "--out", str(out), "--no-detection", "--baseline", str(BASELINE)]) == 2
+
+
+def test_demo_prints_where_the_report_is(tmp_path, capsys):
+    from pipelines.demo import main as demo_main
+
+    assert demo_main([str(tmp_path / "demo")]) == 0
+    out = capsys.readouterr().out
+    report = tmp_path / "demo" / "report.html"
+    assert f"The maintenance report is at: {report.resolve()}" in out and report.exists()
+    assert "belt b1 now: alarm (degumming)" in out
