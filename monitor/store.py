@@ -173,15 +173,20 @@ class ResultsStore:
         return StagedRun(self, run_dir, manifest)
 
     # -- reading ---------------------------------------------------------------------------
-    def read(self, kind: str, belt_id: str | None = None, since: pd.Timestamp | None = None) -> pd.DataFrame:
-        """All committed rows of one kind, sorted by ``belt_id, t_start``.
+    def read(self, kind: str, belt_id: str | None = None, since: pd.Timestamp | None = None,
+             columns: list[str] | None = None, last_days: int | None = None) -> pd.DataFrame:
+        """Committed rows of one kind, sorted by ``belt_id, t_start``.
 
         Parameters
         ----------
         kind : {"windows", "rejects"}
         belt_id : str, optional
         since : Timestamp, optional
-            Keep rows with ``t_start >= since``.
+            Keep rows with ``t_start >= since`` (partitions of earlier days are not read).
+        columns : list of str, optional
+            Read only these (``t_start`` is always read).
+        last_days : int, optional
+            Read only each belt's latest ``last_days`` day partitions.
         """
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}")
@@ -189,9 +194,21 @@ class ResultsStore:
         if belt_id is not None:
             base = base / f"belt_id={belt_id}"
         files = sorted(base.rglob("part-*.parquet")) if base.exists() else []
+        if since is not None:
+            day = pd.Timestamp(since).tz_convert("UTC").strftime("%Y-%m-%d")
+            files = [f for f in files if f.parent.name.split("=", 1)[1] >= day]
+        if last_days is not None:
+            by_belt: dict = {}
+            for f in files:
+                by_belt.setdefault(f.parent.parent.name, set()).add(f.parent.name)
+            keep = {(b, d) for b, days in by_belt.items() for d in sorted(days)[-last_days:]}
+            files = [f for f in files if (f.parent.parent.name, f.parent.name) in keep]
+        if columns is not None:
+            columns = list(dict.fromkeys(["t_start", *columns]))
         frames = []
         for f in files:
-            frame = pq.read_table(f).to_pandas()
+            present = None if columns is None else [c for c in columns if c in pq.read_schema(f).names]
+            frame = pq.read_table(f, columns=present).to_pandas()
             rel = f.relative_to(self.root / kind).parts
             frame["belt_id"] = rel[0].split("=", 1)[1]
             frames.append(frame)
@@ -246,13 +263,26 @@ class StagedRun:
             written.append(str(rel))
         return written
 
+    def write_side_file(self, relative_path: str, text: str) -> None:
+        """Stage a small text file (e.g. a copy of a baseline) to publish at ``relative_path``."""
+        rel = Path(relative_path)
+        if rel.is_absolute() or ".." in rel.parts or rel.parts[0] in KINDS or rel.name.startswith("_"):
+            raise ValueError(f"not a side-file path: {relative_path}")
+        target = self.directory / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(target, text)
+
     def retire(self, relative_paths) -> None:
         """Delete these committed parts at commit (a reprocessed input's old parts)."""
         self.retired.update(relative_paths)
 
-    def commit(self, alerts_jsonl: str | None = None) -> None:
-        """Make the run visible, atomically with respect to a kill (module docstring)."""
-        self.manifest["runs"] = int(self.manifest.get("runs", 0)) + 1
+    def commit(self, alerts_jsonl: str | None = None, count_as_run: bool = True) -> None:
+        """Make the run visible, atomically with respect to a kill (module docstring).
+
+        ``count_as_run`` False for a bookkeeping commit that should not advance ``runs``.
+        """
+        if count_as_run:
+            self.manifest["runs"] = int(self.manifest.get("runs", 0)) + 1
         self.manifest["retired"] = sorted(self.retired)
         _atomic_write_text(self.directory / "_manifest.json", json.dumps(self.manifest, indent=1, sort_keys=True))
         if alerts_jsonl is not None:
@@ -269,7 +299,11 @@ class StagedRun:
 
 
 def _publish(store: ResultsStore, run_dir: Path) -> None:
-    """Step 3 of the commit protocol; idempotent, so a killed publish can be repeated."""
+    """Step 3 of the commit protocol; idempotent, so a killed publish can be repeated.
+
+    Every staged file except the run's own bookkeeping is moved to the same relative path
+    under the root (parts, and any side files such as copies of baselines).
+    """
     root = store.root
     if not (run_dir / "_manifest.json").exists():  # killed while removing the staging directory
         shutil.rmtree(run_dir, ignore_errors=True)
@@ -277,15 +311,15 @@ def _publish(store: ResultsStore, run_dir: Path) -> None:
             run_dir.parent.rmdir()
         return
     staged_manifest = json.loads((run_dir / "_manifest.json").read_text())
-    for kind in KINDS:
-        base = run_dir / kind
-        if not base.exists():
+    bookkeeping = {"_manifest.json", "_COMPLETE", "alerts.jsonl"}
+    for staged in sorted(p for p in run_dir.rglob("*") if p.is_file()):
+        rel = staged.relative_to(run_dir)
+        if str(rel) in bookkeeping:
             continue
-        for part in sorted(base.rglob("part-*.parquet")):
-            target = root / part.relative_to(run_dir)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(part, target)
-            _checkpoint("published-part")
+        target = root / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(staged, target)
+        _checkpoint("published-part")
     for rel in staged_manifest.get("retired", []):
         with contextlib.suppress(FileNotFoundError):
             (root / rel).unlink()

@@ -179,6 +179,7 @@ def replay(
     *,
     topic_map: TopicMap | dict | None = None,
     belt_file: str | Path | None = None,
+    belt_config: tuple | None = None,
     settings: WindowSettings | None = None,
     window_sink=None,
     results_mcap: bool = True,
@@ -198,6 +199,8 @@ def replay(
         Topics not named ``/belt/<id>/<channel>``.
     belt_file : path, optional
         Belt descriptions overriding the recording's (:func:`monitor.config.load_belt_file`).
+    belt_config : (BeltDescription or None, dict), optional
+        The same, already loaded: a default description and ``{belt_id: overrides}``.
     settings : WindowSettings, optional
     window_sink : optional
         A stage run on each batch of windows before it is written (see the module docstring).
@@ -221,7 +224,8 @@ def replay(
     settings = settings or WindowSettings()
     update, finish = _sink_calls(window_sink)
     describe = getattr(window_sink, "describe", None)  # a stage may want each belt's description
-    reader = read_recordings(paths, topic_map=topic_map, belt_file=belt_file, chunk_samples=chunk_samples,
+    reader = read_recordings(paths, topic_map=topic_map, belt_file=belt_file, belt_config=belt_config,
+                             chunk_samples=chunk_samples,
                              temperature_lookahead_s=settings.temperature_max_age_s)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,473 @@
+"""Scheduled monitoring jobs: new recordings in, the results store and alerts out.
+
+``belt-monitor job run JOB.toml`` (spec format in :mod:`pipelines.jobspec`):
+
+1. take the job's lock (a second run exits with a clear message) and finish or discard
+   what a killed run left behind (:meth:`monitor.store.ResultsStore.recover`);
+2. find the input files that are new or changed since the last run and have settled;
+3. identify them, one task per file, on an engine: in this process (``local``) or on a
+   dask.distributed cluster (``dask``); a task is :func:`process_file` (the replay without
+   detection), so both engines give identical windows;
+4. run detection per belt over the new windows in time order, resuming from the detector
+   state committed by the previous run (so seven daily runs give the windows, risks and
+   alerts of one run over the week);
+5. commit windows, rejects, alerts, the new state and the list of processed files in one
+   staged commit (a kill at any point leaves the store as before or as after);
+6. notify each new alert once committed: append it to the alerts file and run the alert
+   command (at-least-once: a kill between the commit and the notification re-sends it).
+
+Each input file is processed on its own: a window never spans two files. Late data (windows
+older than what detection has already processed for that belt, e.g. a file that arrives a
+day late or is rewritten) is stored with ``late_data`` true and no detection columns.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from monitor.alerts import Alert, alerts_to_jsonl, merge_alert_records
+from monitor.config import BeltDescription
+from monitor.detection import Detector, DetectorState, DetectionParameters
+from monitor.deviation import times_ns
+from monitor.errors import InputDataError
+from monitor.store import ResultsStore
+from pipelines.jobspec import JobSpec
+
+__all__ = ["FileOutcome", "process_file", "LocalEngine", "DaskEngine", "make_engine", "run_job", "JobRunReport",
+           "select_new_files", "file_key"]
+
+_DETECTION_COLUMNS = ("risk", "alert_level", "cause")
+
+
+def file_key(path: str | Path) -> str:
+    """The deterministic key of an input file's parts (a digest of its resolved path)."""
+    return hashlib.sha256(str(Path(path).resolve()).encode()).hexdigest()[:16]
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class FileOutcome:
+    """What identifying one input file produced (returned by engine tasks; picklable).
+
+    Attributes
+    ----------
+    path : str
+    key : str
+        :func:`file_key`.
+    windows, rejects : DataFrame
+        The replay's frames (no detection columns).
+    lost : tuple of str
+        What could not be read (truncation, corrupt chunks).
+    ignored_topics : tuple of str
+    descriptions : dict
+        ``{belt_id: belt description mapping}`` used for the file.
+    error : str or None
+        Why the file could not be used at all (then the frames are empty).
+    elapsed_s : float
+    """
+
+    path: str
+    key: str
+    windows: pd.DataFrame
+    rejects: pd.DataFrame
+    lost: tuple = ()
+    ignored_topics: tuple = ()
+    descriptions: dict = field(default_factory=dict)
+    error: str | None = None
+    elapsed_s: float = 0.0
+
+
+def process_file(path: str, belt_overrides: dict | None = None) -> FileOutcome:
+    """Identify every window of one recording (the replay, without detection).
+
+    Runs on an engine's worker: it reads only ``path`` and returns plain data. Unusable
+    input (not MCAP, no belt channel...) is not an error of the job: it is returned in
+    ``error`` and the file is recorded as processed.
+    """
+    from pipelines.replay import replay
+
+    started = time.perf_counter()
+    key = file_key(path)
+    with tempfile.TemporaryDirectory(prefix="belt-job-") as tmp:
+        try:
+            result = replay([path], tmp, belt_config=(None, dict(belt_overrides or {})), results_mcap=False,
+                            progress=False)
+        except InputDataError as exc:
+            return FileOutcome(str(path), key, pd.DataFrame(), pd.DataFrame(), error=str(exc),
+                               elapsed_s=time.perf_counter() - started)
+        windows = pd.read_parquet(result.outputs["windows"])
+        rejects = pd.read_parquet(result.outputs["rejects"])
+    summary = result.summary
+    descriptions = {b: v.get("description", {}) for b, v in summary["belts"].items()}
+    return FileOutcome(str(path), key, windows, rejects, tuple(summary["lost"]), tuple(summary["ignored_topics"]),
+                       descriptions, None, time.perf_counter() - started)
+
+
+class LocalEngine:
+    """Tasks run one after another in this process."""
+
+    name = "local"
+
+    def map(self, paths, belt_overrides, progress=None) -> list[FileOutcome]:
+        out = []
+        for path in paths:
+            out.append(process_file(str(path), belt_overrides))
+            if progress is not None:
+                progress(1)
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+class DaskEngine:
+    """Tasks run on a dask.distributed cluster.
+
+    Parameters
+    ----------
+    scheduler : str
+        Address of a running scheduler (``tcp://host:8786``); empty for a local cluster of
+        ``workers`` processes on this machine.
+    workers : int
+        Workers of the local cluster (one thread each).
+
+    Workers must have this package installed and see the input files at the same paths
+    (a shared file system); only results travel back to this process, which alone writes
+    the store.
+    """
+
+    name = "dask"
+
+    def __init__(self, scheduler: str = "", workers: int = 2):
+        from dask.distributed import Client, LocalCluster
+
+        self._cluster = None
+        if scheduler:
+            self.client = Client(scheduler, timeout="30s")
+        else:
+            self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                         dashboard_address=None, silence_logs=40)
+            self.client = Client(self._cluster)
+
+    def map(self, paths, belt_overrides, progress=None) -> list[FileOutcome]:
+        from dask.distributed import as_completed
+
+        paths = [str(p) for p in paths]
+        if not paths:
+            return []
+        futures = self.client.map(process_file, paths, belt_overrides=belt_overrides, pure=False)
+        if progress is not None:
+            for _ in as_completed(futures):
+                progress(1)
+        return self.client.gather(futures)
+
+    def close(self) -> None:
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def make_engine(name: str, scheduler: str = "", workers: int = 2):
+    """An engine by name (``local`` or ``dask``)."""
+    if name == "local":
+        return LocalEngine()
+    if name == "dask":
+        return DaskEngine(scheduler, workers)
+    raise ValueError(f"unknown engine {name!r}")
+
+
+@dataclass(frozen=True)
+class JobRunReport:
+    """What one run of a job did."""
+
+    processed: tuple
+    skipped_unsettled: tuple
+    unusable: dict
+    windows: int
+    rejects: int
+    late_windows: int
+    new_alerts: tuple
+    recovered: tuple
+    belts: dict
+    elapsed_s: float
+    notes: tuple = ()
+
+    def lines(self) -> list[str]:
+        """A short summary for a person."""
+        out = [f"processed {len(self.processed)} new file(s) in {self.elapsed_s:.1f} s: "
+               f"{self.windows} windows, {self.rejects} rejected, {len(self.new_alerts)} new alert(s)"]
+        out += [f"  recovery: {r}" for r in self.recovered]
+        out += [f"  caution: {n}" for n in self.notes]
+        out += [f"  unusable: {Path(p).name}: {why}" for p, why in self.unusable.items()]
+        if self.skipped_unsettled:
+            out.append(f"  left for the next run (still being written): {len(self.skipped_unsettled)} file(s)")
+        if self.late_windows:
+            out.append(f"  late data: {self.late_windows} window(s) older than what was already monitored (stored, not detected)")
+        for belt_id, b in sorted(self.belts.items()):
+            out.append(f"  belt {belt_id}: {b['level']}" + (f" ({b['cause']})" if b.get("cause") else "")
+                       + f", last data {b['last_data']}")
+        for a in self.new_alerts:
+            out.append(f"  ALERT {a['belt_id']}: {a['level']} ({a['cause']}) from {a['t_first']}")
+        return out
+
+
+def select_new_files(spec: JobSpec, manifest: dict, now: float | None = None) -> tuple[list[Path], list[Path]]:
+    """Files to process (new or changed since their last processing) and files not yet settled."""
+    now = time.time() if now is None else now
+    todo, unsettled = [], []
+    for path in spec.input_files():
+        st = path.stat()
+        if now - st.st_mtime < spec.settle_s:
+            unsettled.append(path)
+            continue
+        known = manifest["files"].get(str(path.resolve()))
+        if known and known["size"] == st.st_size and known["mtime_ns"] == st.st_mtime_ns:
+            continue
+        if known and known["size"] == st.st_size and known.get("sha256") == _digest(path):
+            continue  # touched, not changed
+        todo.append(path)
+    return todo, unsettled
+
+
+def _baselines(spec: JobSpec) -> tuple[dict, dict]:
+    """``{belt_id: baseline}`` and ``{belt_id: JSON text}`` of the job's learned baselines."""
+    from pipelines.detect import read_baselines
+
+    baselines, texts = {}, {}
+    for belt_id, config in spec.belts.items():
+        if config.baseline is None:
+            continue
+        found = read_baselines(config.baseline)
+        if belt_id not in found:
+            raise InputDataError(f"{config.baseline} holds no baseline for belt {belt_id} (it has {', '.join(sorted(found))})")
+        baselines[belt_id] = found[belt_id]
+        texts[belt_id] = Path(config.baseline).read_text()
+    return baselines, texts
+
+
+def _current_bin(state: DetectorState, belt_id: str, bin_s: float) -> float | None:
+    """Start (ns) of the earliest bin detection can still accept for a belt."""
+    belt = state.belts.get(belt_id)
+    if belt is None:
+        return None
+    if belt.open_bin is not None:
+        return belt.open_bin.bin * bin_s * 1e9
+    if belt.last_bin is not None:
+        return (belt.last_bin + 1) * bin_s * 1e9
+    return None
+
+
+def _detect(outcomes, manifest, baselines, descriptions):
+    """Detection over the new windows, per belt in time order, resumed from the manifest.
+
+    Returns the windows (with detection columns, or ``late_data``), the rejects (with the
+    detector's own), the detection result and the number of late windows. Every row keeps
+    ``_source``, the key of the file it came from.
+    """
+    from monitor.baseline import PaperBaseline
+
+    state = DetectorState.from_dict(manifest["detector_state"]) if manifest.get("detector_state") else None
+    parameters = DetectionParameters()
+    all_baselines = dict(baselines)
+    for belt_id, values in descriptions.items():
+        if belt_id not in all_baselines:
+            all_baselines[belt_id] = PaperBaseline.from_paper(belt=BeltDescription.from_mapping(values))
+    detector = Detector(all_baselines, parameters, state)
+    windows = _concat([o.windows.assign(_source=o.key) for o in outcomes if len(o.windows)])
+    rejects = _concat([o.rejects.assign(_source=o.key) for o in outcomes if len(o.rejects)])
+    detected, late = [], []
+    for belt_id in sorted(set(_column(windows, "belt_id")) | set(_column(rejects, "belt_id"))):
+        w = windows[windows["belt_id"] == belt_id].sort_values("t_start", kind="stable") if len(windows) else windows
+        r = rejects[rejects["belt_id"] == belt_id].sort_values("t_start", kind="stable") if len(rejects) else rejects
+        cutoff = _current_bin(detector.state, belt_id, parameters.drift.bin_s)
+        if cutoff is not None:
+            old_w = times_ns(w["t_start"]) < cutoff if len(w) else np.zeros(0, bool)
+            old_r = times_ns(r["t_start"]) < cutoff if len(r) else np.zeros(0, bool)
+            if np.any(old_w):
+                late.append(w[old_w].assign(late_data=True))
+            w, r = (w[~old_w] if len(w) else w), (r[~old_r] if len(r) else r)
+        if len(w) or len(r):
+            out = detector.update(w if len(w) else None, r if len(r) else None)  # extra columns pass through
+            if len(out):
+                detected.append(out.assign(late_data=False))
+    result = detector.finish()
+    if len(result.rejects):
+        sources = windows[["belt_id", "t_start", "t_end", "_source"]].drop_duplicates(["belt_id", "t_start", "t_end"])
+        extra = result.rejects.merge(sources, on=["belt_id", "t_start", "t_end"], how="left")
+        rejects = _concat([rejects, extra])
+    return _concat(detected + late), rejects, result, sum(len(f) for f in late)
+
+
+def _concat(frames) -> pd.DataFrame:
+    frames = [f for f in frames if len(f)]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def _column(frame: pd.DataFrame, name: str):
+    return frame[name].astype(str) if name in frame else []
+
+
+def _notify(spec: JobSpec, alerts: list[dict], stream) -> list[dict]:
+    """Append new alerts to the alerts file and run the command for each; return those sent."""
+    sent = []
+    path = spec.alerts_file
+    seen = set()
+    if path is not None and path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                a = json.loads(line)
+                seen.add((a["belt_id"], a["level"], a["cause"], a["t_first"]))
+    for record in alerts:
+        key = (record["belt_id"], record["level"], record["cause"], record["t_first"])
+        if path is not None and key not in seen:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "a", encoding="utf-8") as fh:
+                fh.write(json.dumps(record, sort_keys=True) + "\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+        if spec.alert_command:
+            env = dict(os.environ, BELT_ID=record["belt_id"], ALERT_LEVEL=record["level"], ALERT_CAUSE=record["cause"])
+            cwd = spec.source.parent if spec.source is not None else None  # relative paths as in the spec
+            proc = subprocess.run(spec.alert_command, shell=True, input=json.dumps(record), text=True, env=env,
+                                  capture_output=True, cwd=cwd)
+            if proc.returncode != 0:
+                print(f"belt-monitor: alert command failed ({proc.returncode}) for {record['belt_id']} "
+                      f"{record['level']}: {' '.join(proc.stderr.split())[:200]}; it will be retried next run", file=stream)
+                continue
+        sent.append(record)
+    return sent
+
+
+def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=None, now: float | None = None) -> JobRunReport:
+    """One run of a job (see the module docstring).
+
+    Parameters
+    ----------
+    spec : JobSpec
+    engine : LocalEngine or DaskEngine, optional
+        Default: the spec's engine (created and closed here).
+    progress : bool, optional
+        A progress bar on stderr; default when stderr is a terminal.
+    stream : file, optional
+        Where warnings go (default stderr).
+    now : float, optional
+        The current time (for the settle check; tests).
+
+    Raises
+    ------
+    JobLockedError
+        Another run holds the job.
+    """
+    stream = sys.stderr if stream is None else stream
+    started = time.perf_counter()
+    store = ResultsStore(spec.store)
+    own_engine = engine is None
+    with store.lock(f"job {spec.name}"):
+        recovered = tuple(store.recover())
+        manifest = store.manifest()
+        todo, unsettled = select_new_files(spec, manifest, now)
+        baselines, baseline_texts = _baselines(spec)
+        overrides = {b: dict(c.overrides) for b, c in spec.belts.items() if c.overrides}
+        bar = _progress(len(todo), progress)
+        engine = make_engine(spec.engine, spec.scheduler, spec.workers) if own_engine else engine
+        try:
+            outcomes = engine.map(todo, overrides, bar.update if bar is not None else None)
+        finally:
+            if bar is not None:
+                bar.close()
+            if own_engine:
+                engine.close()
+        descriptions = {}
+        for o in outcomes:
+            descriptions.update(o.descriptions)
+        windows, rejects, result, late = _detect(outcomes, manifest, baselines, descriptions)
+
+        run = store.begin()
+        for o in outcomes:
+            resolved = str(Path(o.path).resolve())
+            st = Path(o.path).stat()
+            parts = []
+            for kind, frame in (("windows", windows), ("rejects", rejects)):
+                if not len(frame):
+                    continue
+                mine = frame[frame["_source"] == o.key]
+                for belt_id, part in mine.groupby("belt_id", sort=True):
+                    parts += run.write_parts(kind, str(belt_id), part.drop(columns=["_source"]), key=o.key)
+            old = manifest["files"].get(resolved, {}).get("parts", [])
+            run.retire(set(old) - set(parts))
+            run.manifest["files"][resolved] = {
+                "size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": _digest(Path(o.path)), "key": o.key,
+                "parts": parts, "error": o.error, "lost": list(o.lost), "run": manifest["runs"] + 1,
+                "windows": int((windows["_source"] == o.key).sum()) if len(windows) else 0,
+            }
+        for belt_id, text in baseline_texts.items():
+            run.write_side_file(f"baselines/{belt_id}.json", text)
+        previous = [Alert.from_record(r) for r in manifest.get("alerts", [])]
+        merged = merge_alert_records(previous + list(result.alerts))
+        known = {a.key for a in previous}
+        new = [a.to_record() for a in merged if a.key not in known]
+        run.manifest["alerts"] = [a.to_record() for a in merged]
+        run.manifest["pending_notifications"] = list(manifest.get("pending_notifications", [])) + new
+        run.manifest["detector_state"] = result.state.to_dict()
+        belts = dict(manifest.get("belts", {}))
+        for belt_id in sorted(set(descriptions) | set(belts)):
+            entry = dict(belts.get(belt_id, {}))
+            mine = windows[windows["belt_id"] == belt_id] if len(windows) else windows
+            if len(mine):
+                entry["last_data"] = pd.Timestamp(mine["t_end"].max()).isoformat()
+            if belt_id in descriptions:
+                entry["description"] = descriptions[belt_id]
+            entry["baseline"] = "learned" if belt_id in baselines else "paper"
+            bins = result.bins[result.bins["belt_id"] == belt_id] if len(result.bins) else result.bins
+            if len(bins):
+                last = bins.iloc[-1]
+                entry["level"] = str(last["alert_level"])
+                entry["cause"] = None if pd.isna(last["cause"]) else str(last["cause"])
+            entry.setdefault("level", "ok")
+            belts[belt_id] = entry
+        run.manifest["belts"] = belts
+        run.commit(alerts_jsonl=alerts_to_jsonl(merged))
+
+        pending = store.manifest().get("pending_notifications", [])
+        sent = _notify(spec, pending, stream) if pending else []
+        if sent:
+            done = {(a["belt_id"], a["level"], a["cause"], a["t_first"]) for a in sent}
+            run = store.begin()
+            run.manifest["pending_notifications"] = [
+                a for a in pending if (a["belt_id"], a["level"], a["cause"], a["t_first"]) not in done]
+            run.commit(alerts_jsonl=alerts_to_jsonl(merged), count_as_run=False)
+    unusable = {o.path: o.error for o in outcomes if o.error}
+    return JobRunReport(
+        processed=tuple(o.path for o in outcomes), skipped_unsettled=tuple(map(str, unsettled)), unusable=unusable,
+        windows=int((~windows["late_data"]).sum()) if len(windows) else 0, rejects=len(rejects), late_windows=late,
+        new_alerts=tuple(new), recovered=recovered,
+        belts={b: {"level": e.get("level", "ok"), "cause": e.get("cause"), "last_data": e.get("last_data")}
+               for b, e in belts.items()},
+        elapsed_s=time.perf_counter() - started, notes=tuple(result.notes),
+    )
+
+
+def _progress(total: int, show: bool | None):
+    show = sys.stderr.isatty() if show is None else show
+    if not show or total == 0:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="file", desc="job", file=sys.stderr, leave=False)

@@ -1,0 +1,62 @@
+"""Data for the job tests: a simulated week of two belts, split into daily (rotated) files."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from monitor.scenario import Scenario, write_scenario
+
+DAY_NS = 86_400 * 10**9
+
+WEEK = {
+    "name": "week", "start": "2024-03-01T00:00:00Z", "duration": "7d", "seed": 11,
+    "recording": {"sample_rate_hz": 5.0, "message": "packed", "dtype": "float32", "block_s": 2.0,
+                  "compression": "zstd", "chunk_kib": 64, "temperature_every_s": 30.0},
+    "logging": {"mode": "bursts", "every": "2h", "burst": "3min"},
+    "belts": [
+        {"belt_id": "b1", "noise": {"tension_N": 15.0, "displacement_mm": 0.002, "temperature_C": 0.05},
+         "schedule": {"amplitude_mm": {"random": [0.75, 1.5]}, "frequency_Hz": {"random": [0.04, 0.12]},
+                      "offset_mm": 1.9, "temperature_C": {"daily": {"mean": 20.0, "amplitude": 15.0, "peak": "15:00"}}},
+         "degumming": {"onset": "3d", "rate_per_day": 0.02, "max": 0.08}},
+        {"belt_id": "b2", "noise": {"tension_N": 15.0, "displacement_mm": 0.002, "temperature_C": 0.05},
+         "schedule": {"amplitude_mm": {"random": [0.75, 1.5]}, "frequency_Hz": {"random": [0.04, 0.12]},
+                      "offset_mm": 1.9, "temperature_C": 20.0}},
+    ],
+}
+
+
+def split_by_day(source: Path, out_dir: Path) -> list[Path]:
+    """Rewrite a recording as one file per UTC day (as a logger that rotates at midnight)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    writers: dict[int, tuple] = {}
+    with open(source, "rb") as fh:
+        reader = make_reader(fh)
+        metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            day = message.log_time // DAY_NS
+            if day not in writers:
+                handle = open(out_dir / f"logger-{day}.mcap", "wb")
+                writer = Writer(handle, compression=CompressionType.ZSTD, chunk_size=1 << 16)
+                writer.start()
+                for name, values in metadata:
+                    writer.add_metadata(name, values)
+                writers[day] = (handle, writer, {}, {})
+            handle, writer, schemas, channels = writers[day]
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                               schemas[schema.id], dict(channel.metadata))
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+    for handle, writer, _, _ in writers.values():
+        writer.finish()
+        handle.close()
+    return sorted(out_dir / f"logger-{d}.mcap" for d in writers)
+
+
+def week_of_daily_files(out_dir: Path) -> list[Path]:
+    """Seven daily files of two belts (b1 degumming from day 3), and the truth beside them."""
+    recording, _ = write_scenario(Scenario.from_mapping(WEEK), out_dir / "source" / "week.mcap")
+    return split_by_day(recording, out_dir / "days")

@@ -1,0 +1,233 @@
+"""Scheduled jobs: only new files, exactly once under real kills, continuity across runs, the lock,
+the dask engine, alerts, status and report."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from monitor.cli import main
+from monitor.errors import JobLockedError
+from monitor.store import CRASH_ENV, ResultsStore
+from pipelines.job import DaskEngine, run_job
+from pipelines.jobspec import load_job_spec
+from tests.jobdata import week_of_daily_files
+
+BASELINE = Path(__file__).resolve().parents[1] / "fixtures" / "baselines" / "b1.json"
+FOREIGN = Path(__file__).resolve().parents[2] / "shared" / "data" / "mcap-foreign" / "talker.mcap"
+
+
+@pytest.fixture(scope="module")
+def days(tmp_path_factory):
+    return week_of_daily_files(tmp_path_factory.mktemp("week"))
+
+
+def make_job(root: Path, inputs: Path, extra: str = "") -> Path:
+    spec = root / "job.toml"
+    spec.write_text(textwrap.dedent(f"""
+        [job]
+        name = "nightly"
+        inputs = ["{inputs}"]
+        store = "store"
+        [belts.b1]
+        baseline = "{BASELINE}"
+        [alerts]
+        file = "sent.jsonl"
+        command = "cat >> commands.log && echo >> commands.log"
+    """) + extra)
+    return spec
+
+
+def snapshot(store_root: Path) -> dict:
+    """Everything a run leaves that must not depend on how the week was cut into runs."""
+    store = ResultsStore(store_root)
+    manifest = store.manifest()
+    windows = store.read("windows").sort_values(["belt_id", "t_start"], kind="stable").reset_index(drop=True)
+    rejects = store.read("rejects").sort_values(["belt_id", "t_start", "reason"], kind="stable").reset_index(drop=True)
+    return {"windows": windows, "rejects": rejects, "alerts": (store_root / "alerts.jsonl").read_text(),
+            "state": manifest["detector_state"], "files": sorted(Path(f).name for f in manifest["files"])}
+
+
+def assert_same(a: dict, b: dict) -> None:
+    pd.testing.assert_frame_equal(a["windows"], b["windows"])
+    pd.testing.assert_frame_equal(a["rejects"], b["rejects"])
+    assert a["alerts"] == b["alerts"]
+    assert a["state"] == b["state"]
+    assert a["files"] == b["files"]
+
+
+@pytest.fixture(scope="module")
+def one_run(days, tmp_path_factory):
+    root = tmp_path_factory.mktemp("one")
+    inputs = root / "in"
+    inputs.mkdir()
+    for p in days:
+        shutil.copy2(p, inputs / p.name)
+    report = run_job(load_job_spec(make_job(root, inputs)), progress=False)
+    return root, report
+
+
+def test_one_run_processes_the_week_and_raises_degumming(one_run):
+    root, report = one_run
+    assert len(report.processed) == 7 and report.windows > 1000
+    levels = {(a["belt_id"], a["level"], a["cause"]) for a in report.new_alerts}
+    assert ("b1", "alarm", "degumming") in levels and not any(b == "b2" for b, _, _ in levels)
+    assert any("b2" in n and "paper" in n for n in report.notes)  # b2 has no baseline: cautioned
+    sent = [json.loads(l) for l in (root / "sent.jsonl").read_text().splitlines()]
+    commands = [json.loads(l) for l in (root / "commands.log").read_text().splitlines()]  # the JSON on stdin
+    assert len(sent) == len(report.new_alerts) == len(commands) and commands[0]["belt_id"] == "b1"
+
+
+def test_rerun_adds_nothing(one_run):
+    root, _ = one_run
+    before = snapshot(root / "store")
+    again = run_job(load_job_spec(root / "job.toml"), progress=False)
+    assert again.processed == () and again.new_alerts == ()
+    assert_same(before, snapshot(root / "store"))
+    assert len((root / "sent.jsonl").read_text().splitlines()) == len(one_run[1].new_alerts)
+
+
+def test_seven_daily_runs_equal_one_run(days, one_run, tmp_path):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    spec = make_job(tmp_path, inputs)
+    alerts = 0
+    for p in days:
+        shutil.copy2(p, inputs / p.name)
+        report = run_job(load_job_spec(spec), progress=False)
+        assert len(report.processed) == 1 and report.late_windows == 0
+        alerts += len(report.new_alerts)
+    assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))
+    assert alerts == len(one_run[1].new_alerts)
+
+
+def test_dask_engine_gives_the_local_results(days, one_run, tmp_path):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    for p in days:
+        shutil.copy2(p, inputs / p.name)
+    engine = DaskEngine(workers=2)
+    try:
+        run_job(load_job_spec(make_job(tmp_path, inputs)), engine=engine, progress=False)
+    finally:
+        engine.close()
+    assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))
+
+
+def _cli_run(root: Path, env_extra=None, wait=True):
+    env = dict(os.environ, **(env_extra or {}))
+    cmd = [sys.executable, "-m", "monitor", "job", "run", str(root / "job.toml"), "--quiet"]
+    if wait:
+        return subprocess.run(cmd, env=env, capture_output=True, text=True)
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize("checkpoint", ["staged", "complete", "published-part", "published-manifest"])
+def test_killed_run_is_completed_by_the_next_with_nothing_lost_or_doubled(days, one_run, tmp_path, checkpoint):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    for p in days:
+        shutil.copy2(p, inputs / p.name)
+    make_job(tmp_path, inputs)
+    killed = _cli_run(tmp_path, {CRASH_ENV: checkpoint})
+    assert killed.returncode == -signal.SIGKILL
+    rerun = _cli_run(tmp_path)
+    assert rerun.returncode == 0, rerun.stderr
+    assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))
+    # each alert went out once (a kill before the commit sent nothing; after it, the rerun sent the pending)
+    sent = (tmp_path / "sent.jsonl").read_text().splitlines()
+    assert len(sent) == len(set(sent)) == len(one_run[1].new_alerts)
+
+
+def test_kill_at_random_instants(days, one_run, tmp_path):
+    """External SIGKILLs while the job reads, identifies and commits; then a clean run."""
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    for p in days:
+        shutil.copy2(p, inputs / p.name)
+    make_job(tmp_path, inputs)
+    rng = np.random.default_rng(12)
+    for _ in range(4):
+        proc = _cli_run(tmp_path, wait=False)
+        try:
+            proc.wait(timeout=rng.uniform(1.5, 4.0))
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+        store = ResultsStore(tmp_path / "store")
+        if store.manifest_path.exists():  # what is visible is always a whole committed run
+            snap = snapshot(tmp_path / "store")
+            assert len(snap["files"]) in (0, 7)
+    assert _cli_run(tmp_path).returncode == 0
+    assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))
+
+
+def test_a_second_run_exits_with_a_clear_message(days, tmp_path, capsys):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    spec = make_job(tmp_path, inputs)
+    with ResultsStore(tmp_path / "store").lock("job nightly"):
+        proc = _cli_run(tmp_path)
+    assert proc.returncode == 1
+    assert "is in use by job nightly" in proc.stderr and proc.stderr.count("\n") == 1
+    with ResultsStore(tmp_path / "store").lock("job nightly"):
+        with pytest.raises(JobLockedError):
+            run_job(load_job_spec(spec), progress=False)
+
+
+def test_changed_and_unusable_files(days, tmp_path):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    shutil.copy2(days[0], inputs / "a.mcap")
+    shutil.copy2(FOREIGN, inputs / "foreign.mcap")
+    spec = load_job_spec(make_job(tmp_path, inputs))
+    first = run_job(spec, progress=False)
+    assert set(first.unusable) == {str(inputs / "foreign.mcap")} and "no belt" in first.unusable[str(inputs / "foreign.mcap")]
+    n = len(ResultsStore(tmp_path / "store").read("windows"))
+    assert run_job(spec, progress=False).processed == ()  # neither file is retried
+    shutil.copy2(days[0], inputs / "a.mcap")  # rewritten with the same content: a touch
+    os.utime(inputs / "a.mcap", ns=(1, 2))
+    assert run_job(spec, progress=False).processed == ()
+    shutil.copy2(days[1], inputs / "a.mcap")  # the same path, new content: replaced, and late for detection
+    again = run_job(spec, progress=False)
+    assert again.processed == (str(inputs / "a.mcap"),)
+    stored = ResultsStore(tmp_path / "store").read("windows")
+    assert len(stored) == again.windows + again.late_windows and stored["t_start"].min() >= pd.Timestamp("2024-03-02", tz="UTC")
+    assert n > 0
+
+
+def test_unsettled_files_wait(days, tmp_path):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    shutil.copy2(days[0], inputs / "a.mcap")
+    spec = load_job_spec(make_job(tmp_path, inputs).parent / "job.toml")
+    spec = replace(spec, settle_s=3600.0)  # the file was copied just now
+    report = run_job(spec, progress=False)
+    assert report.processed == () and len(report.skipped_unsettled) == 1
+
+
+def test_status_and_report_commands(one_run, capsys, tmp_path):
+    root, _ = one_run
+    assert main(["status", str(root / "store")]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[0].split()[:3] == ["belt", "last", "data"]
+    b1 = next(line for line in table if line.startswith("b1"))
+    assert "alarm" in b1 and "degumming" in b1
+    assert main(["status", str(root / "store"), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["belt_id"]: r["level"] for r in rows} == {"b1": "alarm", "b2": "ok"}
+    out = tmp_path / "b1.html"
+    assert main(["report", str(root / "store"), "--belt", "b1", "--since", "2024-03-03", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text.startswith("<!DOCTYPE html>") and "degumming" in text
+    assert main(["report", str(root / "store"), "--belt", "nope"]) == 3
+    assert "no belt 'nope'" in capsys.readouterr().err
+    assert main(["status", str(tmp_path)]) == 3
