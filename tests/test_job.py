@@ -208,7 +208,7 @@ def test_unsettled_files_wait(days, tmp_path):
     inputs = tmp_path / "in"
     inputs.mkdir()
     shutil.copy2(days[0], inputs / "a.mcap")
-    spec = load_job_spec(make_job(tmp_path, inputs).parent / "job.toml")
+    spec = load_job_spec(make_job(tmp_path, inputs))
     spec = replace(spec, settle_s=3600.0)  # the file was copied just now
     report = run_job(spec, progress=False)
     assert report.processed == () and len(report.skipped_unsettled) == 1
@@ -231,3 +231,29 @@ def test_status_and_report_commands(one_run, capsys, tmp_path):
     assert main(["report", str(root / "store"), "--belt", "nope"]) == 3
     assert "no belt 'nope'" in capsys.readouterr().err
     assert main(["status", str(tmp_path)]) == 3
+
+
+def test_example_job_spec_parses():
+    examples = Path(__file__).resolve().parents[1] / "pipelines" / "examples"
+    spec = load_job_spec(examples / "nightly.toml")
+    assert spec.name == "mine-a-nightly" and spec.settle_s == 600 and spec.belt("trunk-2").overrides == {"cord_count": 6}
+    assert "job run /etc/belt-monitor/nightly.toml" in (examples / "belt-monitor.cron").read_text()
+    assert "OnCalendar=" in (examples / "belt-monitor.timer").read_text()
+
+
+@pytest.mark.parametrize(
+    "body,message",
+    [
+        ('[job]\nname = "x"\ninputs = "in"\n', "'store' is required"),
+        ('[job]\nname = "x"\ninputs = "in"\nstore = "s"\nengine = "spark"\n', "engine must be one of local, dask"),
+        ('[job]\nname = "x"\ninputs = "in"\nstore = "s"\nworker = 2\n', "unknown key(s) worker"),
+        ('[job]\nname = "x"\ninputs = "in"\nstore = "s"\n[belts.b1]\nbaselin = "b.json"\n', "unknown key(s) baselin"),
+        ("[job\n", "not valid TOML"),
+    ],
+)
+def test_bad_job_specs_are_usage_errors(tmp_path, capsys, body, message):
+    spec = tmp_path / "job.toml"
+    spec.write_text(body)
+    assert main(["job", "run", str(spec)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
