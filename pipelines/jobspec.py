@@ -17,8 +17,9 @@ A job spec is a TOML file (examples in ``pipelines/examples/``)::
 
     [alerts]
     file = "alerts.jsonl"               # new alerts appended here (default: in the store)
-    command = "notify-planner"          # run once per new alert: the alert's JSON on stdin,
-                                        # BELT_ID, ALERT_LEVEL, ALERT_CAUSE in the environment
+    command = "notify-planner"          # run once per new alert (a shell command, in the spec's
+                                        # directory): the alert's JSON on stdin, BELT_ID,
+                                        # ALERT_LEVEL, ALERT_CAUSE in the environment
 
 Relative paths are resolved against the directory of the spec file.
 """
