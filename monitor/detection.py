@@ -1061,6 +1061,22 @@ class Detector:
         return state, w_out
 
 
+def _debonded_fraction(log_change: float, measured_share: float, log_change_se: float = 0.0) -> tuple[float, float]:
+    """Debonded fraction ``d`` from the log change of the static stiffness, with its se.
+
+    Degumming lowers the rubber's part of the static stiffness: ``k = k0 (1 - s0 d)``, where
+    ``s0`` is the rubber's share of the *healthy* stiffness. The share measured now,
+    ``s = 1 - C/k`` (``C`` the cords' part), gives ``s0 = 1 - (1 - s) k/k0``; then
+    ``d = (1 - k/k0) / s0`` with ``k/k0 = exp(log_change)``.
+    """
+    ratio = math.exp(log_change)
+    healthy_share = 1.0 - (1.0 - measured_share) * ratio
+    d = -math.expm1(log_change) / healthy_share
+    # d(d)/d(log_change) = -ratio/s0 + d (1 - s) ratio / s0
+    slope = ratio * (-1.0 + d * (1.0 - measured_share)) / healthy_share
+    return d, abs(slope) * log_change_se
+
+
 def _evidence(drift: DriftState, step, diagnosis, risk, drift_risk, iso_bin, dq, dq_parts, reject_fraction,
               ood_fraction, acc: BinAccumulator, share, baseline) -> dict:
     """JSON-ready numbers behind a bin's alert state (percent where a change)."""
@@ -1090,11 +1106,11 @@ def _evidence(drift: DriftState, step, diagnosis, risk, drift_risk, iso_bin, dq,
             "cause_reason": diagnosis.reason, "cause_ambiguous": diagnosis.ambiguous,
         })
         if diagnosis.cause == "degumming" and math.isfinite(share) and share > 0:
-            # the rubber's share of the static stiffness turns a stiffness loss into a debonded fraction
-            ev["rubber_stiffness_loss_percent"] = round(-100 * diagnosis.stiffness_change / share, 3)
+            ev["rubber_stiffness_loss_percent"] = round(100 * _debonded_fraction(diagnosis.stiffness_change, share)[0], 3)
             if step is not None:
-                ev["current_rubber_stiffness_loss_percent"] = round(-100 * step.stiffness_change / share, 3)
-                ev["current_rubber_stiffness_loss_se_percent"] = round(100 * step.stiffness_change_se / share, 3)
+                d, d_se = _debonded_fraction(step.stiffness_change, share, step.stiffness_change_se)
+                ev["current_rubber_stiffness_loss_percent"] = round(100 * d, 3)
+                ev["current_rubber_stiffness_loss_se_percent"] = round(100 * d_se, 3)
     if acc.accepted:
         names = ("amplitude_mm", "frequency_Hz", "temperature_C")
         ev["operating_range"] = {name: [round(acc.ranges[2 * j], 4), round(acc.ranges[2 * j + 1], 4)]

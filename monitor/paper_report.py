@@ -147,7 +147,7 @@ def _laws_html(laws: dict) -> str:
             if i == 0 and j == 0:
                 ax.legend(fontsize=7)
             scale = 1.0 if var == "temperature_C" else 1e3
-            fmt = (lambda cs: ", ".join(f"{c / scale:.4g}" for c in cs))
+            fmt = (lambda cs: ", ".join(f"{c / scale:.6g}" for c in cs))
             rows.append([
                 _TABLE_OF[var], par, fmt(entry["printed"]["coefficients"]), f"{entry['printed']['r2_printed']:.2f}",
                 f"{entry['printed']['r2_on_table']:.3f}", fmt(entry["refit"]["coefficients"]), f"{entry['refit']['r2']:.3f}",

@@ -25,6 +25,11 @@ def test_replay_with_baseline_detects_degumming(tmp_path, capsys):
     onset = truth.loc[truth["stiffness_loss"] > 0, "time"].min()
     first_warning = min(pd.Timestamp(a["t_raised"]) for a in alerts if a["level"] in ("warning", "alarm"))
     assert first_warning > onset  # no warning while the belt is healthy
+    # the debonded fraction estimated from the last hour matches the simulated one
+    latest = alerts[-1]["evidence"]["latest"]
+    at_end = truth.loc[truth["time"] <= pd.Timestamp(alerts[-1]["t_last"]), "stiffness_loss"].iloc[-1]
+    estimate, se = latest["current_rubber_stiffness_loss_percent"], latest["current_rubber_stiffness_loss_se_percent"]
+    assert abs(estimate - 100 * at_end) < 4 * se + 0.005  # 4 se, plus the 0.001 % rounding of the evidence
     summary = json.loads((out / "summary.json").read_text())
     assert summary["belts"]["b1"]["counts"]["alerts"] == len(alerts)
     assert (out / "report.html").read_text().startswith("<!DOCTYPE html>")
