@@ -99,10 +99,10 @@ def test_noise_level_and_gap_of_pure_noise():
     rng = np.random.default_rng(7)
     n, fs, f = 4000, 10.0, 0.1
     residuals = {k: rng.normal(0, 15.0, n) for k in range(3)}
-    noise = {k: noise_level(r, f, fs) for k, r in residuals.items()}
-    # median estimator of a variance from ~3200 coefficients: relative sd of s about 2.2 %
-    for s in noise.values():
-        assert s == pytest.approx(15.0, rel=0.09)
+    level = noise_level(list(residuals.values()), [f] * 3, [fs] * 3)
+    # median of 9600 chi-square(1) coefficients: relative sd of s about 1.2/sqrt(9600) = 1.2 %
+    assert level == pytest.approx(15.0, rel=0.05)
+    noise = dict.fromkeys(residuals, level)
     gap = time_gap(residuals, dict.fromkeys(range(3), f), dict.fromkeys(range(3), fs), noise)
     # low band: 800 coefficients per run, the noise power subtracted with its estimate
     assert gap.gap < 0.4 * 15.0

@@ -10,7 +10,9 @@ Every effect of the contract's table (CONTRACT.md, ``discover``) is a small clas
   frequency domain (hooks read by :class:`monitor.discovery.sweep.SweepModel`).
 
 The base class holds neutral defaults; each effect overrides the few hooks it needs.
-Coefficients of modulated rubber terms are named ``<term>*<modulator>``.
+Effects that change the rubber's parameters with a condition (temperature, amplitude, load
+cycles) multiply every rubber term by one factor, so the moduli change together: they cannot
+shift the static force of a run without changing its oscillation in proportion.
 """
 from __future__ import annotations
 
@@ -79,8 +81,9 @@ class Effect:
     def extra_branches(self, theta) -> list[tuple[str, float]]:
         return []
 
-    def modulators(self, problem, run, theta) -> list[tuple[str, np.ndarray]]:
-        return []
+    def stiffness_factor(self, problem, run, theta) -> np.ndarray | float:
+        """A factor multiplying every rubber term of the run (moduli changing together)."""
+        return 1.0
 
     def additive_columns(self, problem, run, strain, strain_rate, theta) -> list[tuple[str, np.ndarray]]:
         return []
@@ -120,9 +123,9 @@ def _levels(values, tolerance) -> int:
 class TemperatureDependence(Effect):
     """Parameters change with temperature beyond the model's law.
 
-    Time domain: the rubber moduli vary as ``1 + a (T - T_ref) [+ b (T - T_ref)^2]`` (each
-    rubber term its own slope) and relaxation times as ``exp(c (T_run - T_ref))`` (an
-    Arrhenius-like shift). Sweep: time-temperature superposition, ``w -> w a_T`` with
+    Time domain: the rubber moduli vary together as ``1 + a (T - T_ref) [+ b (T - T_ref)^2]``
+    (a vertical shift; ``b`` with three temperature levels or more) and relaxation times as
+    ``exp(c (T_run - T_ref))`` (a horizontal, Arrhenius-like shift). Sweep: time-temperature superposition, ``w -> w a_T`` with
     ``log10 a_T`` a polynomial in ``T - T_ref``, a vertical factor ``10^(d u)`` and a relaxed
     modulus varying linearly between the coldest and hottest level.
     """
@@ -139,18 +142,25 @@ class TemperatureDependence(Effect):
             return f"run temperatures span less than {MIN_TEMPERATURE_SPREAD_C:g} degC"
         return None
 
+    def _quadratic(self, problem) -> bool:
+        return _levels([r.mean_temperature_C for r in problem.runs], 1.0) >= 3
+
     def time_parameters(self, problem):
-        return (Nonlinear("log_relaxation_time_per_C", 0.0, -0.2, 0.2, grid=(-0.04, -0.01, 0.0, 0.01, 0.04)),)
+        span = max(abs(np.concatenate([r.temperature_C for r in problem.runs]) - problem.reference_temperature_C).max(), 1.0)
+        params = [
+            Nonlinear("log_relaxation_time_per_C", 0.0, -0.2, 0.2, grid=(-0.04, -0.01, 0.0, 0.01, 0.04)),
+            Nonlinear("stiffness_per_C", 0.0, -0.8 / span, 0.8 / span),
+        ]
+        if self._quadratic(problem):
+            params.append(Nonlinear("stiffness_per_C2", 0.0, -0.8 / span**2, 0.8 / span**2))
+        return tuple(params)
 
     def relaxation_factor(self, problem, run, theta) -> float:
         return float(np.exp(theta["log_relaxation_time_per_C"] * (run.mean_temperature_C - problem.reference_temperature_C)))
 
-    def modulators(self, problem, run, theta):
+    def stiffness_factor(self, problem, run, theta):
         dt = run.temperature_C - problem.reference_temperature_C
-        out = [("dT_C", dt)]
-        if _levels([r.mean_temperature_C for r in problem.runs], 1.0) >= 3:
-            out.append(("dT2_C2", dt**2))
-        return out
+        return 1.0 + theta["stiffness_per_C"] * dt + theta.get("stiffness_per_C2", 0.0) * dt**2
 
     def sweep_applicable(self, problem) -> str | None:
         if problem.record.n_levels < 3:
@@ -197,8 +207,9 @@ class TemperatureDependence(Effect):
 class AmplitudeDependence(Effect):
     """Parameters change with load amplitude (the Payne effect of filled rubber).
 
-    Time domain: the rubber moduli vary as ``1 + a (M - M_ref) [+ b (M - M_ref)^2]`` with the
-    run amplitude ``M``. Sweep: the complex modulus times ``1 + a (M - M_ref)``.
+    Time domain: the rubber moduli vary together as ``1 + a (M - M_ref) [+ b (M - M_ref)^2]``
+    with the run amplitude ``M`` (``b`` with three amplitude levels or more). Sweep: the complex
+    modulus times ``1 + a (M - M_ref)``.
     """
 
     name = "amplitude_dependence"
@@ -211,12 +222,16 @@ class AmplitudeDependence(Effect):
             return f"run amplitudes differ by less than a factor {MIN_AMPLITUDE_RATIO:g}"
         return None
 
-    def modulators(self, problem, run, theta):
-        dm = np.full(run.n_samples, run.amplitude_mm - problem.reference_amplitude_mm)
-        out = [("dM_mm", dm)]
+    def time_parameters(self, problem):
+        span = max(abs(r.amplitude_mm - problem.reference_amplitude_mm) for r in problem.runs)
+        params = [Nonlinear("stiffness_per_mm", 0.0, -0.8 / span, 0.8 / span)]
         if _levels([r.amplitude_mm for r in problem.runs], 0.05 * problem.reference_amplitude_mm) >= 3:
-            out.append(("dM2_mm2", dm**2))
-        return out
+            params.append(Nonlinear("stiffness_per_mm2", 0.0, -0.8 / span**2, 0.8 / span**2))
+        return tuple(params)
+
+    def stiffness_factor(self, problem, run, theta):
+        dm = run.amplitude_mm - problem.reference_amplitude_mm
+        return 1.0 + theta["stiffness_per_mm"] * dm + theta.get("stiffness_per_mm2", 0.0) * dm**2
 
     def sweep_applicable(self, problem) -> str | None:
         amps = problem.record.amplitude_mm
@@ -335,8 +350,8 @@ class ChannelTimeSkew(Effect):
 class CyclicSoftening(Effect):
     """Stiffness falls over the first load cycles of a run (Mullins-like softening).
 
-    Time domain: each rubber term times ``1 + s exp(-N / N_s)``, ``N`` the cycles since the
-    start of the run, ``N_s`` fitted.
+    Time domain: the rubber moduli times ``1 + s exp(-N / N_s)``, ``N`` the cycles since the
+    start of the run; ``s`` (the initial excess stiffness) and ``N_s`` fitted.
     """
 
     name = "cyclic_softening"
@@ -350,16 +365,20 @@ class CyclicSoftening(Effect):
         return None
 
     def time_parameters(self, problem):
-        return (Nonlinear("softening_cycles", 1.0, 0.1, 30.0, log=True, grid=(0.3, 1.0, 3.0, 10.0)),)
+        return (
+            Nonlinear("initial_excess_stiffness", 0.0, -0.9, 5.0, grid=(-0.05, 0.05)),
+            Nonlinear("softening_cycles", 1.0, 0.1, 30.0, log=True, grid=(0.3, 1.0, 3.0, 10.0)),
+        )
 
-    def modulators(self, problem, run, theta):
-        return [("softening", np.exp(-run.cycles / theta["softening_cycles"]))]
+    def stiffness_factor(self, problem, run, theta):
+        return 1.0 + theta["initial_excess_stiffness"] * np.exp(-run.cycles / theta["softening_cycles"])
 
 
 class SensorOffsetDrift(Effect):
     """The force zero drifts slowly: ``+ sum_k d_k P_k(u)``, Legendre polynomials of the
-    recording time ``u`` in ``[-1, 1]``, degree up to 4 (at most the number of runs less 3,
-    so that a held-out run is interpolated between others).
+    recording time ``u`` in ``[-1, 1]``, degree up to 3 (at most the number of runs less 3).
+    A held-out run's drift is interpolated (or, for the first and last run, extrapolated) from
+    the others: a higher degree fits better but predicts held-out runs worse.
     """
 
     name = "sensor_offset_drift"
@@ -367,7 +386,7 @@ class SensorOffsetDrift(Effect):
     signature = "a slow residual that follows the recording time, not the load cycles"
 
     def _degree(self, problem) -> int:
-        return int(max(0, min(4, len(problem.runs) - 3)))
+        return int(max(0, min(3, len(problem.runs) - 3)))
 
     def additive_columns(self, problem, run, strain, strain_rate, theta):
         t0, t1 = problem.time_span_s

@@ -3,7 +3,7 @@
 Time domain (recordings)
     The gap is the **systematic held-out force residual**, in N: each held-out run's residual
     is split by an orthonormal discrete cosine transform into the band up to ``f_c`` (ten times
-    the run's load frequency, at least 1 Hz, at most a quarter of the sample rate; the load
+    the run's load frequency, at least 0.5 Hz, at most a quarter of the sample rate; the load
     cycle and its harmonics lie there) and the band above (noise only). The noise power per
     coefficient is estimated from the high band by its median (robust to the few lines a
     step-like residual puts there: ``median(c^2) = 0.4549 s^2`` for white noise), and
@@ -31,7 +31,9 @@ Significance of an extension (both domains)
        ``z = (|r0|^2 - |r1|^2) / (2 s |e|)`` (each held-out group weighted by its noise ``s``).
        If the current model is right, ``r0`` is white noise independent of ``e`` (fitted on
        other groups), so ``z`` has mean ``-|e|/(2s)`` and unit variance: at most standard
-       normal. It must exceed :data:`Z_CRITICAL`;
+       normal. The evidence must not rest on one held-out group (a run where an extension
+       extrapolates badly, say): the statistic used is the smallest ``z`` with any one group
+       left out, and it must exceed :data:`Z_CRITICAL`;
     2. a material reduction: the held-out gap (its square) falls by at least
        :data:`MIN_RELATIVE_REDUCTION` of its value before, so that a candidate is never named
        for a sliver of misfit a better extension would explain;
@@ -72,15 +74,17 @@ Z_CRITICAL = 4.0
 MIN_RELATIVE_REDUCTION = 0.2
 #: Smallest systematic RMS an extension must remove, relative to the noise RMS.
 MIN_EXPLAINED_TO_NOISE = 0.1
-#: ``median`` of a chi-square variable with one degree of freedom.
-_CHI2_1_MEDIAN = float(stats.chi2.median(1))
+#: Fraction of the largest high-band coefficients left out of the noise estimate ...
+_TRIM = 0.02
+#: ... and the mean of the others for unit white noise: E[X | X < q] = F_3(q) / F_1(q).
+_TRIMMED_MEAN = float(stats.chi2.cdf(stats.chi2.ppf(1 - _TRIM, 1), 3) / (1 - _TRIM))
 
 TIME_GAP_METRIC = {
     "name": "systematic held-out force residual",
     "unit": "N",
     "definition": (
         "RMS over held-out runs (leave one run out) of measured minus predicted force, restricted by a "
-        "discrete cosine transform to frequencies up to ten times the load frequency (at least 1 Hz), with the "
+        "discrete cosine transform to frequencies up to ten times the load frequency (at least 0.5 Hz), with the "
         "noise power estimated from the higher frequencies subtracted"
     ),
 }
@@ -96,8 +100,8 @@ SWEEP_GAP_METRIC = {
 
 
 def band_limit_Hz(frequency_Hz: float, sample_rate_Hz: float) -> float:
-    """``f_c``: ten load harmonics, at least 1 Hz, at most a quarter of the sample rate."""
-    return float(min(max(1.0, 10.0 * frequency_Hz), 0.25 * sample_rate_Hz))
+    """``f_c``: ten load harmonics, at least 0.5 Hz, at most a quarter of the sample rate."""
+    return float(min(max(0.5, 10.0 * frequency_Hz), 0.25 * sample_rate_Hz))
 
 
 def _split(residual: np.ndarray, frequency_Hz: float, sample_rate_Hz: float):
@@ -107,12 +111,26 @@ def _split(residual: np.ndarray, frequency_Hz: float, sample_rate_Hz: float):
     return c[:k_limit], c[k_limit:]
 
 
-def noise_level(residual: np.ndarray, frequency_Hz: float, sample_rate_Hz: float) -> float:
-    """Standard deviation of white noise in ``residual``, from its high band (robust median)."""
-    _, high = _split(np.asarray(residual, dtype=float), frequency_Hz, sample_rate_Hz)
-    if high.size < 8:
+def noise_level(residuals, frequencies_Hz, sample_rates_Hz) -> float:
+    """Standard deviation of white noise in residuals of one channel, from their high bands.
+
+    The high-band coefficients of all the residuals are pooled (one sensor, one noise level)
+    and their trimmed mean used (module notes). Its relative standard error is close to that
+    of the plain mean, ``1/sqrt(2 m)`` for ``m`` coefficients (1 % for 5000).
+
+    Parameters
+    ----------
+    residuals : sequence of ndarray
+    frequencies_Hz, sample_rates_Hz : sequences of float
+        Load frequency and sample rate of each residual.
+    """
+    high = np.concatenate([_split(np.asarray(r, dtype=float), f, fs)[1]
+                           for r, f, fs in zip(residuals, frequencies_Hz, sample_rates_Hz)])
+    if high.size < 50:
         raise ValueError("too few samples above the load band to estimate the noise")
-    return float(np.sqrt(np.median(high**2) / _CHI2_1_MEDIAN))
+    power = np.sort(high**2)
+    kept = power[: int(np.ceil((1 - _TRIM) * power.size))]
+    return float(np.sqrt(np.mean(kept) / _TRIMMED_MEAN))
 
 
 @dataclass(frozen=True)
@@ -160,9 +178,9 @@ class Comparison:
     Attributes
     ----------
     statistic : float
-        ``z`` (recordings) or ``t`` (sweeps).
+        The held-out ``z``, the smallest with any one held-out group left out.
     p_value : float
-        One-sided, under the hypothesis that the extension adds nothing.
+        One-sided, of that ``z`` under the hypothesis that the extension adds nothing.
     relative_reduction : float
         ``1 - gap_after^2 / gap_before^2`` (of the mean squares; ``-inf`` when nothing is left).
     explained_to_noise : float
@@ -205,21 +223,30 @@ def compare(
     gap_before: GapEstimate, gap_after: GapEstimate,
 ) -> Comparison:
     """Held-out z test of an extension, with the material-reduction criterion (module notes)."""
-    gain, spread, n, noise_power = 0.0, 0.0, 0, 0.0
+    gain, spread, size, power = {}, {}, {}, {}
     for i, r0 in before.items():
         r1 = after[i]
         s2 = noise[i] ** 2
         e = r0 - r1
-        gain += (float(r0 @ r0) - float(r1 @ r1)) / s2
-        spread += float(e @ e) / s2
-        n += r0.size
-        noise_power += r0.size * s2
-    z = gain / (2.0 * np.sqrt(spread)) if spread > 0 else 0.0
+        gain[i] = (float(r0 @ r0) - float(r1 @ r1)) / s2
+        spread[i] = float(e @ e) / s2
+        size[i] = r0.size
+        power[i] = r0.size * s2
+
+    def z_of(groups):
+        g, v = sum(gain[i] for i in groups), sum(spread[i] for i in groups)
+        return g / (2.0 * np.sqrt(v)) if v > 0 else 0.0
+
+    groups = list(before)
+    z = z_of(groups)
+    if len(groups) > 2:
+        z = min(z_of([j for j in groups if j != i]) for i in groups)
+    n, noise_power = sum(size.values()), sum(power.values())
     p = float(stats.norm.sf(z))
     reduction = _relative_reduction(gap_before, gap_after)
     explained = np.sqrt(max(max(gap_before.mean_square, 0.0) - max(gap_after.mean_square, 0.0), 0.0) / (noise_power / n))
     significant = z > Z_CRITICAL and reduction >= MIN_RELATIVE_REDUCTION and explained >= MIN_EXPLAINED_TO_NOISE
-    return Comparison(float(z), p, reduction, float(explained), bool(significant), "held-out z")
+    return Comparison(float(z), p, reduction, float(explained), bool(significant), "held-out z, leave-one-group-out minimum")
 
 
 def sweep_gap(relative_residuals: Mapping[int, np.ndarray]) -> GapEstimate:

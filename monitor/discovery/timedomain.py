@@ -3,8 +3,9 @@
 The force predicted for a run is
 
     F(t) = S_c (E_f eps + eta_f deps/dt)                          cords (known, PHYSICS.md 1)
-         + S_m [q0 eps + sum_k Delta_k m_tau_k(eps)]               rubber, Wiechert form
-         + sum_j modulator_j(t) * (each rubber term)               e.g. temperature, softening
+         + g(t) S_m [q0 eps + sum_k Delta_k m_tau_k(eps)]          rubber, Wiechert form, times a
+                                                                   stiffness factor (temperature,
+                                                                   amplitude, softening)
          + additive columns                                        e.g. friction, drift
          + c exp(-(t - t_first)/tau_1)                             unknown initial state
 
@@ -36,8 +37,10 @@ from .viscoelastic import branches_from_sls, maxwell_stress, sls_from_branches
 
 __all__ = ["RunData", "TimeProblem", "FittedBase", "LawBase", "TimeModel", "TimeFit", "fit_time_model"]
 
-#: A recording of a single run is cut into this many time blocks (of whole cycles).
+#: A recording of a single run is cut into up to this many time blocks of whole cycles ...
 _BLOCKS_OF_A_SINGLE_RUN = 4
+#: ... of at least this many cycles each.
+_CYCLES_PER_BLOCK = 3
 #: A branch's initial state is fitted only in runs at least this many relaxation times long
 #: (where its transient is seen to decay); in shorter runs the branch starts relaxed. Over a
 #: run much shorter than ``tau`` the column ``exp(-t/tau)`` is an offset and a slope, and
@@ -135,9 +138,9 @@ class TimeProblem:
 
     Notes
     -----
-    Held-out data are whole runs (leave one run out). A recording of one run is cut into
-    :data:`_BLOCKS_OF_A_SINGLE_RUN` time blocks of whole cycles, each then treated as a run
-    with its own unknown initial state (cycles still count from the start of the run).
+    Held-out data are whole runs (leave one run out). A recording of one run is cut into up to
+    four time blocks of at least three whole cycles, each then treated as a run with its own
+    unknown initial state (cycles still count from the start of the run).
     """
 
     record: TimeSeriesRecord
@@ -252,7 +255,7 @@ def _split_single_run(run: Run):
     est = estimate_frequency(run.t_s, run.displacement_mm)
     period_samples = run.sample_rate_Hz / est.frequency_Hz
     cycles = int(run.n_samples // period_samples)
-    blocks = min(_BLOCKS_OF_A_SINGLE_RUN, cycles)
+    blocks = min(_BLOCKS_OF_A_SINGLE_RUN, cycles // _CYCLES_PER_BLOCK)
     if blocks < 2:
         return [(run.t_s, run.displacement_mm, run.force_N, run.temperature_C, run.run_id)]
     per_block = cycles // blocks
@@ -382,20 +385,18 @@ class TimeModel:
             for label, tau in effect.extra_branches(theta):
                 column = g.matrix_area_mm2 * problem.maxwell(run, tau * tau_factor, skew, relaxed_start=True)
                 terms.append(RubberTerm(label, column, True))
+        factor = np.ones(run.n_samples)
+        for effect in self.effects:
+            factor = factor * effect.stiffness_factor(problem, run, theta)
         labels, columns, lower = [], [], []
         for term in terms:
             if term.free:
                 labels.append(term.label)
-                columns.append(term.column)
+                columns.append(factor * term.column)
                 lower.append(0.0)
             else:
-                known = known + term.column
+                known = known + factor * term.column
         for effect in self.effects:
-            for mod_label, modulator in effect.modulators(problem, run, theta):
-                for term in terms:
-                    labels.append(f"{term.label}*{mod_label}")
-                    columns.append(modulator * term.column)
-                    lower.append(-np.inf)
             for label, column in effect.additive_columns(problem, run, strain, rate, theta):
                 labels.append(label)
                 columns.append(column)

@@ -43,6 +43,9 @@ from .timedomain import FittedBase, LawBase, TimeFit, TimeModel, TimeProblem, fi
 
 __all__ = ["Discovery", "DiscoveryResult", "Step", "CandidateScore"]
 
+#: Smallest noise level assumed, relative to the force's standard deviation in a run (about the
+#: resolution of a 16-bit channel): noise-free data would make every improvement "significant".
+NOISE_FLOOR = 1e-4
 #: Evaluations allowed to re-fit the nonlinear parameters in a cross-validation fold: from the
 #: fit to all data, about one Gauss-Newton step (the linear coefficients are refitted exactly).
 _FOLD_BUDGET = 3
@@ -134,7 +137,8 @@ class DiscoveryResult:
     base : str
     base_parameters : tuple of dict
     noise : dict
-        Noise estimate per run (N, recordings) or the base model's relative residual (sweeps).
+        Noise of the force channel (N, the same for every run of a recording) or the base
+        model's relative residual (sweeps).
     heldout_before, heldout_after : dict
         Held-out residuals per group (N for recordings, relative for sweeps) of the base and
         of the final model, for the report's plots.
@@ -197,7 +201,7 @@ class _TimeDomain:
         self.base = LawBase(law) if law is not None else FittedBase()
         self.all = tuple(range(len(self.problem.runs)))
         if len(self.all) < 3:
-            raise InputDataError("discovery needs at least three runs (or one run of at least 12 load cycles)")
+            raise InputDataError("discovery needs at least three runs to hold out (or one run of at least 9 load cycles)")
         self.noise: dict[int, float] = {}
 
     def groups(self) -> dict:
@@ -222,8 +226,11 @@ class _TimeDomain:
         return out
 
     def set_noise(self, full: TimeFit) -> None:
-        for run in self.problem.runs:
-            self.noise[run.index] = noise_level(full.residual(self.problem, run), run.frequency_Hz, run.sample_rate_Hz)
+        runs = self.problem.runs
+        estimate = noise_level([full.residual(self.problem, r) for r in runs], [r.frequency_Hz for r in runs],
+                               [r.sample_rate_Hz for r in runs])
+        floor = NOISE_FLOOR * float(np.mean([np.std(r.force_N) for r in runs]))
+        self.noise = {r.index: max(estimate, floor) for r in runs}
 
     def gap(self, residuals) -> GapEstimate:
         runs = self.problem.runs

@@ -1,0 +1,188 @@
+"""Benchmark of the discovery workflow on seeded synthetic data with hidden effects.
+
+Recordings (the main suite): every effect of the contract at three magnitudes
+(:data:`monitor.discovery.synthetic.TYPICAL_MAGNITUDES`) and three force-noise levels, clean
+recordings at every noise level, and pairs of effects at once. Sweeps (a second, smaller
+suite): the four effects a sweep can show, at three magnitudes and two noise levels, and
+clean sweeps.
+
+Prints, per suite: the confusion table of named against hidden effects, the rate of correct
+naming (the named set equals the hidden set), false discoveries (cases naming an effect that
+was not hidden; on clean data separately), and the median held-out gap shrink
+``1 - gap_after / gap_before`` of the cases with a hidden effect. Targets (issue 5): at least
+95 % correct, no false discovery on clean data, median shrink at least 80 %.
+
+Run: ``python -m benchmarks.bench_discovery [--quick] [--jobs N]``.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from monitor.discovery import EFFECT_NAMES, Discovery
+from monitor.discovery.synthetic import (
+    SWEEP_TYPICAL_MAGNITUDES, TYPICAL_MAGNITUDES, simulate_recording, simulate_sweep,
+)
+
+NOISE_N = (5.0, 15.0, 30.0)
+SWEEP_NOISE = (0.005, 0.02)
+PAIRS = (
+    ("temperature_dependence", "coulomb_friction"),
+    ("amplitude_dependence", "channel_time_skew"),
+    ("frequency_dependence", "cyclic_softening"),
+    ("stiffening_nonlinearity", "sensor_offset_drift"),
+    ("coulomb_friction", "channel_time_skew"),
+    ("temperature_dependence", "frequency_dependence"),
+    ("amplitude_dependence", "stiffening_nonlinearity"),
+    ("cyclic_softening", "sensor_offset_drift"),
+    ("frequency_dependence", "channel_time_skew"),
+    ("temperature_dependence", "sensor_offset_drift"),
+    ("coulomb_friction", "cyclic_softening"),
+    ("amplitude_dependence", "frequency_dependence"),
+)
+
+
+def recording_cases(quick: bool) -> list[dict]:
+    """The seeded recording cases: ``{"domain", "hidden", "noise", "seed"}``."""
+    levels = (1,) if quick else (0, 1, 2)
+    noises = (15.0,) if quick else NOISE_N
+    cases, seed = [], 1000
+    for effect, level, noise in itertools.product(EFFECT_NAMES, levels, noises):
+        cases.append({"domain": "time", "hidden": {effect: TYPICAL_MAGNITUDES[effect][level]}, "noise": noise, "seed": seed})
+        seed += 1
+    for noise, rep in itertools.product(noises, range(2 if quick else 6)):
+        cases.append({"domain": "time", "hidden": {}, "noise": noise, "seed": seed})
+        seed += 1
+    for a, b in PAIRS[: 4 if quick else None]:
+        cases.append({"domain": "time", "hidden": {a: TYPICAL_MAGNITUDES[a][1], b: TYPICAL_MAGNITUDES[b][1]},
+                      "noise": 15.0, "seed": seed})
+        seed += 1
+    return cases
+
+
+def sweep_cases(quick: bool) -> list[dict]:
+    """The seeded sweep cases."""
+    levels = (1,) if quick else (0, 1, 2)
+    cases, seed = [], 5000
+    for effect, level, noise in itertools.product(SWEEP_TYPICAL_MAGNITUDES, levels, SWEEP_NOISE[: 1 if quick else None]):
+        cases.append({"domain": "sweep", "hidden": {effect: SWEEP_TYPICAL_MAGNITUDES[effect][level]}, "noise": noise,
+                      "seed": seed})
+        seed += 1
+    for noise, rep in itertools.product(SWEEP_NOISE, range(1 if quick else 3)):
+        cases.append({"domain": "sweep", "hidden": {}, "noise": noise, "seed": seed})
+        seed += 1
+    return cases
+
+
+def run_case(case: dict) -> dict:
+    """Generate one case, run the workflow, return what it named and the gaps."""
+    start = time.perf_counter()
+    if case["domain"] == "time":
+        data = simulate_recording(case["hidden"], noise_N=case["noise"], seed=case["seed"]).record
+    else:
+        amplitudes = (0.75, 1.1, 1.5) if "amplitude_dependence" in case["hidden"] else None
+        data = simulate_sweep(case["hidden"], relative_noise=case["noise"], seed=case["seed"],
+                              amplitudes_mm=amplitudes).record
+    result = Discovery().fit(data)
+    return {**case, "found": list(result.effects), "gap_before": result.gap_before, "gap_after": result.gap_after,
+            "seconds": time.perf_counter() - start}
+
+
+def confusion_table(results: list[dict], names) -> str:
+    """Hidden effects (rows) against what was named (columns).
+
+    A hidden effect that was named counts on the diagonal, one that was not in the ``(none)``
+    column; a name that was not hidden counts in its column on the row of each hidden effect
+    of the case (on the ``(none)`` row for clean data, whose ``(none)`` cell counts clean cases
+    that named nothing).
+    """
+    confusion = Counter()
+    for r in results:
+        hidden, found = set(r["hidden"]), set(r["found"])
+        for h in hidden:
+            confusion[h, h if h in found else "(none)"] += 1
+        for f in found - hidden:
+            for h in hidden or {"(none)"}:
+                confusion[h, f] += 1
+        if not hidden and not found:
+            confusion["(none)", "(none)"] += 1
+    rows = list(names) + ["(none)"]
+    cols = list(names) + ["(none)"]
+    width = max(len(n) for n in rows) + 1
+    lines = ["hidden \\ named".ljust(width) + " ".join(f"{c[:8]:>8}" for c in cols)]
+    for h in rows:
+        if any(confusion[h, c] for c in cols):
+            lines.append(h.ljust(width) + " ".join(f"{confusion[h, c]:>8}" for c in cols))
+    return "\n".join(lines)
+
+
+def summarise(title: str, results: list[dict], names) -> None:
+    """Print the confusion table and the figures of one suite."""
+    print(f"\n== {title}: {len(results)} cases ==")
+    print(confusion_table(results, names))
+    correct = [set(r["found"]) == set(r["hidden"]) for r in results]
+    false = [bool(set(r["found"]) - set(r["hidden"])) for r in results]
+    clean = [r for r in results if not r["hidden"]]
+    clean_false = sum(bool(r["found"]) for r in clean)
+    shrink = [1 - r["gap_after"] / r["gap_before"] for r in results if r["hidden"] and r["gap_before"] > 0]
+    print(f"correct naming        : {sum(correct)}/{len(results)} = {100 * np.mean(correct):.1f} %  (target >= 95 %)")
+    print(f"false discoveries     : {sum(false)} case(s) name an effect that was not hidden")
+    print(f"false on clean data   : {clean_false}/{len(clean)}  (target 0)")
+    if shrink:
+        print(f"held-out gap shrink   : median {100 * np.median(shrink):.1f} %, minimum {100 * np.min(shrink):.1f} %  "
+              "(target median >= 80 %)")
+    print(f"time per case         : median {np.median([r['seconds'] for r in results]):.1f} s, "
+          f"max {np.max([r['seconds'] for r in results]):.1f} s")
+    singles = [r for r in results if len(r["hidden"]) == 1]
+    if singles:
+        noises = sorted({r["noise"] for r in singles})
+        print("correct, single effects, by magnitude (small, medium, large) and noise " + ", ".join(f"{n:g}" for n in noises))
+        for name in names:
+            cells = []
+            for noise in noises:
+                rs = sorted((r for r in singles if name in r["hidden"] and r["noise"] == noise),
+                            key=lambda r: r["hidden"][name])
+                cells.append("".join("+" if set(r["found"]) == {name} else "-" for r in rs))
+            print(f"  {name:<24} " + "  ".join(f"{c:<3}" for c in cells))
+    wrong = [r for r, ok in zip(results, correct) if not ok]
+    for r in wrong:
+        print(f"  miss: hidden {r['hidden']} noise {r['noise']} seed {r['seed']} -> named {r['found']}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="one magnitude and noise level per effect")
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--suite", choices=("all", "time", "sweep"), default="all")
+    args = parser.parse_args(argv)
+    cases = []
+    if args.suite in ("all", "time"):
+        cases += recording_cases(args.quick)
+    if args.suite in ("all", "sweep"):
+        cases += sweep_cases(args.quick)
+    start = time.perf_counter()
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs) as pool:
+            results = list(pool.map(run_case, cases))
+    else:
+        results = [run_case(c) for c in cases]
+    wall = time.perf_counter() - start
+    time_results = [r for r in results if r["domain"] == "time"]
+    sweep_results = [r for r in results if r["domain"] == "sweep"]
+    if time_results:
+        summarise("recordings", time_results, EFFECT_NAMES)
+    if sweep_results:
+        summarise("sweeps", sweep_results, SWEEP_TYPICAL_MAGNITUDES)
+    if time_results and sweep_results:
+        summarise("all cases", results, EFFECT_NAMES)
+    print(f"\nwall time {wall:.0f} s with {args.jobs} process(es), {len(results)} cases")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

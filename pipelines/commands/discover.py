@@ -1,0 +1,50 @@
+"""``belt-monitor discover INPUT --out DIR [--model FILE]``: find where the model and the data disagree."""
+from __future__ import annotations
+
+from monitor.discovery import Discovery, TimeSeriesRecord
+from monitor.discovery.io import load_input, load_model, parse_column_mapping
+from monitor.discovery.report import write_discovery
+from pipelines.belt_options import add_belt_options, belt_from_args
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "discover",
+        help="find the effects the model lacks (recording or sweep CSV)",
+        description=(
+            "Fit the base model (Kelvin cords and one standard linear solid with constant parameters, "
+            "or a law given with --model) to a recording or a sweep of moduli, measure its disagreement "
+            "on held-out runs or temperatures, and add effects of the library one at a time while they "
+            "reduce the held-out gap significantly. Writes DIR/discovery.json and DIR/report.html."
+        ),
+    )
+    p.add_argument("input", metavar="INPUT",
+                   help="a recording (.mcap), a lab CSV (time_s, displacement_mm, tension_N [, temperature_C, run]) "
+                        "or a sweep CSV (frequency_Hz, temperature_C, storage_MPa, loss_MPa [, amplitude_mm])")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--model", metavar="FILE",
+                   help="start from this law instead of a fitted standard linear solid: a JSON file holding a "
+                        "combined law (CombinedLaw.to_dict(), at the top level or under 'law'), or 'paper' / "
+                        "'paper-printed' for the paper's ST1600 law")
+    p.add_argument("--columns", metavar="NAME=COL,...",
+                   help="column mapping of a sweep export, e.g. frequency_Hz=f,storage_MPa=E_stor,loss_MPa=E_loss,"
+                        "temperature_C=T (the Netzsch EPLEXOR export is recognised without it)")
+    p.add_argument("--belt-id", metavar="ID", help="belt of a recording that holds several")
+    p.add_argument("--max-effects", type=int, metavar="N", help="stop after N effects (default: while significant)")
+    add_belt_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    belt = belt_from_args(args)
+    law = load_model(args.model) if args.model else None
+    data = load_input(args.input, parse_column_mapping(args.columns), belt=belt, belt_id=args.belt_id)
+    result = Discovery(law=law, max_effects=args.max_effects).fit(data)
+    paths = write_discovery(result, data, args.out)
+    kind = "runs" if isinstance(data, TimeSeriesRecord) else "points"
+    size = len(data.runs) if isinstance(data, TimeSeriesRecord) else len(data)
+    unit = result.gap_metric["unit"]
+    print(f"{size} {kind}; effects found: {', '.join(result.effects) or 'none'}")
+    print(f"held-out gap {result.gap_before:.4g} -> {result.gap_after:.4g} ({unit}: {result.gap_metric['name']})")
+    print(f"wrote {paths['json']} and {paths['report']}")
+    return 0

@@ -1,0 +1,119 @@
+"""``belt-monitor discover``: end to end on a lab CSV, a sweep CSV and an MCAP recording; bad input."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from mcap.writer import Writer
+
+from monitor.cli import main
+from monitor.discovery.synthetic import simulate_recording, simulate_sweep
+
+CONTRACT_KEYS = {"effects", "gap_before", "gap_after", "gap_metric", "steps"}
+
+
+def _write_lab_csv(path, record):
+    lines = ["time_s,displacement_mm,tension_N,temperature_C,run", "s,mm,N,degC,-"]
+    for run in record.runs:
+        for t, x, f, T in zip(run.t_s, run.displacement_mm, run.force_N, run.temperature_C):
+            lines.append(f"{t:.4f},{x:.6f},{f:.4f},{T:.2f},{run.run_id}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _write_mcap(path, record, belt_id="b1", start_ns=1_700_000_000_000_000_000):
+    """The contract's shapes: 1-s blocks of tension and displacement, temperature at 1 Hz."""
+    schema_text = json.dumps({"type": "object"}).encode()
+    with open(path, "wb") as handle:
+        writer = Writer(handle)
+        writer.start()
+        schema = writer.register_schema("belt.Any", "jsonschema", schema_text)
+        channels = {c: writer.register_channel(f"/belt/{belt_id}/{c}", "json", schema)
+                    for c in ("tension", "displacement", "temperature")}
+        writer.add_metadata("belt", {"belt_id": belt_id, "belt_type": "ST1600"})
+        for run in record.runs:
+            fs = run.sample_rate_Hz
+            block = int(round(fs))
+            for k in range(0, run.n_samples, block):
+                t_ns = start_ns + int(round(run.t_s[k] * 1e9))
+                stamp = {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+                for name, values in (("tension", run.force_N), ("displacement", run.displacement_mm)):
+                    payload = {"timestamp": stamp, "sample_rate_hz": fs, "values": [float(v) for v in values[k:k + block]]}
+                    writer.add_message(channels[name], t_ns, json.dumps(payload).encode(), t_ns)
+                payload = {"timestamp": stamp, "value": float(run.temperature_C[k])}
+                writer.add_message(channels["temperature"], t_ns, json.dumps(payload).encode(), t_ns)
+        writer.finish()
+
+
+def test_discover_lab_csv_writes_contract_json_and_report(tmp_path, capsys):
+    case = simulate_recording({"coulomb_friction": 20.0}, noise_N=15.0, seed=12)
+    csv = tmp_path / "lab.csv"
+    _write_lab_csv(csv, case.record)
+    out = tmp_path / "out"
+    assert main(["discover", str(csv), "--out", str(out)]) == 0
+    data = json.loads((out / "discovery.json").read_text())
+    assert CONTRACT_KEYS <= set(data)
+    assert data["effects"] == ["coulomb_friction"]
+    assert data["gap_after"] < data["gap_before"]
+    page = (out / "report.html").read_text()
+    assert "coulomb_friction" in page and "<svg" in page and "http" not in page.split("<svg")[0]
+    assert "effects found: coulomb_friction" in capsys.readouterr().out
+
+
+def test_discover_sweep_csv(tmp_path):
+    case = simulate_sweep({"channel_time_skew": 0.001}, relative_noise=0.005, seed=4)
+    rec = case.record
+    csv = tmp_path / "sweep.csv"
+    rows = ["frequency_Hz,temperature_C,storage_MPa,loss_MPa"] + [
+        f"{f},{T},{s},{l}" for f, T, s, l in zip(rec.frequency_Hz, rec.temperature_C, rec.storage_MPa, rec.loss_MPa)]
+    csv.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "out"
+    assert main(["discover", str(csv), "--out", str(out)]) == 0
+    data = json.loads((out / "discovery.json").read_text())
+    assert data["effects"] == ["channel_time_skew"]
+    assert data["domain"] == "sweep"
+    assert "held-out temperatures" in data["gap_metric"]["name"]
+
+
+def test_discover_mcap_recording_end_to_end(tmp_path):
+    case = simulate_recording({"channel_time_skew": 0.04}, noise_N=15.0, seed=13)
+    path = tmp_path / "rec.mcap"
+    _write_mcap(path, case.record)
+    out = tmp_path / "out"
+    assert main(["discover", str(path), "--out", str(out)]) == 0
+    data = json.loads((out / "discovery.json").read_text())
+    assert data["effects"] == ["channel_time_skew"]
+    # one run per gap-free segment of the recording
+    assert len(data["noise"]) == len(case.record.runs)
+
+
+@pytest.mark.parametrize("content, status, message", [
+    ("time_s,displacement_mm\n0,1\n", 3, "missing column"),
+    ("frequency_Hz,temperature_C,storage_MPa,loss_MPa\n1,20,-5,1\n2,20,1,1\n3,20,1,1\n4,20,1,1\n5,20,1,1\n6,20,1,1\n", 3,
+     "must be positive"),
+])
+def test_bad_input_is_exit_3_with_one_line(tmp_path, capsys, content, status, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(content)
+    assert main(["discover", str(path), "--out", str(tmp_path / "out")]) == status
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "out" / "discovery.json").exists()
+
+
+def test_bad_model_file_is_a_configuration_error(tmp_path, capsys):
+    model = tmp_path / "model.json"
+    model.write_text('{"something": 1}')
+    path = tmp_path / "s.csv"
+    path.write_text("frequency_Hz,temperature_C,storage_MPa,loss_MPa\n1,20,1,1\n")
+    assert main(["discover", str(path), "--out", str(tmp_path / "out"), "--model", str(model)]) == 2
+    assert "holds no combined law" in capsys.readouterr().err
+
+
+def test_too_few_runs_is_rejected_with_its_reason(tmp_path, capsys):
+    t = np.arange(0, 30, 0.1)
+    x = 1.9 + np.sin(2 * np.pi * 0.1 * t)
+    csv = tmp_path / "short.csv"
+    csv.write_text("\n".join(["time_s,displacement_mm,tension_N"] + [f"{a:.2f},{b:.5f},{2000 * b:.2f}" for a, b in zip(t, x)]) + "\n")
+    assert main(["discover", str(csv), "--out", str(tmp_path / "out")]) == 3
+    assert "at least three runs" in capsys.readouterr().err
