@@ -17,7 +17,7 @@ from typing import Mapping
 from .errors import ConfigError, InputDataError
 from .model import Belt, BeltGeometry, KelvinCords, StandardLinearSolid, SECTION4_RUBBER
 
-__all__ = ["BeltDescription", "load_belt_file", "BELT_KEYS"]
+__all__ = ["BeltDescription", "load_belt_file", "read_toml", "BELT_KEYS"]
 
 _GEOMETRY_KEYS = {
     "gauge_length_mm": float,
@@ -107,6 +107,26 @@ def _number(value, kind, key, error):
     return number
 
 
+def read_toml(path: str | Path, what: str) -> dict:
+    """The tables of a TOML file; a missing or malformed file is one :class:`ConfigError` line.
+
+    Parameters
+    ----------
+    path : path
+    what : str
+        What the file is, for the message (``"belt file"``, ``"job spec"``...).
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{what} not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
 def load_belt_file(path: str | Path) -> tuple[BeltDescription | None, dict[str, dict]]:
     """Read a belt TOML file.
 
@@ -119,12 +139,7 @@ def load_belt_file(path: str | Path) -> tuple[BeltDescription | None, dict[str, 
         recording says.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"belt file not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "belt file")
     default = None
     if "belt" in data:
         default = BeltDescription.from_mapping(data["belt"], error=ConfigError)

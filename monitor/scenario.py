@@ -96,7 +96,6 @@ import copy
 import math
 import os
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -105,7 +104,7 @@ import numpy as np
 import pandas as pd
 from mcap.writer import CompressionType, Writer
 
-from .config import BELT_KEYS, BeltDescription
+from .config import BELT_KEYS, BeltDescription, read_toml
 from .errors import ConfigError
 from .laws import CombinedLaw
 from .model import StandardLinearSolid
@@ -454,12 +453,7 @@ class Scenario:
     def from_toml(cls, path: str | Path) -> "Scenario":
         """Read a scenario file."""
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"scenario not found: {path}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+        data = read_toml(path, "scenario")
         try:
             return cls.from_mapping(data)
         except ConfigError as exc:

@@ -26,11 +26,10 @@ Relative paths are resolved against the directory of the spec file.
 from __future__ import annotations
 
 import glob
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from monitor.config import BELT_KEYS, BeltDescription
+from monitor.config import BELT_KEYS, BeltDescription, read_toml
 from monitor.errors import ConfigError
 
 __all__ = ["JobSpec", "BeltJobConfig", "load_job_spec"]
@@ -96,12 +95,7 @@ def load_job_spec(path: str | Path) -> JobSpec:
         Missing file, bad TOML, unknown keys, wrong types.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"job spec not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "job spec")
     base = path.resolve().parent
     unknown = set(data) - {"job", "belts", "alerts"}
     if unknown:

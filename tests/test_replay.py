@@ -277,7 +277,8 @@ def test_cli_prints_a_summary_and_honours_options(capsys, tmp_path):
     assert not (tmp_path / "out" / "results.mcap").exists()
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["settings"]["periods"] == 4
     code, err = _cli(capsys, "replay", FIXTURES / "healthy.mcap", "--out", tmp_path / "quiet", "--quiet")
-    assert code == 0 and err == ""  # stderr is not a terminal here: no progress bar either
+    # stderr is not a terminal here: no progress bar either; --quiet leaves only the caution (no baseline)
+    assert code == 0 and all(line.startswith("belt-monitor: caution:") for line in err.splitlines())
 
 
 def test_progress_bar_on_request(capsys, tmp_path):

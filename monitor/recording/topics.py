@@ -14,11 +14,11 @@ Every other topic is ignored and listed in the report.
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
+from ..config import read_toml
 from ..errors import ConfigError
 
 __all__ = ["CHANNELS", "TopicMap", "load_topic_map"]
@@ -79,12 +79,7 @@ def _split_target(target: str, topic: str) -> tuple[str, str]:
 def load_topic_map(path: str | Path) -> TopicMap:
     """Read a ``[topics]`` table from a TOML file (see the module docstring)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"topic map not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "topic map")
     unknown = set(data) - {"topics", "use_defaults"}
     if unknown:
         raise ConfigError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; expected [topics]")

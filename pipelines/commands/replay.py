@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 from pathlib import Path
 
+from monitor.config import read_toml
 from monitor.errors import ConfigError
 from monitor.recording import load_topic_map
 from monitor.windows import WindowSettings
@@ -46,12 +46,7 @@ def register(subparsers) -> None:
 def _settings(args) -> WindowSettings:
     values = {}
     if args.windows is not None:
-        try:
-            data = tomllib.loads(args.windows.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"window settings not found: {args.windows}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{args.windows}: not valid TOML ({exc})") from None
+        data = read_toml(args.windows, "window settings")
         if set(data) - {"windows"}:
             raise ConfigError(f"{args.windows}: expected a single [windows] table")
         values.update(data.get("windows", {}))
