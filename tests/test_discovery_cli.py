@@ -56,7 +56,10 @@ def test_discover_lab_csv_writes_contract_json_and_report(tmp_path, capsys):
     assert data["effects"] == ["coulomb_friction"]
     assert data["gap_after"] < data["gap_before"]
     page = (out / "report.html").read_text()
-    assert "coulomb_friction" in page and "<svg" in page and "http" not in page.split("<svg")[0]
+    assert "coulomb_friction" in page and page.count("<svg") >= 2
+    # self-contained: nothing fetched (XML namespaces are names, not fetches)
+    for needle in ("<script src", "<link", 'src="http', "url(http", "@import", 'href="http'):
+        assert needle not in page
     assert "effects found: coulomb_friction" in capsys.readouterr().out
 
 

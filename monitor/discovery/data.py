@@ -81,10 +81,6 @@ class Run:
     def sample_rate_Hz(self) -> float:
         return float((self.t_s.size - 1) / (self.t_s[-1] - self.t_s[0]))
 
-    @property
-    def duration_s(self) -> float:
-        return float(self.t_s[-1] - self.t_s[0])
-
 
 @dataclass(frozen=True)
 class TimeSeriesRecord:

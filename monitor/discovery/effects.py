@@ -22,6 +22,7 @@ import numpy as np
 from numpy.polynomial import legendre
 
 from .fitting import Nonlinear
+from .sweep import pairwise_shifts
 
 __all__ = [
     "Effect",
@@ -58,27 +59,25 @@ class Effect:
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
 
-    def __eq__(self, other) -> bool:
-        return type(self) is type(other)
-
-    def __hash__(self) -> int:
-        return hash(type(self))
-
     # -- time domain -------------------------------------------------------------------
     def time_applicable(self, problem) -> str | None:
         """``None`` when a recording like ``problem`` can reveal the effect, else the reason."""
         return None
 
     def time_parameters(self, problem) -> tuple[Nonlinear, ...]:
+        """The extension's nonlinear parameters (its linear ones are its columns' coefficients)."""
         return ()
 
     def time_shift_s(self, theta: Mapping[str, float]) -> float:
+        """Delay of the force channel: the model is driven by ``x(t - shift)``."""
         return 0.0
 
     def relaxation_factor(self, problem, run, theta) -> float:
+        """A factor multiplying every relaxation time in the run."""
         return 1.0
 
     def extra_branches(self, theta) -> list[tuple[str, float]]:
+        """Maxwell branches added to the rubber: ``(coefficient label, relaxation time)``."""
         return []
 
     def stiffness_factor(self, problem, run, theta) -> np.ndarray | float:
@@ -86,13 +85,16 @@ class Effect:
         return 1.0
 
     def additive_columns(self, problem, run, strain, strain_rate, theta) -> list[tuple[str, np.ndarray]]:
+        """Forces added to the model, each ``(coefficient label, column in N per unit)``."""
         return []
 
     # -- frequency domain ---------------------------------------------------------------
     def sweep_applicable(self, problem) -> str | None:
+        """``None`` when a sweep like ``problem`` can reveal the effect, else the reason."""
         return "needs a time series: a sweep of moduli cannot show it"
 
     def sweep_parameters(self, problem) -> tuple[Nonlinear, ...]:
+        """The extension's nonlinear parameters in a sweep."""
         return ()
 
     def sweep_start(self, problem, index) -> dict | None:
@@ -125,9 +127,11 @@ class TemperatureDependence(Effect):
 
     Time domain: the rubber moduli vary together as ``1 + a (T - T_ref) [+ b (T - T_ref)^2]``
     (a vertical shift; ``b`` with three temperature levels or more) and relaxation times as
-    ``exp(c (T_run - T_ref))`` (a horizontal, Arrhenius-like shift). Sweep: time-temperature superposition, ``w -> w a_T`` with
-    ``log10 a_T`` a polynomial in ``T - T_ref``, a vertical factor ``10^(d u)`` and a relaxed
-    modulus varying linearly between the coldest and hottest level.
+    ``exp(c (T_run - T_ref))`` (a horizontal, Arrhenius-like shift). Sweep: time-temperature
+    superposition, ``w -> w a_T`` with ``log10 a_T`` a polynomial in ``u = (T - T_ref)/half
+    span`` (degree 1, 2 or 3 for up to 4, 7 or more levels), a vertical factor ``10^(d u)``
+    (four levels or more) and a relaxed modulus varying linearly between the coldest and the
+    hottest level; started from the pairwise shifts of the measured curves.
     """
 
     name = "temperature_dependence"
@@ -179,8 +183,6 @@ class TemperatureDependence(Effect):
 
     def sweep_start(self, problem, index):
         """Pairwise shifts of the curves (:func:`monitor.discovery.sweep.pairwise_shifts`), fitted by the polynomial."""
-        from .sweep import pairwise_shifts
-
         temps, shifts = pairwise_shifts(problem.record, index)
         u = (temps - problem.reference_temperature_C) / problem.temperature_scale_C
         degree = self._degree(problem)

@@ -113,7 +113,7 @@ def _time_figures(result, data: TimeSeriesRecord) -> str:
     x = np.arange(len(groups))
     before = [result.diagnostics_before["runs"][k]["rms_N"] for k in range(len(groups))]
     after = [result.diagnostics_after["runs"][k]["rms_N"] for k in range(len(groups))]
-    noise = [result.noise[g] for g in groups]
+    noise = [result.noise[result.groups[g]] for g in groups]
     ax1.bar(x - 0.2, before, 0.4, color="#c0504d", label="base model")
     ax1.bar(x + 0.2, after, 0.4, color="#1f5fa0", label="final model")
     ax1.plot(x, noise, "k_", markersize=14, label="noise")

@@ -230,11 +230,6 @@ class SweepFit:
         beta = np.array([self.coefficients[label] for label in labels])
         return A @ beta - b
 
-    def predict(self, problem: SweepProblem, index) -> np.ndarray:
-        """Predicted complex modulus (MPa) at ``index``."""
-        labels, cols, known = self.model.design(problem, np.asarray(index), self.theta, self.spectrum_s)
-        return cols @ np.array([self.coefficients[label] for label in labels]) + known
-
 
 def fit_sweep_model(problem: SweepProblem, model: SweepModel, index, start: Mapping[str, float] | None = None,
                     max_nfev: int | None = None) -> SweepFit:

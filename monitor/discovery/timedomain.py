@@ -13,7 +13,8 @@ with the strain ``eps = x(t - skew)/L`` of the measured displacement. For fixed 
 parameters (relaxation times, skew, ...) the force is linear in every other coefficient.
 The initial-state coefficient ``c`` of the base model's branch belongs to each run (or time
 block) and is fitted on every run, held out or not: it is the run's initial condition, not
-a property of the belt (only in runs at least five relaxation times long). Branches added by extensions start relaxed at the start of a run.
+a property of the belt (only in runs at least five relaxation times long). Branches added by
+extensions start relaxed at the start of a run.
 
 The base model (CONTRACT.md) is the cords and one standard linear solid with constant
 parameters, fitted (:class:`FittedBase`), or the standard linear solid a baseline's law
@@ -29,7 +30,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..errors import InputDataError
-from ..fourier import estimate_frequency
+from ..fourier import estimate_frequency, fit_harmonic
 from ..laws import CombinedLaw
 from .data import Run, TimeSeriesRecord
 from .fitting import Nonlinear, minimise, solve_linear
@@ -112,19 +113,16 @@ class RunData:
         return self.spline(t), self.spline(t, 1)
 
 
-def _prepare_run(index: int, run: Run, t_s, x, force, temperature, run_start: float, run_id: str) -> RunData:
+def _prepare_run(index: int, t_s, x, force, temperature, run_start: float, run_id: str) -> RunData:
     spline = CubicSpline(t_s, x)
     try:
-        est = estimate_frequency(t_s, x)
+        frequency = estimate_frequency(t_s, x).frequency_Hz
     except InputDataError as exc:
-        raise InputDataError(f"run {run.run_id}: {exc}") from None
-    omega = 2 * np.pi * est.frequency_Hz
-    tt = t_s - t_s[0]
-    design = np.column_stack([np.ones_like(tt), np.cos(omega * tt), np.sin(omega * tt)])
-    coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+        raise InputDataError(f"run {run_id}: {exc}") from None
+    fit = fit_harmonic(t_s, x, frequency, max_error=False)
     return RunData(
         index, run_id, t_s, run_start, x, spline(t_s, 1), force, temperature,
-        float(est.frequency_Hz), float(np.hypot(coef[1], coef[2])), float(coef[0]), spline,
+        float(frequency), float(fit.amplitude[0]), float(fit.offset[0]), spline,
     )
 
 
@@ -153,7 +151,7 @@ class TimeProblem:
             if len(self.record.runs) == 1:
                 pieces = _split_single_run(run)
             for t, x, force, temp, rid in pieces:
-                prepared.append(_prepare_run(len(prepared), run, t, x, force, temp, float(run.t_s[0]), rid))
+                prepared.append(_prepare_run(len(prepared), t, x, force, temp, float(run.t_s[0]), rid))
         object.__setattr__(self, "runs", tuple(prepared))
 
     @property
@@ -342,7 +340,7 @@ class LawBase:
         ]
 
     def describe(self, theta, coefficients) -> dict:
-        return {"law": self.law.to_dict()}
+        return {}
 
 
 @dataclass(frozen=True)
@@ -433,9 +431,6 @@ class TimeFit:
         d = self.model.design(problem, run, self.theta)
         beta = np.array([self.coefficients[label] for label in d.labels])
         return _project_out(d.nuisance, run.force_N - d.known - d.columns @ beta)
-
-    def prediction(self, problem: TimeProblem, run: RunData) -> np.ndarray:
-        return run.force_N - self.residual(problem, run)
 
 
 def _project_out(basis: np.ndarray, values: np.ndarray) -> np.ndarray:

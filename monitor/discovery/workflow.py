@@ -137,8 +137,8 @@ class DiscoveryResult:
     base : str
     base_parameters : tuple of dict
     noise : dict
-        Noise of the force channel (N, the same for every run of a recording) or the base
-        model's relative residual (sweeps).
+        Noise of the force channel by run id (N, one level for a recording), or the final
+        model's relative residual on all data (sweeps).
     heldout_before, heldout_after : dict
         Held-out residuals per group (N for recordings, relative for sweeps) of the base and
         of the final model, for the report's plots.
@@ -225,6 +225,9 @@ class _TimeDomain:
                 out[i] = fit.residual(self.problem, self.problem.runs[i])
         return out
 
+    def noise_summary(self, final: TimeFit) -> dict:
+        return {self.problem.runs[i].run_id: level for i, level in self.noise.items()}
+
     def set_noise(self, full: TimeFit) -> None:
         runs = self.problem.runs
         estimate = noise_level([full.residual(self.problem, r) for r in runs], [r.frequency_Hz for r in runs],
@@ -243,7 +246,7 @@ class _TimeDomain:
     def parameters(self, fit: TimeFit) -> tuple[dict, ...]:
         table = parameter_table(self.problem, fit, self.noise)
         extra = fit.model.base.describe(fit.theta, fit.coefficients)
-        table += [{"name": k, "value": v, "standard_error": None} for k, v in extra.items() if not isinstance(v, dict)]
+        table += [{"name": k, "value": v, "standard_error": None} for k, v in extra.items()]
         return tuple(table)
 
     def diagnostics(self, residuals, fit: TimeFit) -> dict:
@@ -262,7 +265,6 @@ class _SweepDomain:
     def __init__(self, record: SweepRecord, law: CombinedLaw | None):
         self.problem = SweepProblem(record)
         self.base = LawSweepBase(law) if law is not None else FittedSweepBase()
-        self.noise: dict = {}
 
     def groups(self) -> dict:
         return dict(self.problem.group_labels)
@@ -285,7 +287,10 @@ class _SweepDomain:
         return out
 
     def set_noise(self, full: SweepFit) -> None:
-        self.noise = {"residual_of_base_model": self._residual_level(full)}
+        return None
+
+    def noise_summary(self, final: SweepFit) -> dict:
+        return {"relative_residual_of_final_model": self._residual_level(final)}
 
     def _residual_level(self, fit: SweepFit) -> float:
         r = fit.relative_residual(self.problem, self.problem.all_points)
@@ -408,7 +413,7 @@ class Discovery:
             not_applicable=not_applicable,
             base=domain.base.name,
             base_parameters=domain.parameters(base_fit),
-            noise=dict(domain.noise),
+            noise=domain.noise_summary(full),
             heldout_before=base_residuals,
             heldout_after=residuals,
             groups=domain.groups(),
