@@ -120,3 +120,16 @@ def test_too_few_runs_is_rejected_with_its_reason(tmp_path, capsys):
     csv.write_text("\n".join(["time_s,displacement_mm,tension_N"] + [f"{a:.2f},{b:.5f},{2000 * b:.2f}" for a, b in zip(t, x)]) + "\n")
     assert main(["discover", str(csv), "--out", str(tmp_path / "out")]) == 3
     assert "at least three runs" in capsys.readouterr().err
+
+
+def test_a_run_without_load_cycles_is_left_out_with_its_reason(tmp_path):
+    case = simulate_recording({"coulomb_friction": 20.0}, noise_N=15.0, seed=12)
+    csv = tmp_path / "lab.csv"
+    _write_lab_csv(csv, case.record)
+    held = "\n".join(f"{1e5 + k / 10:.4f},1.900000,{2000.0 + k % 3:.4f},20.00,hold" for k in range(200))
+    csv.write_text(csv.read_text() + held + "\n")
+    out = tmp_path / "out"
+    assert main(["discover", str(csv), "--out", str(out)]) == 0
+    data = json.loads((out / "discovery.json").read_text())
+    assert list(data["rejected_runs"]) == ["hold"]
+    assert data["effects"] == ["coulomb_friction"]

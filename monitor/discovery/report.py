@@ -82,6 +82,8 @@ def _summary(result) -> str:
         ("held-out gap after", _gap_text(result, result.gap_after)),
         ("shrink", f"{100 * result.gap_shrink:.1f} %"),
     ]
+    if result.rejected_runs:
+        rows.append(("runs left out", "; ".join(f"{k}: {v}" for k, v in result.rejected_runs.items())))
     table = html_table(["", ""], rows)
     return (
         "<h2>Summary</h2>" + table

@@ -115,10 +115,7 @@ class RunData:
 
 def _prepare_run(index: int, t_s, x, force, temperature, run_start: float, run_id: str) -> RunData:
     spline = CubicSpline(t_s, x)
-    try:
-        frequency = estimate_frequency(t_s, x).frequency_Hz
-    except InputDataError as exc:
-        raise InputDataError(f"run {run_id}: {exc}") from None
+    frequency = estimate_frequency(t_s, x).frequency_Hz
     fit = fit_harmonic(t_s, x, frequency, max_error=False)
     return RunData(
         index, run_id, t_s, run_start, x, spline(t_s, 1), force, temperature,
@@ -138,21 +135,26 @@ class TimeProblem:
     -----
     Held-out data are whole runs (leave one run out). A recording of one run is cut into up to
     four time blocks of at least three whole cycles, each then treated as a run with its own
-    unknown initial state (cycles still count from the start of the run).
+    unknown initial state (cycles still count from the start of the run). A run whose
+    displacement shows no load cycle is left out, its reason in ``rejected``.
     """
 
     record: TimeSeriesRecord
     runs: tuple[RunData, ...] = field(init=False)
+    rejected: dict = field(init=False)
 
     def __post_init__(self) -> None:
-        prepared = []
+        prepared, rejected = [], {}
         for run in self.record.runs:
-            pieces = [(run.t_s, run.displacement_mm, run.force_N, run.temperature_C, run.run_id)]
-            if len(self.record.runs) == 1:
-                pieces = _split_single_run(run)
-            for t, x, force, temp, rid in pieces:
-                prepared.append(_prepare_run(len(prepared), t, x, force, temp, float(run.t_s[0]), rid))
+            try:
+                pieces = _split_single_run(run) if len(self.record.runs) == 1 else [
+                    (run.t_s, run.displacement_mm, run.force_N, run.temperature_C, run.run_id)]
+                for t, x, force, temp, rid in pieces:
+                    prepared.append(_prepare_run(len(prepared), t, x, force, temp, float(run.t_s[0]), rid))
+            except InputDataError as exc:
+                rejected[run.run_id] = str(exc)
         object.__setattr__(self, "runs", tuple(prepared))
+        object.__setattr__(self, "rejected", rejected)
 
     @property
     def geometry(self):

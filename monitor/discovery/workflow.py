@@ -134,6 +134,8 @@ class DiscoveryResult:
         Candidates of the last round, none significant.
     not_applicable : dict
         ``{effect: reason}`` for candidates the data cannot reveal.
+    rejected_runs : dict
+        ``{run id: reason}`` for runs left out (no load cycle to fit).
     base : str
     base_parameters : tuple of dict
     noise : dict
@@ -157,6 +159,7 @@ class DiscoveryResult:
     steps: tuple[Step, ...]
     rejected: tuple[CandidateScore, ...]
     not_applicable: dict
+    rejected_runs: dict
     base: str
     base_parameters: tuple[dict, ...]
     noise: dict
@@ -186,6 +189,7 @@ class DiscoveryResult:
             "base_parameters": [dict(p) for p in self.base_parameters],
             "rejected_candidates": [c.as_dict() for c in self.rejected],
             "not_applicable": dict(self.not_applicable),
+            "rejected_runs": dict(self.rejected_runs),
             "noise": {str(k): float(v) for k, v in self.noise.items()},
         }
 
@@ -201,7 +205,9 @@ class _TimeDomain:
         self.base = LawBase(law) if law is not None else FittedBase()
         self.all = tuple(range(len(self.problem.runs)))
         if len(self.all) < 3:
-            raise InputDataError("discovery needs at least three runs to hold out (or one run of at least 9 load cycles)")
+            reasons = "; ".join(f"{k}: {v}" for k, v in self.problem.rejected.items())
+            raise InputDataError("discovery needs at least three runs to hold out (or one run of at least 9 load "
+                                 "cycles)" + (f"; left out: {reasons}" if reasons else ""))
         self.noise: dict[int, float] = {}
 
     def groups(self) -> dict:
@@ -228,10 +234,16 @@ class _TimeDomain:
     def noise_summary(self, final: TimeFit) -> dict:
         return {self.problem.runs[i].run_id: level for i, level in self.noise.items()}
 
+    def rejected(self) -> dict:
+        return dict(self.problem.rejected)
+
     def set_noise(self, full: TimeFit) -> None:
         runs = self.problem.runs
-        estimate = noise_level([full.residual(self.problem, r) for r in runs], [r.frequency_Hz for r in runs],
-                               [r.sample_rate_Hz for r in runs])
+        try:
+            estimate = noise_level([full.residual(self.problem, r) for r in runs], [r.frequency_Hz for r in runs],
+                                   [r.sample_rate_Hz for r in runs])
+        except ValueError as exc:
+            raise InputDataError(f"{exc} (runs too short or sampled too slowly for their load frequency)") from None
         floor = NOISE_FLOOR * float(np.mean([np.std(r.force_N) for r in runs]))
         self.noise = {r.index: max(estimate, floor) for r in runs}
 
@@ -288,6 +300,9 @@ class _SweepDomain:
 
     def set_noise(self, full: SweepFit) -> None:
         return None
+
+    def rejected(self) -> dict:
+        return {}
 
     def noise_summary(self, final: SweepFit) -> dict:
         return {"relative_residual_of_final_model": self._residual_level(final)}
@@ -411,6 +426,7 @@ class Discovery:
             steps=tuple(steps),
             rejected=rejected,
             not_applicable=not_applicable,
+            rejected_runs=domain.rejected(),
             base=domain.base.name,
             base_parameters=domain.parameters(base_fit),
             noise=domain.noise_summary(full),
