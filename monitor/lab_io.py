@@ -13,10 +13,30 @@ import pandas as pd
 from .errors import InputDataError
 from .lab import MIN_SAMPLES_PER_PERIOD, LabRecord
 
-__all__ = ["read_lab_csv", "REQUIRED", "OPTIONAL"]
+__all__ = ["read_lab_csv", "read_csv_strings", "REQUIRED", "OPTIONAL"]
 
 REQUIRED = ("time_s", "displacement_mm", "tension_N")
 OPTIONAL = ("temperature_C",)
+
+
+def read_csv_strings(path: Path) -> pd.DataFrame:
+    """A CSV file as strings, header names stripped (also of a byte-order mark).
+
+    Raises
+    ------
+    InputDataError
+        Missing, empty or unreadable file.
+    """
+    if not path.is_file():
+        raise InputDataError(f"{path}: no such file")
+    try:
+        frame = pd.read_csv(path, dtype=str, skipinitialspace=True, encoding="utf-8-sig")
+    except pd.errors.EmptyDataError:
+        raise InputDataError(f"{path}: the file is empty") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise InputDataError(f"{path}: not a readable CSV ({' '.join(str(exc).split())})") from None
+    frame.columns = [str(c).strip().lstrip("\ufeff") for c in frame.columns]
+    return frame
 
 
 def read_lab_csv(path: str | Path) -> LabRecord:
@@ -28,15 +48,7 @@ def read_lab_csv(path: str | Path) -> LabRecord:
         Missing file or columns, non-numeric or non-finite values, too few rows.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputDataError(f"{path}: no such file")
-    try:
-        frame = pd.read_csv(path, dtype=str, skipinitialspace=True, encoding="utf-8-sig")
-    except pd.errors.EmptyDataError:
-        raise InputDataError(f"{path}: the file is empty") from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise InputDataError(f"{path}: not a readable CSV ({' '.join(str(exc).split())})") from None
-    frame.columns = [str(c).strip() for c in frame.columns]
+    frame = read_csv_strings(path)
     missing = [c for c in REQUIRED if c not in frame.columns]
     if missing:
         raise InputDataError(

@@ -17,6 +17,7 @@ state from the end of one chunk to the start of the next, with no loss of exactn
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,43 +73,38 @@ class Simulation:
     final_state: SimulationState
 
 
-def exponential_moments(a) -> np.ndarray:
+def exponential_moments(a: float) -> np.ndarray:
     """``J_j(a) = integral_0^1 exp(-a (1 - s)) s^j ds`` for ``j = 0..3``.
 
-    A power series for small ``a`` (where the recurrence cancels) and the stable upward
-    recurrence ``J_j = (1 - j J_{j-1}) / a`` otherwise.
+    A power series for small ``a`` (where the recurrence cancels),
+    ``J_j = sum_n (-a)^n j!/(j+n+1)!``, and the stable upward recurrence
+    ``J_j = (1 - j J_{j-1}) / a`` otherwise. Plain floats: it runs once per simulation.
 
     Parameters
     ----------
-    a : float or ndarray
+    a : float
         ``h / tau``, the sample interval in units of the relaxation time (>= 0).
 
     Returns
     -------
-    ndarray, shape ``a.shape + (4,)``
+    ndarray, shape (4,)
     """
-    a = np.asarray(a, dtype=float)
-    out = np.empty(a.shape + (4,))
-    small = a < 4.0
-    # series: J_j = sum_n (-a)^n j! / (j+n+1)!
-    if np.any(small):
-        asmall = a[small]
+    a = float(a)
+    if a < 4.0:
+        out = []
         for j in range(4):
-            term = np.full_like(asmall, 1.0 / (j + 1))  # n = 0: j!/(j+1)!
-            total = term.copy()
-            for n in range(1, 60):
-                term = term * (-asmall) / (j + n + 1)
+            term = total = 1.0 / (j + 1)  # n = 0: j!/(j+1)!
+            for n in range(1, 60):  # terms fall as a^n/n!: at most ~45 for a < 4
+                term *= -a / (j + n + 1)
                 total += term
-            out[small, j] = total
-    if np.any(~small):
-        abig = a[~small]
-        j0 = -np.expm1(-abig) / abig
-        out[~small, 0] = j0
-        prev = j0
-        for j in range(1, 4):
-            prev = (1.0 - j * prev) / abig
-            out[~small, j] = prev
-    return out
+                if abs(term) <= 1e-17 * abs(total):
+                    break
+            out.append(total)
+        return np.array(out)
+    out = [-math.expm1(-a) / a]
+    for j in range(1, 4):
+        out.append((1.0 - j * out[-1]) / a)
+    return np.array(out)
 
 
 def _hermite_weights(a: float) -> np.ndarray:

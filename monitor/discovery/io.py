@@ -34,6 +34,7 @@ import pandas as pd
 
 from ..config import BeltDescription
 from ..errors import ConfigError, InputDataError
+from ..lab_io import read_csv_strings
 from ..laws import CombinedLaw
 from .data import Run, SweepRecord, TimeSeriesRecord
 
@@ -71,19 +72,6 @@ _UNITS = {
     "tension_N": {"n": 1.0},
 }
 _TEMPERATURE_UNITS = {"c": 0.0, "°c": 0.0, "degc": 0.0, "deg c": 0.0, "k": -273.15}
-
-
-def _read_frame(path: Path) -> pd.DataFrame:
-    if not path.is_file():
-        raise InputDataError(f"{path}: no such file")
-    try:
-        frame = pd.read_csv(path, dtype=str, skipinitialspace=True, encoding="utf-8-sig")
-    except pd.errors.EmptyDataError:
-        raise InputDataError(f"{path}: the file is empty") from None
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise InputDataError(f"{path}: not a readable CSV ({' '.join(str(exc).split())})") from None
-    frame.columns = [str(c).strip().lstrip("\ufeff") for c in frame.columns]
-    return frame
 
 
 def _units_row(frame: pd.DataFrame, columns) -> dict | None:
@@ -168,7 +156,7 @@ def load_sweep_csv(path: str | Path, mapping: Mapping[str, str] | None = None) -
         Missing file or columns, non-numeric values, unknown units, unusable moduli.
     """
     path = Path(path)
-    frame = _read_frame(path)
+    frame = read_csv_strings(path)
     columns, how = _sweep_mapping(frame.columns, mapping)
     missing = [c for c in SWEEP_COLUMNS if c not in columns or columns[c] not in frame.columns]
     if missing:
@@ -203,7 +191,7 @@ def load_lab_csv(path: str | Path, belt: BeltDescription | None = None) -> TimeS
         Missing file or columns, non-numeric values, runs that are too short or not uniform.
     """
     path = Path(path)
-    frame = _read_frame(path)
+    frame = read_csv_strings(path)
     missing = [c for c in LAB_COLUMNS if c not in frame.columns]
     if missing:
         raise InputDataError(f"{path}: missing column(s) {', '.join(missing)}; found {', '.join(frame.columns) or 'none'}")
@@ -265,7 +253,7 @@ def load_input(path: str | Path, mapping: Mapping[str, str] | None = None, belt:
     path = Path(path)
     if path.suffix.lower() == ".mcap":
         return load_mcap(path, belt_id)
-    frame_columns = _read_frame(path).columns
+    frame_columns = read_csv_strings(path).columns
     if "time_s" in frame_columns and mapping is None:
         return load_lab_csv(path, belt)
     return load_sweep_csv(path, mapping)
