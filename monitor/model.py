@@ -211,6 +211,12 @@ SECTION4_RUBBER = StandardLinearSolid(684.6, 2059.7, 5487.4)
 TABLE_RUBBER = StandardLinearSolid(1740.69, 19332.34, 5726.50)
 
 
+def _loading(amplitude_mm, frequency_Hz, offset_mm):
+    """``M``, ``w = 2 pi f`` and ``x0`` as float arrays of one shape."""
+    M, f, x0 = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (amplitude_mm, frequency_Hz, offset_mm)))
+    return M, 2 * np.pi * f, x0
+
+
 @dataclass(frozen=True)
 class Belt:
     """A steel-cord belt: geometry, cords and rubber matrix, strained equally (``eps = x/L``).
@@ -228,12 +234,8 @@ class Belt:
 
     def cord_coefficients(self, amplitude_mm, frequency_Hz, offset_mm) -> FourierCoefficients:
         """Steady-state coefficients of the cords alone (eq. 4.2 for all ``n`` cords)."""
-        g = self.geometry
-        amplitude_mm, frequency_Hz, offset_mm = np.broadcast_arrays(
-            np.asarray(amplitude_mm, float), np.asarray(frequency_Hz, float), np.asarray(offset_mm, float)
-        )
-        omega = 2 * np.pi * frequency_Hz
-        k = g.total_cord_area_mm2 / g.gauge_length_mm
+        amplitude_mm, omega, offset_mm = _loading(amplitude_mm, frequency_Hz, offset_mm)
+        k = self.geometry.total_cord_area_mm2 / self.geometry.gauge_length_mm
         return FourierCoefficients(
             a0_N=k * offset_mm * self.cords.modulus_MPa,
             a1_N=k * amplitude_mm * omega * self.cords.damping_MPa_s,
@@ -242,12 +244,8 @@ class Belt:
 
     def rubber_coefficients(self, amplitude_mm, frequency_Hz, offset_mm) -> FourierCoefficients:
         """Steady-state coefficients of the rubber matrix alone (eq. 4.6 corrected)."""
-        g = self.geometry
-        amplitude_mm, frequency_Hz, offset_mm = np.broadcast_arrays(
-            np.asarray(amplitude_mm, float), np.asarray(frequency_Hz, float), np.asarray(offset_mm, float)
-        )
-        omega = 2 * np.pi * frequency_Hz
-        k = g.matrix_area_mm2 / g.gauge_length_mm
+        amplitude_mm, omega, offset_mm = _loading(amplitude_mm, frequency_Hz, offset_mm)
+        k = self.geometry.matrix_area_mm2 / self.geometry.gauge_length_mm
         return FourierCoefficients(
             a0_N=k * offset_mm * self.rubber.q0,
             a1_N=k * amplitude_mm * self.rubber.loss_modulus(omega),

@@ -27,10 +27,14 @@ FORCE_NOISE_N = 15.0
 SAMPLE_RATE_HZ = 20.0
 
 
-def _section4() -> dict:
+def _section4_loading() -> tuple[Belt, float, float, float]:
+    """The belt of section 4 and its loading ``M, f, x0`` (eq. 4.1)."""
     s4 = paper.SECTION4
-    belt = Belt(rubber=SECTION4_RUBBER)
-    M, f, x0 = s4["amplitude_mm"], s4["frequency_Hz"], s4["offset_mm"]
+    return Belt(rubber=SECTION4_RUBBER), s4["amplitude_mm"], s4["frequency_Hz"], s4["offset_mm"]
+
+
+def _section4() -> dict:
+    belt, M, f, x0 = _section4_loading()
     w = 2 * np.pi * f
     rubber_c = belt.rubber_coefficients(M, f, x0)
     belt_c = belt.steady_state(M, f, x0)
@@ -58,8 +62,7 @@ def _coef_dict(c) -> dict:
 def _simulated_test(seed: int = 4) -> dict:
     """A test from rest like the paper's (eq. 4.1, 15 N noise): identify, compare curves."""
     s4 = paper.SECTION4
-    belt = Belt(rubber=SECTION4_RUBBER)
-    M, f, x0 = s4["amplitude_mm"], s4["frequency_Hz"], s4["offset_mm"]
+    belt, M, f, x0 = _section4_loading()
     w = 2 * np.pi * f
     rng = np.random.default_rng(seed)
     t = np.arange(0, 80, 1 / SAMPLE_RATE_HZ)
@@ -91,9 +94,7 @@ def _simulated_test(seed: int = 4) -> dict:
 
 
 def _errata() -> dict:
-    s4 = paper.SECTION4
-    belt = Belt(rubber=SECTION4_RUBBER)
-    M, f, x0 = s4["amplitude_mm"], s4["frequency_Hz"], s4["offset_mm"]
+    belt, M, f, x0 = _section4_loading()
     w = 2 * np.pi * f
     c = belt.rubber_coefficients(M, f, x0)
     e1, e2, eta = paper_eq_4_8(float(c.a0_N), float(c.a1_N), float(c.b1_N), M, x0, belt.geometry)
