@@ -2,9 +2,10 @@
 
 Ten recordings (one belt-day each: continuous logging at 10 Hz, 864,000 samples per channel)
 are processed by ``run_job`` into a fresh store with (a) the local engine, (b) a local dask
-cluster of 1 worker and (c) of 2 workers. Printed: wall time of each, the speed-up over the
-local engine, the cluster start-up time, and the per-file overhead of each engine (wall
-time of the map minus the tasks' own time, per file). The stores must be identical.
+cluster of 1 worker and (c) of 2 workers; files and then belts (detection) are the engine's
+tasks. Printed: wall time of each, the speed-up over the local engine, the cluster start-up
+time, the per-file overhead of each engine (wall time of the file phase minus the tasks' own
+time over the workers, per file) and the detection phase. The stores must be identical.
 
 Run: ``python -m benchmarks.bench_jobs [--quick]`` (``--quick``: 4 belts, 2 hours each).
 """
@@ -21,7 +22,7 @@ import pandas as pd
 
 from monitor.scenario import Scenario, write_scenario
 from monitor.store import ResultsStore
-from pipelines.job import DaskEngine, LocalEngine, run_job
+from pipelines.job import DaskEngine, LocalEngine, process_file, run_job
 from pipelines.jobspec import load_job_spec
 
 
@@ -40,17 +41,21 @@ def belt_day(belt: int, duration: str) -> dict:
 
 
 class TimedEngine:
-    """Wraps an engine to time its map and sum its tasks' own time."""
+    """Wraps an engine: times its file phase (``process_file``) and its detection phase."""
 
     def __init__(self, inner):
-        self.inner, self.map_s, self.task_s, self.n = inner, 0.0, 0.0, 0
+        self.inner = inner
+        self.map_s = self.task_s = self.detect_s = 0.0
+        self.n = 0
 
-    def map(self, paths, overrides, progress=None):
+    def map(self, func, *iterables, progress=None):
         start = time.perf_counter()
-        out = self.inner.map(paths, overrides, progress)
-        self.map_s = time.perf_counter() - start
-        self.task_s = sum(o.elapsed_s for o in out)
-        self.n = len(out)
+        out = self.inner.map(func, *iterables, progress=progress)
+        elapsed = time.perf_counter() - start
+        if func is process_file:
+            self.map_s, self.task_s, self.n = elapsed, sum(o.elapsed_s for o in out), len(out)
+        else:
+            self.detect_s = elapsed
         return out
 
     def close(self):
@@ -88,13 +93,17 @@ def main(argv=None) -> None:
             engine.close()
             workers = 2 if "2" in label else 1
             overhead = (engine.map_s - engine.task_s / workers) / engine.n
-            results[label] = (wall, startup, overhead, engine.task_s, report.windows)
+            results[label] = (wall, startup, overhead, engine.task_s, engine.detect_s, report.windows)
             store = ResultsStore(root / "store")
             results[label] += (store.read("windows").sort_values(["belt_id", "t_start"]).reset_index(drop=True),)
         base = results["local"][0]
-        print(f"{'engine':<17}{'wall s':>8}{'speed-up':>10}{'start-up s':>12}{'overhead/file s':>17}{'task s (sum)':>14}{'windows':>9}")
-        for label, (wall, startup, overhead, task_s, windows, _) in results.items():
-            print(f"{label:<17}{wall:>8.1f}{base / wall:>10.2f}{startup:>12.1f}{overhead:>17.3f}{task_s:>14.1f}{windows:>9}")
+        print("wall: the job run (files, detection per belt, commit); tasks: the files' own time, summed;")
+        print("detect: the detection phase (one task per belt); overhead: file phase minus tasks/workers, per file")
+        print(f"{'engine':<17}{'wall s':>8}{'speed-up':>10}{'start-up s':>12}{'overhead/file s':>17}{'tasks s':>9}"
+              f"{'detect s':>10}{'windows':>9}")
+        for label, (wall, startup, overhead, task_s, detect_s, windows, _) in results.items():
+            print(f"{label:<17}{wall:>8.1f}{base / wall:>10.2f}{startup:>12.1f}{overhead:>17.3f}{task_s:>9.1f}"
+                  f"{detect_s:>10.1f}{windows:>9}")
         ref = results["local"][-1]
         for label, value in results.items():
             pd.testing.assert_frame_equal(ref, value[-1])

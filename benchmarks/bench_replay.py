@@ -8,7 +8,9 @@ is simulated (``monitor.scenario``, 20 Hz, 1 s blocks, zstd), then measured in f
   reader must do, nothing else;
 * **read**: :func:`monitor.recording.read_recordings` alone (aligned chunks), for context;
 * **replay**: :func:`pipelines.replay.replay` - reading, alignment, windows, quality gates,
-  identification, ``windows.parquet``, ``rejects.parquet``, ``results.mcap``, ``summary.json``.
+  identification, ``windows.parquet``, ``rejects.parquet``, ``results.mcap``, ``summary.json``;
+* **+detect**: the same with the detection stage, as ``belt-monitor replay`` runs by default
+  (the paper's laws: deviations, drift, risk, alerts, the report).
 
 Each measurement runs ``--repeat`` times (default 2; the machine may be shared) and the fastest
 run is shown. Throughputs are samples per channel per second; the ratio is replay / bare (target: at least
@@ -134,6 +136,15 @@ def _child_replay(path: str, out: str) -> dict:
             "rejects": result.rejects, "peak_buffered_samples": belt.peak_buffered_samples}
 
 
+def _child_replay_detect(path: str, out: str) -> dict:
+    from pipelines.detect import DetectionStage
+    from pipelines.replay import replay
+
+    start = time.perf_counter()
+    result = replay(path, out, progress=False, window_sink=DetectionStage(stream=None))
+    return {"seconds": time.perf_counter() - start, "samples": result.report.belts["bench"].samples["tension"]}
+
+
 def _peak_rss_MB() -> float:
     """High-water mark of this process's resident set (``VmHWM``; ``ru_maxrss`` would include
     the memory of the parent the process was forked from)."""
@@ -154,11 +165,12 @@ def _run_child(*args: str) -> dict:
 
 def _measure(path: Path, out_dir: Path, repeat: int) -> dict:
     """Each measurement ``repeat`` times in turn (the machine is shared): the fastest run, the largest peak."""
-    runs = {"bare": [], "read": [], "replay": []}
+    runs = {"bare": [], "read": [], "replay": [], "detect": []}
     for _ in range(repeat):
         runs["bare"].append(_run_child("bare", str(path)))
         runs["read"].append(_run_child("read", str(path)))
         runs["replay"].append(_run_child("replay", str(path), str(out_dir)))
+        runs["detect"].append(_run_child("detect", str(path), str(out_dir)))
     out = {}
     for kind, results in runs.items():
         best = dict(min(results, key=lambda r: r["seconds"]))
@@ -169,16 +181,19 @@ def _measure(path: Path, out_dir: Path, repeat: int) -> dict:
 
 def _row(shape: str, m: dict) -> str:
     n = m["replay"]["samples"]
-    rate = {kind: m[kind]["samples"] / m[kind]["seconds"] for kind in ("bare", "read", "replay")}
+    rate = {kind: m[kind]["samples"] / m[kind]["seconds"] for kind in ("bare", "read", "replay", "detect")}
     return (f"{shape:<7} {n:>11,d} {m['bare']['seconds']:>7.1f} {rate['bare']:>10,.0f} {rate['read']:>10,.0f} "
             f"{m['replay']['seconds']:>7.1f} {rate['replay']:>10,.0f} {rate['replay'] / rate['bare']:>6.2f} "
-            f"{m['bare']['peak_MB']:>7.0f} {m['replay']['peak_MB']:>7.0f} {m['replay']['windows']:>8,d}")
+            f"{rate['detect']:>10,.0f} {rate['detect'] / rate['bare']:>6.2f} "
+            f"{m['bare']['peak_MB']:>7.0f} {m['replay']['peak_MB']:>7.0f} {m['detect']['peak_MB']:>7.0f} "
+            f"{m['replay']['windows']:>8,d}")
 
 
 def main(argv: list[str]) -> int:
     if argv and argv[0] == "--child":
         kind, *rest = argv[1:]
-        result = {"bare": _child_bare, "read": _child_read, "replay": _child_replay}[kind](*rest)
+        result = {"bare": _child_bare, "read": _child_read, "replay": _child_replay,
+                  "detect": _child_replay_detect}[kind](*rest)
         result["peak_MB"] = _peak_rss_MB()
         print(json.dumps(result))
         return 0
@@ -204,14 +219,17 @@ def main(argv: list[str]) -> int:
             results.append((shape, _measure(path, Path(tmp) / f"out-{message}-{samples}", max(args.repeat, 1))))
         print()
         print("samples per channel; rates in samples per channel per second; MB: peak resident memory")
-        print("bare: mcap reader + json + base64; read: monitor.recording alone (aligned chunks); replay: everything")
+        print("bare: mcap reader + json + base64; read: monitor.recording alone (aligned chunks); replay: everything;")
+        print("+det: replay with detection (the CLI's default); ratios against bare")
         print(f"{'shape':<7} {'samples':>11} {'bare s':>7} {'bare/s':>10} {'read/s':>10} {'replay s':>7} {'replay/s':>10} "
-              f"{'ratio':>6} {'bare MB':>7} {'rep. MB':>7} {'windows':>8}")
+              f"{'ratio':>6} {'+det/s':>10} {'ratio':>6} {'bare MB':>7} {'rep. MB':>7} {'det. MB':>7} {'windows':>8}")
         for shape, m in results:
             print(_row(shape, m))
         long, short = results[0][1], results[1][1]
         print()
-        print(f"packed ratio replay/bare: {long['replay']['samples'] / long['replay']['seconds'] / (long['bare']['samples'] / long['bare']['seconds']):.2f} (target >= 0.5)")
+        bare_rate = long['bare']['samples'] / long['bare']['seconds']
+        print(f"packed ratio replay/bare: {long['replay']['samples'] / long['replay']['seconds'] / bare_rate:.2f} (target >= 0.5); "
+              f"with detection {long['detect']['samples'] / long['detect']['seconds'] / bare_rate:.2f}")
         print(f"replay peak memory: {long['replay']['peak_MB']:.0f} MB at {long['replay']['samples']:,d} samples, "
               f"{short['replay']['peak_MB']:.0f} MB at {short['replay']['samples']:,d} (target < 500 MB, flat)")
         print(f"samples buffered at most by the reader: {long['replay']['peak_buffered_samples']:,d} and "

@@ -8,9 +8,10 @@
 3. identify them, one task per file, on an engine: in this process (``local``) or on a
    dask.distributed cluster (``dask``); a task is :func:`process_file` (the replay without
    detection), so both engines give identical windows;
-4. run detection per belt over the new windows in time order, resuming from the detector
-   state committed by the previous run (so seven daily runs give the windows, risks and
-   alerts of one run over the week);
+4. run detection over the new windows in time order, one task per belt on the same engine
+   (:func:`detect_belt`; belts are independent), each resuming from its state committed by
+   the previous run (so seven daily runs give the windows, risks and alerts of one run over
+   the week);
 5. commit windows, rejects, alerts, the new state and the list of processed files in one
    staged commit (a kill at any point leaves the store as before or as after);
 6. notify each new alert once committed: append it to the alerts file and run the alert
@@ -43,7 +44,7 @@ from monitor.errors import InputDataError
 from monitor.store import ResultsStore
 from pipelines.jobspec import JobSpec
 
-__all__ = ["FileOutcome", "process_file", "LocalEngine", "DaskEngine", "make_engine", "run_job", "JobRunReport",
+__all__ = ["FileOutcome", "process_file", "BeltDetection", "detect_belt", "LocalEngine", "DaskEngine", "make_engine", "run_job", "JobRunReport",
            "select_new_files", "file_key"]
 
 _DETECTION_COLUMNS = ("risk", "alert_level", "cause")
@@ -125,10 +126,11 @@ class LocalEngine:
 
     name = "local"
 
-    def map(self, paths, belt_overrides, progress=None) -> list[FileOutcome]:
+    def map(self, func, *iterables, progress=None) -> list:
+        """``[func(*args) for args in zip(*iterables)]``; ``progress(1)`` after each task."""
         out = []
-        for path in paths:
-            out.append(process_file(str(path), belt_overrides))
+        for args in zip(*iterables):
+            out.append(func(*args))
             if progress is not None:
                 progress(1)
         return out
@@ -166,13 +168,17 @@ class DaskEngine:
                                          dashboard_address=None, silence_logs=40)
             self.client = Client(self._cluster)
 
-    def map(self, paths, belt_overrides, progress=None) -> list[FileOutcome]:
+    def map(self, func, *iterables, progress=None) -> list:
+        """The results of ``func`` over the iterables, in order, computed on the cluster."""
         from dask.distributed import as_completed
 
-        paths = [str(p) for p in paths]
-        if not paths:
+        iterables = [list(it) for it in iterables]
+        if not iterables or not iterables[0]:
             return []
-        futures = self.client.map(process_file, paths, belt_overrides=belt_overrides, pure=False)
+        # data (frames, baselines, states) goes to the workers once, ahead of the tasks, rather
+        # than inside the task graph; file paths and belt ids travel as they are
+        iterables = [it if all(isinstance(v, str) for v in it) else self.client.scatter(it) for it in iterables]
+        futures = self.client.map(func, *iterables, pure=False)
         if progress is not None:
             for _ in as_completed(futures):
                 progress(1)
@@ -274,45 +280,106 @@ def _current_bin(state: DetectorState, belt_id: str, bin_s: float) -> float | No
     return None
 
 
-def _detect(outcomes, manifest, baselines, descriptions):
-    """Detection over the new windows, per belt in time order, resumed from the manifest.
+@dataclass(frozen=True)
+class BeltDetection:
+    """Detection of one belt's new windows (returned by engine tasks; picklable).
 
-    Returns the windows (with detection columns, or ``late_data``), the rejects (with the
-    detector's own), the detection result and the number of late windows. Every row keeps
-    ``_source``, the key of the file it came from.
+    Attributes
+    ----------
+    belt_id : str
+    windows : DataFrame
+        The windows with the detection columns, and the late ones (``late_data`` true) without.
+    rejects : DataFrame
+        The belt's rejects and the detector's own.
+    state : dict or None
+        The belt's detector state afterwards (``BeltState.to_dict()``).
+    alerts : tuple of dict
+        Alert records of this run.
+    bins : DataFrame
+    notes : tuple of str
+    late : int
+        Windows older than what detection had already processed.
     """
+
+    belt_id: str
+    windows: pd.DataFrame
+    rejects: pd.DataFrame
+    state: dict | None
+    alerts: tuple
+    bins: pd.DataFrame
+    notes: tuple
+    late: int
+
+
+def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, baseline, state: dict | None) -> BeltDetection:
+    """Detection over one belt's new windows in time order, resumed from its state.
+
+    Belts are independent, so each is one task of the engine. Rows keep their ``_source``
+    column (the key of the file they came from).
+    """
+    from monitor.detection import BeltState
+
+    parameters = DetectionParameters()
+    resumed = DetectorState({belt_id: BeltState.from_dict(state)} if state else {}, parameters.to_dict())
+    detector = Detector({belt_id: baseline}, parameters, resumed)
+    w = windows.sort_values("t_start", kind="stable") if len(windows) else windows
+    r = rejects.sort_values("t_start", kind="stable") if len(rejects) else rejects
+    late = w.iloc[0:0]
+    cutoff = _current_bin(detector.state, belt_id, parameters.drift.bin_s)
+    if cutoff is not None:
+        old_w = times_ns(w["t_start"]) < cutoff if len(w) else np.zeros(0, bool)
+        old_r = times_ns(r["t_start"]) < cutoff if len(r) else np.zeros(0, bool)
+        late = w[old_w].assign(late_data=True) if np.any(old_w) else late
+        w, r = (w[~old_w] if len(w) else w), (r[~old_r] if len(r) else r)
+    detected = pd.DataFrame()
+    if len(w) or len(r):
+        detected = detector.update(w if len(w) else None, r if len(r) else None)  # extra columns pass through
+        detected = detected.assign(late_data=False) if len(detected) else detected
+    result = detector.finish()
+    if len(result.rejects) and len(windows):
+        sources = windows[["belt_id", "t_start", "t_end", "_source"]].drop_duplicates(["belt_id", "t_start", "t_end"])
+        rejects = _concat([rejects, result.rejects.merge(sources, on=["belt_id", "t_start", "t_end"], how="left")])
+    belt_state = result.state.belts.get(belt_id)
+    return BeltDetection(belt_id, _concat([detected, late]), rejects,
+                         None if belt_state is None else belt_state.to_dict(),
+                         tuple(a.to_record() for a in result.alerts), result.bins, tuple(result.notes), len(late))
+
+
+def _detection_tasks(outcomes, manifest, baselines, descriptions):
+    """Arguments of :func:`detect_belt` for every belt with new data."""
     from monitor.baseline import PaperBaseline
 
-    state = DetectorState.from_dict(manifest["detector_state"]) if manifest.get("detector_state") else None
-    parameters = DetectionParameters()
-    all_baselines = dict(baselines)
-    for belt_id, values in descriptions.items():
-        if belt_id not in all_baselines:
-            all_baselines[belt_id] = PaperBaseline.from_paper(belt=BeltDescription.from_mapping(values))
-    detector = Detector(all_baselines, parameters, state)
+    states = (manifest.get("detector_state") or {}).get("belts", {})
     windows = _concat([o.windows.assign(_source=o.key) for o in outcomes if len(o.windows)])
     rejects = _concat([o.rejects.assign(_source=o.key) for o in outcomes if len(o.rejects)])
-    detected, late = [], []
-    for belt_id in sorted(set(_column(windows, "belt_id")) | set(_column(rejects, "belt_id"))):
-        w = windows[windows["belt_id"] == belt_id].sort_values("t_start", kind="stable") if len(windows) else windows
-        r = rejects[rejects["belt_id"] == belt_id].sort_values("t_start", kind="stable") if len(rejects) else rejects
-        cutoff = _current_bin(detector.state, belt_id, parameters.drift.bin_s)
-        if cutoff is not None:
-            old_w = times_ns(w["t_start"]) < cutoff if len(w) else np.zeros(0, bool)
-            old_r = times_ns(r["t_start"]) < cutoff if len(r) else np.zeros(0, bool)
-            if np.any(old_w):
-                late.append(w[old_w].assign(late_data=True))
-            w, r = (w[~old_w] if len(w) else w), (r[~old_r] if len(r) else r)
-        if len(w) or len(r):
-            out = detector.update(w if len(w) else None, r if len(r) else None)  # extra columns pass through
-            if len(out):
-                detected.append(out.assign(late_data=False))
-    result = detector.finish()
-    if len(result.rejects):
-        sources = windows[["belt_id", "t_start", "t_end", "_source"]].drop_duplicates(["belt_id", "t_start", "t_end"])
-        extra = result.rejects.merge(sources, on=["belt_id", "t_start", "t_end"], how="left")
-        rejects = _concat([rejects, extra])
-    return _concat(detected + late), rejects, result, sum(len(f) for f in late)
+    belts = sorted(set(_column(windows, "belt_id")) | set(_column(rejects, "belt_id")))
+    columns = ([], [], [], [], [])
+    for belt_id in belts:
+        baseline = baselines.get(belt_id)
+        if baseline is None:
+            baseline = PaperBaseline.from_paper(belt=BeltDescription.from_mapping(descriptions.get(belt_id, {})))
+        for column, value in zip(columns, (
+            belt_id,
+            windows[windows["belt_id"] == belt_id] if len(windows) else windows,
+            rejects[rejects["belt_id"] == belt_id] if len(rejects) else rejects,
+            baseline,
+            states.get(belt_id),
+        )):
+            column.append(value)
+    return columns
+
+
+def _combined_state(manifest, detections) -> dict:
+    """The detector state of the whole fleet: the belts of this run updated, the others kept."""
+    previous = manifest.get("detector_state") or {}
+    state = DetectorState.from_dict(previous) if previous else DetectorState(parameters=DetectionParameters().to_dict())
+    belts = dict(state.belts)
+    from monitor.detection import BeltState
+
+    for d in detections:
+        if d.state is not None:
+            belts[d.belt_id] = BeltState.from_dict(d.state)
+    return DetectorState(belts, DetectionParameters().to_dict()).to_dict()
 
 
 def _concat(frames) -> pd.DataFrame:
@@ -388,16 +455,26 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         bar = _progress(len(todo), progress)
         engine = make_engine(spec.engine, spec.scheduler, spec.workers) if own_engine else engine
         try:
-            outcomes = engine.map(todo, overrides, bar.update if bar is not None else None)
+            outcomes = engine.map(process_file, [str(p) for p in todo], [overrides] * len(todo),
+                                  progress=bar.update if bar is not None else None)
+            if bar is not None:
+                bar.close()
+                bar = None
+            descriptions = {}
+            for o in outcomes:
+                descriptions.update(o.descriptions)
+            detections = engine.map(detect_belt, *_detection_tasks(outcomes, manifest, baselines, descriptions))
         finally:
             if bar is not None:
                 bar.close()
             if own_engine:
                 engine.close()
-        descriptions = {}
-        for o in outcomes:
-            descriptions.update(o.descriptions)
-        windows, rejects, result, late = _detect(outcomes, manifest, baselines, descriptions)
+        windows = _concat([d.windows for d in detections])
+        rejects = _concat([d.rejects for d in detections])
+        bins = _concat([d.bins for d in detections])
+        late = sum(d.late for d in detections)
+        new_records = [Alert.from_record(a) for d in detections for a in d.alerts]
+        notes = tuple(n for d in detections for n in d.notes)
 
         run = store.begin()
         for o in outcomes:
@@ -420,12 +497,12 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         for belt_id, text in baseline_texts.items():
             run.write_side_file(f"baselines/{belt_id}.json", text)
         previous = [Alert.from_record(r) for r in manifest.get("alerts", [])]
-        merged = merge_alert_records(previous + list(result.alerts))
+        merged = merge_alert_records(previous + new_records)
         known = {a.key for a in previous}
         new = [a.to_record() for a in merged if a.key not in known]
         run.manifest["alerts"] = [a.to_record() for a in merged]
         run.manifest["pending_notifications"] = list(manifest.get("pending_notifications", [])) + new
-        run.manifest["detector_state"] = result.state.to_dict()
+        run.manifest["detector_state"] = _combined_state(manifest, detections)
         belts = dict(manifest.get("belts", {}))
         for belt_id in sorted(set(descriptions) | set(belts)):
             entry = dict(belts.get(belt_id, {}))
@@ -435,9 +512,9 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
             if belt_id in descriptions:
                 entry["description"] = descriptions[belt_id]
             entry["baseline"] = "learned" if belt_id in baselines else "paper"
-            bins = result.bins[result.bins["belt_id"] == belt_id] if len(result.bins) else result.bins
-            if len(bins):
-                last = bins.iloc[-1]
+            mine_bins = bins[bins["belt_id"] == belt_id] if len(bins) else bins
+            if len(mine_bins):
+                last = mine_bins.iloc[-1]
                 entry["level"] = str(last["alert_level"])
                 entry["cause"] = None if pd.isna(last["cause"]) else str(last["cause"])
             entry.setdefault("level", "ok")
@@ -460,7 +537,7 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         new_alerts=tuple(new), recovered=recovered,
         belts={b: {"level": e.get("level", "ok"), "cause": e.get("cause"), "last_data": e.get("last_data")}
                for b, e in belts.items()},
-        elapsed_s=time.perf_counter() - started, notes=tuple(result.notes),
+        elapsed_s=time.perf_counter() - started, notes=notes,
     )
 
 
