@@ -105,7 +105,8 @@ def main(argv=None) -> None:
     print(f"max relative difference, force coefficients:        {rel_diff(cf, rf):.2e}   (target <= 1e-9)")
     ours = np.column_stack([ident["E_m1_MPa"], ident["E_m2_MPa"], ident["eta_m_MPa_s"]])
     ok = ident.accepted & np.all(np.isfinite(rparams), axis=1)
-    print(f"max relative difference, E_m1/E_m2/eta_m (admissible windows): {rel_diff(ours[ok], rparams[ok]):.2e}")
+    print(f"max relative difference, E_m1/E_m2/eta_m (admissible windows): {rel_diff(ours[ok], rparams[ok]):.2e}"
+          "  (the coefficients' 1e-11, amplified by the inversion's conditioning at w tau ~ 0.03)")
 
     # independent windows on one grid: the general batched path reads every sample of every window
     windows = np.lib.stride_tricks.sliding_window_view(force, K * PERIOD)[::PERIOD][:n_windows]
