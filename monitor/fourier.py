@@ -419,6 +419,17 @@ def _peak_frequency(t: np.ndarray, x: np.ndarray) -> float:
     return k / (nfft * dt)
 
 
+def _sine4_linearisation(t: np.ndarray, x: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:
+    """Three-parameter fit at ``omega`` and the four-parameter design linearised there.
+
+    Returns ``(c0, c1, s1)`` and the columns ``[1, cos wt, sin wt, d x/d w]``.
+    """
+    c, s = np.cos(omega * t), np.sin(omega * t)
+    A3 = np.column_stack([np.ones_like(t), c, s])
+    p, *_ = np.linalg.lstsq(A3, x, rcond=None)
+    return p, np.column_stack([A3, t * (-p[1] * s + p[2] * c)])
+
+
 def estimate_frequency(t_s, x, initial_Hz: float | None = None, max_iter: int = 30) -> FrequencyEstimate:
     """Four-parameter sine fit (IEEE Std 1057) of ``x(t)``.
 
@@ -455,27 +466,17 @@ def estimate_frequency(t_s, x, initial_Hz: float | None = None, max_iter: int = 
     if not (f0 > 0 and np.isfinite(f0)) or f0 * duration < 0.5:
         raise InputDataError("no oscillation found: the record is shorter than half a period or flat")
     omega = 2 * np.pi * f0
+    limit = 0.25 * 2 * np.pi / max(duration, 1e-12)  # keep Gauss-Newton within the spectral peak
     it = 0
     for it in range(1, max_iter + 1):
-        c, s = np.cos(omega * t), np.sin(omega * t)
-        A3 = np.column_stack([np.ones_like(t), c, s])
-        p, *_ = np.linalg.lstsq(A3, x, rcond=None)
-        dcol = t * (-p[1] * s + p[2] * c)
-        A4 = np.column_stack([A3, dcol])
-        q, *_ = np.linalg.lstsq(A4, x, rcond=None)
-        step = q[3]
-        # keep Gauss-Newton from leaping out of the spectral peak
-        limit = 0.25 * 2 * np.pi / max(duration, 1e-12)
+        p, A4 = _sine4_linearisation(t, x, omega)
+        step = float(np.linalg.lstsq(A4, x, rcond=None)[0][3])
         omega += float(np.clip(step, -limit, limit))
         if abs(step) < 1e-13 * omega:
             break
-    c, s = np.cos(omega * t), np.sin(omega * t)
-    A3 = np.column_stack([np.ones_like(t), c, s])
-    p, *_ = np.linalg.lstsq(A3, x, rcond=None)
-    resid = x - A3 @ p
-    dof = max(x.size - 4, 1)
-    s2 = float(resid @ resid) / dof
-    A4 = np.column_stack([A3, t * (-p[1] * s + p[2] * c)])
+    p, A4 = _sine4_linearisation(t, x, omega)
+    resid = x - A4[:, :3] @ p
+    s2 = float(resid @ resid) / max(x.size - 4, 1)
     cov = s2 * np.linalg.pinv(A4.T @ A4)
     amplitude = float(np.hypot(p[1], p[2]))
     if amplitude <= 0 or not np.isfinite(omega) or omega <= 0:

@@ -291,15 +291,9 @@ def identify(
     cov_u[:, 3:6, 3:6] = force_fit.covariance
     if cord_covariance is not None:
         cov_u[:, 6:, 6:] = np.asarray(cord_covariance, dtype=float)
+    active = 8 if cord_covariance is not None else 6  # known cords need no derivative
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        if cord_covariance is None:  # cords known exactly: differentiate the six fit inputs only
-            cords_fixed = u[:, 6:]
-            values, cov = propagate_covariance(
-                lambda z: _invert(np.concatenate([z, np.broadcast_to(cords_fixed, z.shape[:-1] + (2,))], axis=-1), omega, geometry),
-                u[:, :6], cov_u[:, :6, :6],
-            )
-        else:
-            values, cov = propagate_covariance(lambda z: _invert(z, omega, geometry), u, cov_u)
+        values, cov = propagate_covariance(lambda z: _invert(z, omega, geometry), u, cov_u, active=active)
     reason, detail = _admissibility(values, cov)
     return Identification(
         force_fit.frequency_Hz.copy(), values, cov, reason, detail, displacement_fit, force_fit

@@ -16,7 +16,7 @@ Units: force N, displacement mm, time s, moduli MPa, damping MPa*s, areas mm^2.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -196,10 +196,6 @@ class FourierCoefficients:
     a1_N: np.ndarray | float
     b1_N: np.ndarray | float
 
-    def as_array(self) -> np.ndarray:
-        """Stack as ``(..., 3)`` in the order a0, a1, b1."""
-        return np.stack(np.broadcast_arrays(self.a0_N, self.a1_N, self.b1_N), axis=-1).astype(float)
-
 
 #: ST1600 specimen of the paper (PHYSICS.md section 1).
 ST1600_GEOMETRY = BeltGeometry()
@@ -227,10 +223,6 @@ class Belt:
     rubber: StandardLinearSolid = field(default=SECTION4_RUBBER)
     cords: KelvinCords = field(default=ST1600_CORDS)
     geometry: BeltGeometry = field(default=ST1600_GEOMETRY)
-
-    def with_rubber(self, rubber: StandardLinearSolid) -> "Belt":
-        """A copy with another rubber matrix."""
-        return replace(self, rubber=rubber)
 
     def cord_coefficients(self, amplitude_mm, frequency_Hz, offset_mm) -> FourierCoefficients:
         """Steady-state coefficients of the cords alone (eq. 4.2 for all ``n`` cords)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 
 from monitor.config import BeltDescription, load_belt_file
+from monitor.errors import ConfigError
 
 _OPTIONS = (
     ("--gauge-length-mm", "gauge_length_mm", float, "free length between clamps, L"),
@@ -26,8 +27,6 @@ def add_belt_options(parser: argparse.ArgumentParser) -> None:
 
 def belt_from_args(args: argparse.Namespace) -> BeltDescription:
     """The belt described by ``--belt`` and the individual options (options win)."""
-    from monitor.errors import ConfigError
-
     base = None
     if getattr(args, "belt", None):
         base, _ = load_belt_file(args.belt)

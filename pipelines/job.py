@@ -38,7 +38,7 @@ import pandas as pd
 
 from monitor.alerts import Alert, alerts_to_jsonl, merge_alert_records
 from monitor.config import BeltDescription
-from monitor.detection import Detector, DetectorState, DetectionParameters
+from monitor.detection import BeltState, DetectionParameters, Detector, DetectorState
 from monitor.deviation import times_ns
 from monitor.errors import InputDataError
 from monitor.store import ResultsStore
@@ -82,10 +82,17 @@ class FileOutcome:
     error : str or None
         Why the file could not be used at all (then the frames are empty).
     elapsed_s : float
+    size, mtime_ns : int
+        The file's size and modification time when it was read (a later change is new data).
+    sha256 : str
+        Digest of its content.
     """
 
     path: str
     key: str
+    size: int
+    mtime_ns: int
+    sha256: str
     windows: pd.DataFrame
     rejects: pd.DataFrame
     lost: tuple = ()
@@ -105,19 +112,20 @@ def process_file(path: str, belt_overrides: dict | None = None) -> FileOutcome:
     from pipelines.replay import replay
 
     started = time.perf_counter()
-    key = file_key(path)
+    st = Path(path).stat()  # before reading: a change while it is read counts as new next time
+    identity = (str(path), file_key(path), st.st_size, st.st_mtime_ns, _digest(Path(path)))
     with tempfile.TemporaryDirectory(prefix="belt-job-") as tmp:
         try:
             result = replay([path], tmp, belt_config=(None, dict(belt_overrides or {})), results_mcap=False,
                             progress=False)
         except InputDataError as exc:
-            return FileOutcome(str(path), key, pd.DataFrame(), pd.DataFrame(), error=str(exc),
+            return FileOutcome(*identity, pd.DataFrame(), pd.DataFrame(), error=str(exc),
                                elapsed_s=time.perf_counter() - started)
         windows = pd.read_parquet(result.outputs["windows"])
         rejects = pd.read_parquet(result.outputs["rejects"])
     summary = result.summary
     descriptions = {b: v.get("description", {}) for b, v in summary["belts"].items()}
-    return FileOutcome(str(path), key, windows, rejects, tuple(summary["lost"]), tuple(summary["ignored_topics"]),
+    return FileOutcome(*identity, windows, rejects, tuple(summary["lost"]), tuple(summary["ignored_topics"]),
                        descriptions, None, time.perf_counter() - started)
 
 
@@ -317,8 +325,6 @@ def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, base
     Belts are independent, so each is one task of the engine. Rows keep their ``_source``
     column (the key of the file they came from).
     """
-    from monitor.detection import BeltState
-
     parameters = DetectionParameters()
     resumed = DetectorState({belt_id: BeltState.from_dict(state)} if state else {}, parameters.to_dict())
     detector = Detector({belt_id: baseline}, parameters, resumed)
@@ -352,7 +358,7 @@ def _detection_tasks(outcomes, manifest, baselines, descriptions):
     states = (manifest.get("detector_state") or {}).get("belts", {})
     windows = _concat([o.windows.assign(_source=o.key) for o in outcomes if len(o.windows)])
     rejects = _concat([o.rejects.assign(_source=o.key) for o in outcomes if len(o.rejects)])
-    belts = sorted(set(_column(windows, "belt_id")) | set(_column(rejects, "belt_id")))
+    belts = sorted({str(b) for frame in (windows, rejects) if "belt_id" in frame for b in frame["belt_id"]})
     columns = ([], [], [], [], [])
     for belt_id in belts:
         baseline = baselines.get(belt_id)
@@ -374,8 +380,6 @@ def _combined_state(manifest, detections) -> dict:
     previous = manifest.get("detector_state") or {}
     state = DetectorState.from_dict(previous) if previous else DetectorState(parameters=DetectionParameters().to_dict())
     belts = dict(state.belts)
-    from monitor.detection import BeltState
-
     for d in detections:
         if d.state is not None:
             belts[d.belt_id] = BeltState.from_dict(d.state)
@@ -385,10 +389,6 @@ def _combined_state(manifest, detections) -> dict:
 def _concat(frames) -> pd.DataFrame:
     frames = [f for f in frames if len(f)]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-
-
-def _column(frame: pd.DataFrame, name: str):
-    return frame[name].astype(str) if name in frame else []
 
 
 def _notify(spec: JobSpec, alerts: list[dict], stream) -> list[dict]:
@@ -479,7 +479,6 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         run = store.begin()
         for o in outcomes:
             resolved = str(Path(o.path).resolve())
-            st = Path(o.path).stat()
             parts = []
             for kind, frame in (("windows", windows), ("rejects", rejects)):
                 if not len(frame):
@@ -490,7 +489,7 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
             old = manifest["files"].get(resolved, {}).get("parts", [])
             run.retire(set(old) - set(parts))
             run.manifest["files"][resolved] = {
-                "size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": _digest(Path(o.path)), "key": o.key,
+                "size": o.size, "mtime_ns": o.mtime_ns, "sha256": o.sha256, "key": o.key,
                 "parts": parts, "error": o.error, "lost": list(o.lost), "run": manifest["runs"] + 1,
                 "windows": int((windows["_source"] == o.key).sum()) if len(windows) else 0,
             }

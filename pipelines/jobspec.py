@@ -16,7 +16,8 @@ A job spec is a TOML file (examples in ``pipelines/examples/``)::
     gauge_length_mm = 1000              # belt description overrides (CONTRACT.md keys)
 
     [alerts]
-    file = "alerts.jsonl"               # new alerts appended here (default: in the store)
+    file = "alerts.jsonl"               # new alerts appended here (every alert, latest record,
+                                        # is also in <store>/alerts.jsonl)
     command = "notify-planner"          # run once per new alert (a shell command, in the spec's
                                         # directory): the alert's JSON on stdin, BELT_ID,
                                         # ALERT_LEVEL, ALERT_CAUSE in the environment

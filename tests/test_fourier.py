@@ -52,10 +52,11 @@ def test_harmonic_content_of_residual_is_measured():
     sigma = 0.5
     y = 10 + 100 * np.sin(w * t) + 4.0 * np.cos(2 * w * t) + 1.5 * np.sin(3 * w * t) + rng.normal(0, sigma, (50, m))
     fit = HarmonicBasis(m, fs, f).fit(y)
-    # the LS amplitude of a harmonic has se ~ sigma sqrt(2/m); 5 se of the mean of 50 windows
+    # each LS coefficient of a harmonic has se sigma sqrt(2/m); the amplitude's noise bias,
+    # se^2/(2A) < 1e-3 of the tolerance here, is negligible: 5 se of the mean of 50 windows
     tol = 5 * sigma * np.sqrt(2 / m) / np.sqrt(50)
-    assert fit.harmonic_amplitude[:, 0].mean() == pytest.approx(4.0, abs=tol + 0.02)
-    assert fit.harmonic_amplitude[:, 1].mean() == pytest.approx(1.5, abs=tol + 0.02)
+    assert fit.harmonic_amplitude[:, 0].mean() == pytest.approx(4.0, abs=tol)
+    assert fit.harmonic_amplitude[:, 1].mean() == pytest.approx(1.5, abs=tol)
     np.testing.assert_allclose(fit.harmonic_distortion[:, 0], fit.harmonic_amplitude[:, 0] / fit.amplitude)
 
 

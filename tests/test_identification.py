@@ -210,3 +210,28 @@ def test_cord_uncertainty_moves_rubber_as_physics_notes_say():
             moved.append([100 * (ident[p][0] / getattr(rubber, p) - 1) for p in ("E_m1_MPa", "E_m2_MPa")])
         sensitivity = (np.array(moved[0]) - np.array(moved[1])) / 2
         np.testing.assert_allclose(sensitivity, expected, atol=0.05)  # two significant digits
+
+
+def test_cord_uncertainty_is_propagated_into_the_rubber():
+    """With a 1 % standard deviation on E_f, the variance of E_m1 grows by exactly the square of
+    its sensitivity to E_f times that sd (first order; the sensitivity taken by central difference)."""
+    from monitor.model import KelvinCords
+
+    belt = Belt(rubber=SECTION4_RUBBER)
+    m = int(3 * FS / 0.1)
+    t = np.arange(m) / FS
+    x = 1.4 * np.sin(2 * np.pi * 0.1 * t) + 1.9
+    rng = np.random.default_rng(31)
+    basis = HarmonicBasis(m, FS, 0.1)
+    dfit = basis.fit(x + rng.normal(0, DISPLACEMENT_NOISE_MM, m))
+    ffit = basis.fit(belt.steady_state_force(t, 1.4, 0.1, 1.9) + rng.normal(0, FORCE_NOISE_N, m))
+    sd = 0.01 * belt.cords.modulus_MPa
+    known = identify(dfit, ffit, belt.geometry, belt.cords)
+    uncertain = identify(dfit, ffit, belt.geometry, belt.cords, cord_covariance=np.diag([sd**2, 0.0]))
+    h = 1e-4 * belt.cords.modulus_MPa
+    shifted = [identify(dfit, ffit, belt.geometry, KelvinCords(belt.cords.modulus_MPa + s, belt.cords.damping_MPa_s))
+               for s in (h, -h)]
+    slope = (shifted[0]["E_m1_MPa"][0] - shifted[1]["E_m1_MPa"][0]) / (2 * h)
+    added = uncertain.standard_error("E_m1_MPa")[0] ** 2 - known.standard_error("E_m1_MPa")[0] ** 2
+    assert added == pytest.approx((slope * sd) ** 2, rel=1e-6)
+    np.testing.assert_allclose(uncertain.values, known.values, rtol=1e-14)

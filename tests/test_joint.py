@@ -38,7 +38,8 @@ def test_joint_fit_recovers_truth_and_narrows_intervals():
     single = ident.take(np.isclose(ident.frequency_Hz, 0.1))
     single_rel = np.array([np.median(single.standard_error(p) / single[p]) for p in ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s")])
     joint_rel = joint.standard_errors / joint.values
-    # 50 windows pooled: better than sqrt(50) ~ 7x narrower, since low frequencies pin q0
+    # 50 windows pooled across frequencies: about 6x narrower (sqrt(50) = 7 if all were at
+    # 0.1 Hz; the low-frequency windows tell less about E_m2 and eta_m, more about q0)
     assert np.all(joint_rel < single_rel / 5)
     assert joint.dof == 3 * 50 - 3
     assert 1e-3 < joint.p_value  # the model is right: chi2 is typical
