@@ -218,7 +218,8 @@ class Identification:
             for b in range(a + 1, 3):
                 ia, ib = sub._index(obs[a]), sub._index(obs[b])
                 denom = np.sqrt(sub.covariance[:, ia, ia] * sub.covariance[:, ib, ib])
-                cols[f"corr_{obs[a][:-4]}_{obs[b][:-4]}"] = sub.covariance[:, ia, ib] / denom
+                corr = np.divide(sub.covariance[:, ia, ib], denom, out=np.zeros(len(sub)), where=denom > 0)
+                cols[f"corr_{obs[a][:-4]}_{obs[b][:-4]}"] = corr  # 0 for noiseless data, never NaN
         cols.update(_fit_diagnostics(sub.force_fit, "force", "N"))
         cols.update(_fit_diagnostics(sub.displacement_fit, "displacement", "mm"))
         return pd.DataFrame(cols)

@@ -66,12 +66,6 @@ class PolynomialLaw:
         resid = y - self(x)
         return float(1.0 - resid @ resid / np.sum((y - y.mean()) ** 2))
 
-    def __str__(self) -> str:
-        d = len(self.coefficients) - 1
-        terms = [f"{c:+.5g}*{self.variable}^{d - i}" if d - i > 1 else (f"{c:+.5g}*{self.variable}" if d - i == 1 else f"{c:+.5g}")
-                 for i, c in enumerate(self.coefficients)]
-        return f"{self.parameter}({self.variable}) = " + " ".join(terms)
-
 
 def fit_law(x, y, degree: int, parameter: str, variable: str) -> PolynomialLaw:
     """Least-squares polynomial law of ``y`` in ``x``."""

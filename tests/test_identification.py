@@ -235,3 +235,14 @@ def test_cord_uncertainty_is_propagated_into_the_rubber():
     added = uncertain.standard_error("E_m1_MPa")[0] ** 2 - known.standard_error("E_m1_MPa")[0] ** 2
     assert added == pytest.approx((slope * sd) ** 2, rel=1e-6)
     np.testing.assert_allclose(uncertain.values, known.values, rtol=1e-14)
+
+
+def test_noiseless_window_gives_a_finite_frame():
+    """Exact data (RSS at round-off, possibly zero): every column of the frame is finite."""
+    belt = Belt(rubber=SECTION4_RUBBER)
+    t = np.arange(600) / FS
+    x = 1.4 * np.sin(2 * np.pi * 0.1 * t) + 1.9
+    basis = HarmonicBasis(600, FS, 0.1)
+    ident = identify(basis.fit(x), basis.fit(belt.steady_state_force(t, 1.4, 0.1, 1.9)), belt.geometry, belt.cords)
+    frame = ident.to_frame()
+    assert len(frame) == 1 and np.isfinite(frame.select_dtypes("number").to_numpy()).all()
