@@ -70,6 +70,17 @@ def test_several_belts_metadata_and_unrelated_topics(tmp_path):
     assert len({c.belt_id for c in chunks}) == 2 and max(np.diff(starts)) < 20 * 60 * 10**9
 
 
+def test_a_belt_named_ignored_is_read_like_any_other(tmp_path):
+    # regression: ignored topics were routed by the string "ignored", which a belt id can equal
+    sc = scenario({"recording": {"extra_topics": ["/diagnostics/cpu"]}, "belts": [{"belt_id": "ignored"}]})
+    path, _ = write_scenario(sc, tmp_path / "ignored.mcap")
+    reader = read_recordings(path)
+    samples, _ = samples_of(reader)
+    assert len(samples["ignored"]) == 2 * 180 * 20
+    assert reader.report.belts["ignored"].samples["tension"] == 2 * 180 * 20
+    assert list(reader.report.ignored_topics) == ["/diagnostics/cpu"]
+
+
 def test_out_of_order_and_repeated_messages(packed64, tmp_path):
     reference, _ = samples_of(read_recordings(packed64))
     messages = read_messages(packed64)

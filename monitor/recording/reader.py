@@ -19,7 +19,8 @@ from .topics import TopicMap
 
 __all__ = ["RecordingReader"]
 
-_IGNORED = ("ignored",)
+#: Route of a topic that is not a belt channel (an object of its own: no belt id can equal it).
+_IGNORED = object()
 _BY_TIME = itemgetter(0)
 #: Messages held back for time order (MCAP chunks overlapping in time) before they are let go
 #: regardless: a file whose chunks claim wrong time ranges cannot make the reader hold it all.
@@ -128,11 +129,11 @@ class RecordingReader:
             return None
         target = self.topic_map.lookup(info.topic)
         if target is None:
-            route = _IGNORED + (info.topic,)
+            route = (_IGNORED, info.topic)
             self._builder.ignored_topics.setdefault(info.topic, 0)
         elif info.message_encoding != "json":
             self._builder.warn(f"topic {info.topic} has message encoding {info.message_encoding!r}, not json: ignored")
-            route = _IGNORED + (info.topic,)
+            route = (_IGNORED, info.topic)
             self._builder.ignored_topics.setdefault(info.topic, 0)
         else:
             belt_id, channel = target
@@ -220,7 +221,7 @@ class RecordingReader:
             if route is None:
                 undefined += 1
                 continue
-            if route[0] == "ignored":
+            if route[0] is _IGNORED:
                 ignored[route[1]] = ignored.get(route[1], 0) + 1
                 continue
             builder.messages += 1
