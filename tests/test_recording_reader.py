@@ -172,6 +172,20 @@ def _scalar_stream(times_ns, fn):
     return [(topic, t, encode_scalar(t, fn(topic, t))) for t in times_ns for topic in ("/belt/b1/tension", "/belt/b1/displacement")]
 
 
+def test_a_rate_of_fractional_ns_intervals_keeps_every_sample_and_its_rate(tmp_path):
+    # regression: at 7.3 Hz sample times rounded to whole ns fall up to 0.5 ns before the grid
+    # instants; the last sample of each segment was lost, and the rate came back as 7.300000000000001
+    path, _ = write_scenario(scenario({"recording": {"sample_rate_hz": 7.3}}), tmp_path / "odd.mcap")
+    reader = read_recordings(path)
+    _, chunks = samples_of(reader)
+    belt = reader.report.belts["b1"]
+    per_burst = 1314  # 180 s at 7.3 Hz
+    assert belt.samples["tension"] == belt.samples["displacement"] == 2 * per_burst
+    assert belt.aligned_samples == 2 * per_burst and belt.segments == 2
+    assert {c.sample_rate_Hz for c in chunks} == {7.3}
+    assert all(c.timing_jitter is None for c in chunks)  # every sample on the grid
+
+
 def test_a_gap_longer_than_two_intervals_ends_a_segment(tmp_path):
     value = lambda topic, t: float(t % 997)
     one_missing = [T0 + k * H for k in range(100) if k != 50]  # a 2-interval gap: same segment

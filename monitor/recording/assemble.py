@@ -523,8 +523,12 @@ class BeltAssembler:
                     stream.runs.pop(0)
                     return True  # retry with the next run
                 return False
-        interval = max(rt.interval_ns, rd.interval_ns)
-        fs = _NS / interval
+        if rt.sample_rate_Hz == rd.sample_rate_Hz > 0:
+            fs = rt.sample_rate_Hz  # blocks at one declared rate: keep it (1e9 / (1e9 / fs) may not give it back)
+            interval = _NS / fs
+        else:
+            interval = max(rt.interval_ns, rd.interval_ns)
+            fs = _NS / interval
         self._segment = _Segment(self.segments, start, interval, fs)
         self.segments += 1
         self._out, self._out_first = [], 0
@@ -544,8 +548,10 @@ class BeltAssembler:
         ends = (self._usable_end(rt), self._usable_end(rd))
         limit = None if None in ends else min(ends)
         if limit is not None and limit >= seg.start_ns:
-            # exact integer offset first: ns since the epoch do not fit a float's 53 bits
-            last = int(math.floor((limit - seg.start_ns) / seg.interval_ns + 1e-9))
+            # exact integer offset first: ns since the epoch do not fit a float's 53 bits. Sample
+            # times are rounded to whole ns, so a channel's last sample may lie up to 0.5 ns
+            # before its grid instant: count it in with the on-grid tolerance
+            last = int(math.floor((limit - seg.start_ns) / seg.interval_ns + _ON_GRID))
             while seg.next_index <= last:
                 stop = min(last + 1, seg.next_index + self.chunk_samples)
                 self._emit_range(rt, rd, seg.next_index, stop)
