@@ -1,5 +1,7 @@
 """The reader: message shapes, belts, topics, order, repeats, alignment, gaps, temperature, files, memory."""
+import os
 import random
+import resource
 
 import numpy as np
 import pytest
@@ -258,6 +260,34 @@ def test_rotated_files_replay_as_one_stream(packed64, tmp_path):
     assert samples == reference
     assert reader.report.belts["b1"].segments == 2  # no break at the file boundary
     assert len(reader.report.files) == 2
+
+
+def test_more_rotated_files_than_the_open_file_limit(tmp_path):
+    # regression: every input file was opened at once; a logger's hundreds of hourly files hit
+    # the open-file limit. Here 60 files whose messages interleave in time (each is needed from
+    # the first chunk to the last, the worst case) are read under a limit of 24 more descriptors
+    source, _ = write_scenario(scenario({"duration": "4min"}), tmp_path / "source.mcap")
+    messages, metadata = read_messages(source), read_metadata(source)
+    n = 60
+    paths = [write_messages(tmp_path / f"part{i:03d}.mcap", messages[i::n], metadata=metadata) for i in range(n)]
+    reference, _ = samples_of(read_recordings(source))
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    resource.setrlimit(resource.RLIMIT_NOFILE, (len(os.listdir("/proc/self/fd")) + 24, hard))
+    try:
+        reader = read_recordings(paths)
+        samples, _ = samples_of(reader)
+    finally:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+    assert samples == reference and len(reader.report.files) == n
+
+
+def test_a_file_removed_before_it_is_read_is_an_input_error(packed64, tmp_path):
+    copy = tmp_path / "rotated.mcap"
+    copy.write_bytes(packed64.read_bytes())
+    reader = read_recordings([copy])
+    copy.unlink()  # e.g. a log rotation deleting old files while the replay runs
+    with pytest.raises(InputDataError, match="cannot be opened"):
+        list(reader)
 
 
 def test_conflicting_belt_descriptions_and_bad_metadata(packed64, tmp_path):

@@ -68,7 +68,9 @@ def read_recordings(
     """Open recordings for streaming: one or several files (e.g. a logger's rotated files).
 
     Files are opened and scanned now (an unusable file raises at once); samples are read when
-    the returned reader is iterated. Several files replay as one time-ordered stream.
+    the returned reader is iterated, each file opened again while its chunks are due (at most
+    ``reader.MAX_OPEN_FILES`` at once, however many files). Several files replay as one
+    time-ordered stream.
 
     Parameters
     ----------
@@ -98,7 +100,7 @@ def read_recordings(
     ------
     InputDataError
         A file is missing, empty, not MCAP, or (when its summary says so) has no belt channel;
-        while iterating, when nothing usable is found.
+        while iterating, when a file can no longer be opened or nothing usable is found.
     """
     if isinstance(paths, (str, Path)):
         paths = [paths]

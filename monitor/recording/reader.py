@@ -4,7 +4,7 @@ See :func:`monitor.recording.read_recordings`.
 """
 from __future__ import annotations
 
-from collections import defaultdict
+from collections import OrderedDict, defaultdict
 from operator import itemgetter
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping
@@ -25,6 +25,9 @@ _BY_TIME = itemgetter(0)
 #: Messages held back for time order (MCAP chunks overlapping in time) before they are let go
 #: regardless: a file whose chunks claim wrong time ranges cannot make the reader hold it all.
 MAX_HELD_MESSAGES = 200_000
+#: Input files open at once: a logger's hundreds of rotated files stay far below the process's
+#: open-file limit (a file is opened when its next chunk is due, closed after its last one).
+MAX_OPEN_FILES = 16
 _ONE_SECOND = 1_000_000_000
 
 
@@ -179,12 +182,15 @@ class RecordingReader:
             self._builder.losses.extend(scan.losses)
             self._builder.warnings.extend(scan.conflicts)
         units = plan_units(self.scans)
-        handles = [open(scan.path, "rb") for scan in self.scans]
+        last_unit = {unit.file_index: i for i, unit in enumerate(units)}
+        handles = _OpenFiles([scan.path for scan in self.scans], MAX_OPEN_FILES)
         pending: dict[tuple[str, str], list] = defaultdict(list)
         emitted = False
         try:
             for i, unit in enumerate(units):
-                self._read_unit(handles[unit.file_index], unit, pending)
+                self._read_unit(handles.get(unit.file_index), unit, pending)
+                if last_unit[unit.file_index] == i:
+                    handles.close(unit.file_index)
                 watermark = units[i + 1].start_ns if i + 1 < len(units) else None
                 for chunk in self._release(pending, watermark):
                     emitted |= chunk.n_samples > 0
@@ -195,8 +201,7 @@ class RecordingReader:
                 emitted |= chunk.n_samples > 0
                 yield chunk
         finally:
-            for handle in handles:
-                handle.close()
+            handles.close_all()
         self._complete = True
         if not emitted:
             self._raise_nothing_usable()
@@ -340,3 +345,34 @@ class RecordingReader:
             messages=b.messages,
             complete=self._complete,
         )
+
+
+class _OpenFiles:
+    """Handles of the input files, opened when first needed; at most ``limit`` open at once
+    (the least recently used is closed to make room)."""
+
+    def __init__(self, paths: list[str], limit: int):
+        self._paths = paths
+        self._limit = max(int(limit), 1)
+        self._open: OrderedDict[int, object] = OrderedDict()
+
+    def get(self, index: int):
+        handle = self._open.pop(index, None)
+        if handle is None:
+            if len(self._open) >= self._limit:
+                self._open.popitem(last=False)[1].close()
+            try:
+                handle = open(self._paths[index], "rb")
+            except OSError as exc:
+                raise InputDataError(f"{self._paths[index]}: cannot be opened for reading ({exc.strerror})") from None
+        self._open[index] = handle
+        return handle
+
+    def close(self, index: int) -> None:
+        handle = self._open.pop(index, None)
+        if handle is not None:
+            handle.close()
+
+    def close_all(self) -> None:
+        while self._open:
+            self._open.popitem()[1].close()
