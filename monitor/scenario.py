@@ -824,11 +824,16 @@ def _messages(burst: _Burst, belt_id: str, scenario: Scenario, channels: dict, t
     for t_s, value in zip(temp_times, temp_values):
         t = start_ns + int(round(t_s * _NS))
         out.append((t, cid, encode_scalar(t, float(value))))
-    for topic in fmt.extra_topics:
-        cid = channels[None, topic]
-        for t_s in temp_times:
-            t = start_ns + int(round(t_s * _NS))
-            out.append((t, cid, encode_scalar(t, 1.0)))
+    return out
+
+
+def _extra_topic_messages(scenario: Scenario, channels: dict, t0: float, t1: float) -> list:
+    """``(log_time_ns, channel_id, payload)`` of the unrelated topics in ``[t0, t1)``: the
+    logger's own, written once whatever the number of belts, at the temperature's instants."""
+    out = []
+    for t_s in _slow_sample_times(scenario, t0, t1):
+        t = scenario.start_ns + int(round(t_s * _NS))
+        out.extend((t, channels[None, topic], encode_scalar(t, 1.0)) for topic in scenario.recording.extra_topics)
     return out
 
 
@@ -881,6 +886,7 @@ def write_scenario(scenario: Scenario, out_path: str | Path) -> tuple[Path, Path
                     temperature = _temperature_samples(scenario, belt, belt_index, burst_index, p0, p1, rng)
                     messages.extend(_messages(burst, belt.belt_id, scenario, out.channels, temperature))
                     rows.extend(_truth_rows(burst, belt, gain, scenario))
+                messages.extend(_extra_topic_messages(scenario, out.channels, p0, p1))
                 messages.sort(key=lambda m: m[0])
                 add = out.writer.add_message
                 for t, cid, payload in messages:
@@ -914,9 +920,14 @@ def _pieces(scenario: Scenario, t0: float, t1: float) -> list[tuple[float, float
     return list(zip(edges[:-1], edges[1:]))
 
 
-def _temperature_samples(scenario, belt, belt_index, burst_index, t0, t1, rng):
+def _slow_sample_times(scenario: Scenario, t0: float, t1: float) -> np.ndarray:
+    """Times (s from start) in ``[t0, t1)`` of the slow topics: every ``temperature_every_s``."""
     every = scenario.recording.temperature_every_s
-    times = np.arange(math.ceil(t0 / every - 1e-9) * every, t1, every)
+    return np.arange(math.ceil(t0 / every - 1e-9) * every, t1, every)
+
+
+def _temperature_samples(scenario, belt, belt_index, burst_index, t0, t1, rng):
+    times = _slow_sample_times(scenario, t0, t1)
     key = (scenario.seed, belt_index, 1 + _SCHEDULE_KEYS.index("temperature_C"))
     sched = belt.schedule["temperature_C"]
     values = np.array([sched.value(ts, burst_index, scenario.start_ns, key) for ts in times])

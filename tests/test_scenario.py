@@ -218,6 +218,17 @@ def test_spikes_noise_and_jitter_faults(tmp_path):
     assert 3 <= jumps.sum() <= 20  # Poisson with mean 10
 
 
+@pytest.mark.parametrize("belts", [["a"], ["a", "b"]])
+def test_extra_topics_are_written_once_whatever_the_number_of_belts(tmp_path, belts):
+    # regression: each belt wrote the logger's unrelated topics again (duplicates with 2 belts)
+    sc = scenario({"duration": "4min", "recording": {"extra_topics": ["/diag/cpu"]},
+                   "belts": [{"belt_id": b} for b in belts]})
+    path, _ = write_scenario(sc, tmp_path / "extra.mcap")
+    stamps = [log_time for topic, log_time, _ in read_messages(path) if topic == "/diag/cpu"]
+    start = sc.start_ns
+    assert sorted(stamps) == [start + k * 60 * 10**9 for k in range(3)]  # one a minute in the 3-minute burst
+
+
 @pytest.mark.parametrize("overrides", [{"recording": {"message": "block", "compression": "lz4"}},
                                        {"recording": {"message": "packed", "dtype": "float64", "compression": "none"}}])
 def test_shapes_and_compressions(tmp_path, overrides):
