@@ -21,7 +21,6 @@ Everything is written under a temporary name and renamed when complete.
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -31,6 +30,7 @@ from monitor.alerts import alerts_to_jsonl
 from monitor.baseline import PaperBaseline, baselines_from_json, baselines_to_json
 from monitor.detection import DetectionParameters, Detector, DetectorState
 from monitor.errors import InputDataError
+from monitor.fileio import atomic_output, atomic_write_text
 from monitor.report import write_maintenance_report
 
 __all__ = ["OUTPUT_NAMES", "DetectionStage", "read_baselines", "write_baselines", "read_state", "demo", "DEMO"]
@@ -43,13 +43,6 @@ DEMO = {
 
 #: Files the stage writes in the output directory.
 OUTPUT_NAMES = {"alerts": "alerts.jsonl", "report": "report.html", "state": "detection_state.json", "bins": "bins.parquet"}
-
-
-def _atomic_write_text(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
 
 
 def read_baselines(path: str | Path) -> dict:
@@ -77,7 +70,7 @@ def write_baselines(path: str | Path, baselines) -> Path:
     """Write learned baselines as one JSON file (atomically)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    return _atomic_write_text(path, baselines_to_json(baselines) + "\n")
+    return atomic_write_text(path, baselines_to_json(baselines) + "\n")
 
 
 def read_state(path: str | Path) -> DetectorState:
@@ -153,11 +146,10 @@ class DetectionStage:
         out_dir.mkdir(parents=True, exist_ok=True)
         result = self.detector.finish()
         paths = {name: out_dir / file for name, file in OUTPUT_NAMES.items()}
-        _atomic_write_text(paths["alerts"], alerts_to_jsonl(result.alerts))
-        _atomic_write_text(paths["state"], json.dumps(result.state.to_dict(), indent=1) + "\n")
-        tmp = paths["bins"].with_name(f".{paths['bins'].name}.partial-{os.getpid()}")
-        result.bins.to_parquet(tmp, index=False)
-        os.replace(tmp, paths["bins"])
+        atomic_write_text(paths["alerts"], alerts_to_jsonl(result.alerts))
+        atomic_write_text(paths["state"], json.dumps(result.state.to_dict(), indent=1) + "\n")
+        with atomic_output(paths["bins"]) as tmp:
+            result.bins.to_parquet(tmp, index=False)
         belts = sorted(set(result.bins["belt_id"]) if len(result.bins) else set())
         described = {b: self.detector.baseline_for(b).describe() for b in belts}
         write_maintenance_report(paths["report"], result.bins, result.alerts, described, result.notes)

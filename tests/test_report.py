@@ -62,3 +62,29 @@ def test_recommendations_cover_every_level_and_cause():
         texts = {recommendation(level, cause) for level in ("watch", "warning", "alarm")}
         assert len(texts) == 3
     assert "Recommission" in recommendation("watch", "out_of_domain")
+
+
+# --- atomic writes (monitor.fileio, used by the report and the detection outputs) -------------
+
+def test_atomic_write_replaces_the_file_whole(tmp_path):
+    from monitor.fileio import atomic_write_bytes, atomic_write_text
+
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+    assert atomic_write_text(target, "new ✓") == target and target.read_text(encoding="utf-8") == "new ✓"
+    atomic_write_bytes(target, b"\x00\x01")
+    assert target.read_bytes() == b"\x00\x01"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+
+
+def test_a_failed_atomic_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    from monitor.fileio import atomic_output
+
+    target = tmp_path / "bins.parquet"
+    target.write_bytes(b"old")
+    with pytest.raises(RuntimeError):
+        with atomic_output(target) as tmp:
+            tmp.write_bytes(b"half")
+            raise RuntimeError("writer failed")
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["bins.parquet"]

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import html
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..detection import CAUSES, LEVELS
+from ..fileio import atomic_write_text
 from ..plotting import figure_svg, html_page, html_table, new_figure
 
 __all__ = ["render_maintenance_report", "write_maintenance_report", "recommendation"]
@@ -289,10 +289,5 @@ def render_maintenance_report(bins: pd.DataFrame, alerts, baselines: dict | None
 
 def write_maintenance_report(path, bins: pd.DataFrame, alerts, baselines: dict | None = None, notes=(),
                              title: str = "Belt condition report") -> Path:
-    """Write :func:`render_maintenance_report` to ``path`` atomically (temporary file, rename)."""
-    path = Path(path)
-    text = render_maintenance_report(bins, alerts, baselines, notes, title)
-    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    """Write :func:`render_maintenance_report` to ``path`` atomically (:func:`monitor.fileio.atomic_write_text`)."""
+    return atomic_write_text(path, render_maintenance_report(bins, alerts, baselines, notes, title))
