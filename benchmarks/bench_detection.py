@@ -36,7 +36,6 @@ Run: ``python -m benchmarks.bench_detection [--quick] [--source scenario|synthet
 from __future__ import annotations
 
 import argparse
-import math
 import tempfile
 import time
 from dataclasses import dataclass, replace
@@ -48,11 +47,10 @@ import pandas as pd
 from monitor.alerts import alerts_from_jsonl
 from monitor.baseline import fit_baseline
 from monitor.config import BeltDescription
-from monitor.deviation import OBSERVABLES, times_ns
+from monitor.deviation import OBSERVABLES, StandardLinearSolidArray, times_ns, whole_belt_log
 from monitor.detection import DetectionParameters, Detector
 from monitor.evaluation import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
 from monitor.laws import CombinedLaw
-from monitor.model import StandardLinearSolid
 
 START = pd.Timestamp("2024-03-01T00:00:00+00:00")
 BAD_NOISE_N = 150.0
@@ -131,17 +129,14 @@ def scenario_mapping(belt_id: str, start: pd.Timestamp, days: float, seed: int, 
 
 def true_change_from_truth(truth: pd.DataFrame, bin_s: float) -> pd.Series:
     """True log change of the whole-belt stiffnesses against the healthy, calibrated belt."""
-    law = CombinedLaw.from_paper()
+    M, f, T = (truth[c].to_numpy(dtype=float) for c in ("amplitude_mm", "frequency_Hz", "temperature_C"))
+    law = CombinedLaw.from_paper().predict(M, f, T).values
+    healthy = StandardLinearSolidArray(law["E_m1_MPa"], law["E_m2_MPa"], law["eta_m_MPa_s"])
+    actual = StandardLinearSolidArray(*(truth[c].to_numpy(dtype=float) for c in ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s")))
     belt = BeltDescription()
-    rows = []
-    for r in truth.itertuples(index=False):
-        healthy = law.predict(r.amplitude_mm, r.frequency_Hz, r.temperature_C).rubber()
-        actual = StandardLinearSolid(r.E_m1_MPa, r.E_m2_MPa, r.eta_m_MPa_s)
-        h = belt.belt(healthy).steady_state(r.amplitude_mm, r.frequency_Hz, 1.0)
-        a = belt.belt(actual).steady_state(r.amplitude_mm, r.frequency_Hz, 1.0)
-        change = (math.log(a.a0_N / h.a0_N) + math.log(a.b1_N / h.b1_N)) / 2 + math.log1p(r.gain_error)
-        rows.append(change)
-    return pd.Series(rows, index=bin_index(truth["time"], bin_s)).groupby(level=0).mean()
+    r = whole_belt_log(belt, actual, M, f) - whole_belt_log(belt, healthy, M, f)
+    change = (r[:, 0] + r[:, 1]) / 2 + np.log1p(truth["gain_error"].to_numpy(dtype=float))
+    return pd.Series(change, index=bin_index(truth["time"], bin_s)).groupby(level=0).mean()
 
 
 def scenario_case(belt_id, seed, days, conditions, params) -> Case:

@@ -40,7 +40,7 @@ import pandas as pd
 
 from . import __version__, paper
 from .config import BeltDescription
-from .deviation import OBSERVABLES, observe, pool_bins, times_ns
+from .deviation import OBSERVABLES, StandardLinearSolidArray, observe, pool_bins, times_ns, whole_belt_log
 from .errors import InputDataError
 from .laws import VARIABLES, CombinedLaw
 from .model import BeltGeometry, StandardLinearSolid
@@ -159,13 +159,6 @@ def _temperature_averaged(predict_log, M, f, T, domain: OperatingDomain):
     return values, extra
 
 
-def _whole_belt_log(belt: BeltDescription, rubber: StandardLinearSolid, M: float, f: float) -> np.ndarray:
-    """Log whole-belt observables of a belt with ``rubber`` at amplitude ``M``, frequency ``f``."""
-    coef = belt.belt(rubber).steady_state(M, f, 1.0)  # a0 is per mm of offset at x0 = 1 mm
-    omega = 2 * math.pi * f
-    return np.log([float(coef.a0_N), float(coef.b1_N) / M, float(coef.a1_N) / (omega * M)])
-
-
 @dataclass(frozen=True)
 class PaperBaseline:
     """The paper's laws as a baseline (see the module docstring).
@@ -200,8 +193,8 @@ class PaperBaseline:
                 truth = StandardLinearSolid(row.E_m1_MPa, row.E_m2_MPa, row.eta_m_MPa_s)
                 predicted = law.predict(row.amplitude_mm, row.frequency_Hz, T).rubber()
                 residuals.append(
-                    _whole_belt_log(belt, truth, row.amplitude_mm, row.frequency_Hz)
-                    - _whole_belt_log(belt, predicted, row.amplitude_mm, row.frequency_Hz)
+                    whole_belt_log(belt, truth, row.amplitude_mm, row.frequency_Hz)
+                    - whole_belt_log(belt, predicted, row.amplitude_mm, row.frequency_Hz)
                 )
         res = np.array(residuals)
         spread = res.T @ res / len(res) + _SPREAD_FLOOR * np.eye(3)
@@ -228,8 +221,9 @@ class PaperBaseline:
         return OperatingDomain(*(d[v] for v in VARIABLES))
 
     def _predict_log(self, M, f, T) -> np.ndarray:
-        pred = self.law.predict(M, f, T)
-        return np.array([_whole_belt_log(self.belt, pred.rubber(i), float(M[i]), float(f[i])) for i in range(len(M))]).reshape(-1, 3)
+        values = self.law.predict(M, f, T).values
+        rubber = StandardLinearSolidArray(values["E_m1_MPa"], values["E_m2_MPa"], values["eta_m_MPa_s"])
+        return whole_belt_log(self.belt, rubber, M, f).reshape(-1, 3)
 
     def predict(self, amplitude_mm, frequency_Hz, temperature_C) -> BaselinePrediction:
         """Baseline at operating points (1-D arrays of one length)."""

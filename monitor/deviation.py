@@ -21,6 +21,9 @@ Each quantity is an affine function of the rubber observable the inversion repor
 ``w c = S_c w eta_f/L + (S_m/L) E''``), so their covariance is ``(S_m/L)^2`` times the covariance
 of ``(q0, E', E'')``, which the windows carry as standard errors and correlations.
 
+:func:`whole_belt_log` gives the same observables from the belt model (cords, geometry and a
+rubber, :meth:`monitor.model.Belt.steady_state`), for baselines and for the truth of simulations.
+
 A deviation is ``log(measured) - log(baseline)``; its covariance is the window's (from the
 identification) plus the baseline's spread at that operating point. Windows of one time bin
 share their operating point and therefore their baseline error: :func:`pool_bins` averages
@@ -33,13 +36,15 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .config import BeltDescription
 from .errors import InputDataError
-from .model import BeltGeometry
+from .model import BeltGeometry, StandardLinearSolid
 
 __all__ = [
     "OBSERVABLES",
-    "UNITS",
     "REQUIRED_COLUMNS",
+    "StandardLinearSolidArray",
+    "whole_belt_log",
     "Observations",
     "observe",
     "times_ns",
@@ -51,13 +56,12 @@ __all__ = [
     "stiffness_change",
     "loss_factor_change",
     "signature_contrasts",
+    "LOSS_FACTOR_CONTRAST",
     "MEAN_CONTRASTS",
 ]
 
 #: Names of the whole-belt observables, in column order of every array here.
 OBSERVABLES: tuple[str, ...] = ("static_stiffness", "dynamic_stiffness", "damping_coefficient")
-#: Units of the observables (the arrays hold their natural logarithms).
-UNITS = {"static_stiffness": "N/mm", "dynamic_stiffness": "N/mm", "damping_coefficient": "N*s/mm"}
 
 #: Columns a windows frame must have for detection.
 REQUIRED_COLUMNS: tuple[str, ...] = (
@@ -77,6 +81,48 @@ def times_ns(values) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     ts = pd.to_datetime(series, utc=True)
     return ts.dt.as_unit("ns").astype("int64").to_numpy()
+
+
+@dataclass(frozen=True)
+class StandardLinearSolidArray(StandardLinearSolid):
+    """A :class:`monitor.model.StandardLinearSolid` whose parameters are arrays of one shape.
+
+    One rubber per window (e.g. a law's prediction at every window's operating point); every
+    property and modulus of the parent then works element-wise, and so does
+    :meth:`monitor.model.Belt.steady_state`.
+    """
+
+    def __post_init__(self) -> None:
+        for name in ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(value) & (value > 0)):
+                raise ValueError(f"{name} must be positive and finite everywhere")
+            object.__setattr__(self, name, value)
+
+
+def whole_belt_log(belt: BeltDescription, rubber: StandardLinearSolid, amplitude_mm, frequency_Hz) -> np.ndarray:
+    """Log whole-belt observables (:data:`OBSERVABLES`) of a belt with ``rubber`` at ``M``, ``f``.
+
+    ``log(a0/x0), log(b1/M), log(a1/(w M))`` of the steady state (:meth:`monitor.model.Belt.steady_state`);
+    none depends on the offset ``x0``.
+
+    Parameters
+    ----------
+    belt : BeltDescription
+        Cords and geometry.
+    rubber : StandardLinearSolid or StandardLinearSolidArray
+        Scalars, or arrays broadcasting with ``amplitude_mm`` and ``frequency_Hz``.
+    amplitude_mm, frequency_Hz : float or ndarray
+        ``M`` and ``f``.
+
+    Returns
+    -------
+    ndarray, (..., 3)
+    """
+    M = np.asarray(amplitude_mm, dtype=float)
+    omega = 2 * np.pi * np.asarray(frequency_Hz, dtype=float)
+    coef = belt.belt(rubber).steady_state(M, frequency_Hz, 1.0)  # a0 per mm of offset at x0 = 1 mm
+    return np.log(np.stack(np.broadcast_arrays(coef.a0_N, coef.b1_N / M, coef.a1_N / (omega * M)), axis=-1))
 
 
 def _require(frame: pd.DataFrame, columns) -> None:
@@ -366,6 +412,21 @@ def pool_bins(bins, residual, window_covariance, baseline_covariance, t_start_s,
     return PooledBins(unique, mean, noise, base, counts)
 
 
+#: Contrast of the log change of the whole-belt loss factor ``a1/b1``: ``dev(c) - dev(k_d)``.
+LOSS_FACTOR_CONTRAST = np.array([0.0, -1.0, 1.0])
+#: Contrast matrix of the stiffness (plain mean of the two stiffnesses) and loss-factor changes,
+#: for quantities without a per-bin weighting (the baseline's level uncertainty).
+MEAN_CONTRASTS = np.array([[0.5, 0.5, 0.0], LOSS_FACTOR_CONTRAST])
+
+
+def _stiffness_weights(covariance):
+    """GLS weights (..., 3) of the common stiffness change (zero on the damping), and its information."""
+    C = np.asarray(covariance, dtype=float)[..., :2, :2]
+    w = np.linalg.solve(C, np.ones(C.shape[:-1])[..., None])[..., 0]
+    info = np.sum(w, axis=-1)
+    return np.concatenate([w / info[..., None], np.zeros(w.shape[:-1] + (1,))], axis=-1), info
+
+
 def stiffness_change(residual, covariance):
     """Common log change of the static and dynamic stiffness, with its standard error.
 
@@ -381,20 +442,15 @@ def stiffness_change(residual, covariance):
     -------
     value, standard_error : ndarray, (...)
     """
-    residual = np.asarray(residual, dtype=float)
-    C = np.asarray(covariance, dtype=float)[..., :2, :2]
-    ones = np.ones(C.shape[:-1])
-    w = np.linalg.solve(C, ones[..., None])[..., 0]
-    info = np.sum(w, axis=-1)
-    value = np.sum(w * residual[..., :2], axis=-1) / info
-    return value, np.sqrt(1.0 / info)
+    weights, info = _stiffness_weights(covariance)
+    return np.sum(weights * np.asarray(residual, dtype=float), axis=-1), np.sqrt(1.0 / info)
 
 
 def signature_contrasts(residual, covariance):
     """Stiffness change and loss-factor change of one deviation, jointly, with their covariance.
 
     ``(s, t) = A r`` with the first row of ``A`` the GLS weights of :func:`stiffness_change`
-    and the second ``(0, -1, 1)`` (:func:`loss_factor_change`); covariance ``A C A'``.
+    and the second :data:`LOSS_FACTOR_CONTRAST` (:func:`loss_factor_change`); covariance ``A C A'``.
     Tracking these two contrasts bin by bin (rather than the mean deviation vector, whose
     components weigh the bins differently) keeps each one consistent across a step change:
     a gain error leaves ``t`` at zero in every bin, before and after.
@@ -410,14 +466,8 @@ def signature_contrasts(residual, covariance):
     covariance : ndarray, (2, 2)
     """
     C = np.asarray(covariance, dtype=float)
-    w = np.linalg.solve(C[:2, :2], np.ones(2))
-    A = np.array([[w[0] / w.sum(), w[1] / w.sum(), 0.0], [0.0, -1.0, 1.0]])
+    A = np.stack([_stiffness_weights(C)[0], LOSS_FACTOR_CONTRAST])
     return A @ np.asarray(residual, dtype=float), A @ C @ A.T
-
-
-#: Contrast matrix of the stiffness (plain mean of the two stiffnesses) and loss-factor changes,
-#: for quantities without a per-bin weighting (the baseline's level uncertainty).
-MEAN_CONTRASTS = np.array([[0.5, 0.5, 0.0], [0.0, -1.0, 1.0]])
 
 
 def loss_factor_change(residual, covariance):
@@ -432,9 +482,7 @@ def loss_factor_change(residual, covariance):
     -------
     value, standard_error : ndarray, (...)
     """
-    contrast = np.array([0.0, -1.0, 1.0])
-    residual = np.asarray(residual, dtype=float)
-    C = np.asarray(covariance, dtype=float)
-    value = residual @ contrast
-    var = np.einsum("i,...ij,j->...", contrast, C, contrast)
+    contrast = LOSS_FACTOR_CONTRAST
+    value = np.asarray(residual, dtype=float) @ contrast
+    var = np.einsum("i,...ij,j->...", contrast, np.asarray(covariance, dtype=float), contrast)
     return value, np.sqrt(var)

@@ -32,11 +32,10 @@ import numpy as np
 import pandas as pd
 
 from .config import BeltDescription
-from .deviation import OBSERVABLES
+from .deviation import OBSERVABLES, whole_belt_log
 from .fourier import fit_rolling
 from .inversion import identify
 from .laws import CombinedLaw
-from .model import StandardLinearSolid
 from .simulate import SimulationState, simulate_force
 
 __all__ = ["Degumming", "GainError", "DataFault", "EvaluationScenario", "EvaluationData", "generate"]
@@ -187,12 +186,6 @@ class EvaluationData:
     truth: pd.DataFrame
 
 
-def _log_observables(belt: BeltDescription, rubber: StandardLinearSolid, M: float, f: float, gain: float) -> np.ndarray:
-    coef = belt.belt(rubber).steady_state(M, f, 1.0)
-    scale = 1.0 + gain
-    return np.log([scale * float(coef.a0_N), scale * float(coef.b1_N) / M, scale * float(coef.a1_N) / (2 * math.pi * f * M)])
-
-
 def generate(scenario: EvaluationScenario) -> EvaluationData:
     """Simulate, fit and identify every burst of ``scenario``.
 
@@ -245,7 +238,7 @@ def generate(scenario: EvaluationScenario) -> EvaluationData:
                    E_m2_MPa=rubber.E_m2_MPa, eta_m_MPa_s=rubber.eta_m_MPa_s, relaxed_MPa=rubber.q0,
                    storage_MPa=float(rubber.storage_modulus(omega)), loss_MPa=float(rubber.loss_modulus(omega)),
                    stiffness_loss=d, gain_error=gain, fault="bad_data" if fault else None, lost=bool(lost))
-        true_dev = _log_observables(belt_desc, rubber, M, f, gain) - _log_observables(belt_desc, healthy, M, f, 0.0)
+        true_dev = whole_belt_log(belt_desc, rubber, M, f) - whole_belt_log(belt_desc, healthy, M, f) + math.log1p(gain)
         row.update({f"true_dev_{name}": float(v) for name, v in zip(OBSERVABLES, true_dev)})
         truth.append(row)
         if lost:

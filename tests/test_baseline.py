@@ -16,7 +16,7 @@ from monitor.baseline import (
     SCHEMA_VERSION, PaperBaseline, PolynomialModel, baselines_from_json, baselines_to_json, fit_baseline,
 )
 from monitor.config import BeltDescription
-from monitor.deviation import compute_deviations, observe, pool_bins, times_ns
+from monitor.deviation import compute_deviations, observe, pool_bins, times_ns, whole_belt_log
 from monitor.detection import IsolationScorer
 from monitor.errors import InputDataError
 from monitor.evaluation import EvaluationScenario, generate
@@ -49,6 +49,16 @@ def test_paper_baseline_is_the_combined_law_through_the_belt_model():
     pred = base.predict(np.array([M]), np.array([f]), np.array([T]))
     np.testing.assert_allclose(pred.log_values[0], np.log([k_static, k_dynamic, damping]), rtol=0, atol=1e-12)
     assert not pred.extrapolated[0]
+
+
+def test_paper_prediction_of_many_windows_is_the_belt_model_at_each_point():
+    # the prediction is vectorised over windows: it must equal the scalar model point by point
+    base = PaperBaseline.from_paper("refit")
+    rng = np.random.default_rng(11)
+    M, f, T = rng.uniform(0.75, 1.5, 40), rng.uniform(0.02, 0.12, 40), rng.uniform(0, 40, 40)
+    law = CombinedLaw.from_paper("refit")
+    by_point = [whole_belt_log(base.belt, law.predict(m, ff, t).rubber(), m, ff) for m, ff, t in zip(M, f, T)]
+    np.testing.assert_allclose(base.predict(M, f, T).log_values, by_point, rtol=0, atol=1e-12)
 
 
 def test_paper_baseline_marks_extrapolations_at_the_laws_domain():

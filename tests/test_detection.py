@@ -14,7 +14,7 @@ import pytest
 from monitor.alerts import alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
 from monitor.baseline import fit_baseline
 from monitor.config import BeltDescription
-from monitor.deviation import times_ns
+from monitor.deviation import times_ns, whole_belt_log
 from monitor.detection import (
     CauseRule, Detector, DetectorState, Hysteresis, IsolationScorer, LevelState, ThresholdDetector,
     classify_cause, fuse_risk, step_level,
@@ -113,12 +113,7 @@ def signature(d=0.0, g=1.0, gain=0.0, M=1.1, f=0.07, T=20.0):
     """True (stiffness change, loss-factor change) of the whole belt, from the model."""
     belt = BeltDescription()
     healthy = CombinedLaw.from_paper().predict(M, f, T).rubber()
-
-    def logs(rubber, scale):
-        c = belt.belt(rubber).steady_state(M, f, 1.0)
-        return np.log([scale * c.a0_N, scale * c.b1_N / M, scale * c.a1_N / M])
-
-    r = logs(healthy.scaled(1 - d, 1 + g * d), 1 + gain) - logs(healthy, 1.0)
+    r = whole_belt_log(belt, healthy.scaled(1 - d, 1 + g * d), M, f) - whole_belt_log(belt, healthy, M, f) + np.log1p(gain)
     return np.array([(r[0] + r[1]) / 2, r[2] - r[1]])
 
 
