@@ -49,8 +49,9 @@ from monitor.baseline import fit_baseline
 from monitor.config import BeltDescription
 from monitor.deviation import OBSERVABLES, StandardLinearSolidArray, times_ns, whole_belt_log
 from monitor.detection import DetectionParameters, Detector
-from monitor.evaluation import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
+from monitor.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
 from monitor.laws import CombinedLaw
+from monitor.scenario import Degumming
 
 START = pd.Timestamp("2024-03-01T00:00:00+00:00")
 BAD_NOISE_N = 150.0
@@ -83,7 +84,7 @@ def synthetic_case(belt_id, seed, days, conditions, params) -> Case:
     baseline = fit_baseline(com.windows, rejects=com.rejects)
     kw = {}
     if "degumming" in conditions:
-        kw["degumming"] = Degumming(*conditions["degumming"])
+        kw["degumming"] = conditions["degumming"]
     if "gain" in conditions:
         kw["gain_error"] = GainError(*conditions["gain"])
     if "bad" in conditions:
@@ -109,8 +110,9 @@ def scenario_mapping(belt_id: str, start: pd.Timestamp, days: float, seed: int, 
         "faults": [],
     }
     if "degumming" in conditions:
-        onset, ramp, final, g = conditions["degumming"]
-        belt["degumming"] = {"onset": onset * DAY_S, "rate_per_day": final / ramp, "max": final, "dissipation_gain": g}
+        deg = conditions["degumming"]
+        belt["degumming"] = {"onset": deg.onset_s, "rate_per_day": deg.rate_per_day, "max": deg.maximum,
+                             "dissipation_gain": deg.dissipation_gain}
     if "gain" in conditions:
         onset, gain = conditions["gain"]
         belt["faults"].append({"kind": "gain", "start": onset * DAY_S, "gain": gain})
@@ -219,10 +221,10 @@ def main(argv=None) -> int:
     days, onset = (16.0, 4.0) if args.quick else (30.0, 10.0)
     params = DetectionParameters()
     bin_s = params.drift.bin_s
-    ramp = Degumming(onset_day=onset, ramp_days=10.0, final_loss=0.05)
+    ramp = Degumming(onset_s=onset * DAY_S, rate_per_day=0.005, maximum=0.05, dissipation_gain=1.0)  # 5 % in 10 days
     cases = {
         "a_healthy": ("belt-healthy", 11, {}),
-        "b_degumming": ("belt-degumming", 21, {"degumming": (onset, 10.0, 0.05, 1.0)}),
+        "b_degumming": ("belt-degumming", 21, {"degumming": ramp}),
         "e_gain": ("belt-gain", 31, {"gain": (onset, 0.03)}),
         "e_bad_data": ("belt-bad-data", 41, {"bad": (onset, 7.0)}),
     }
@@ -257,7 +259,7 @@ def main(argv=None) -> int:
             print(f"    first {name}: none  [target: before {100 * target:g} %: MISSED]")
             continue
         day = days_since_start(alert.t_raised)
-        loss = float(ramp.loss(day))
+        loss = float(ramp.fraction(day * DAY_S))
         ok = "ok" if loss < target else "MISSED"
         print(f"    first {name}: {alert.t_raised[:19]} (day {day:.3f}, {24 * (day - onset):.1f} h after onset), "
               f"loss {100 * loss:.3f} %, cause {alert.cause}  [target: before {100 * target:g} %: {ok}]")
@@ -266,9 +268,9 @@ def main(argv=None) -> int:
     print(f"    at the end: stiffness {last.get('stiffness_change_percent')} % (se {last.get('stiffness_change_se_percent')}), "
           f"loss factor {last.get('loss_factor_change_percent')} % (se {last.get('loss_factor_change_se_percent')}); "
           f"rubber stiffness loss: mean since the change began {last.get('rubber_stiffness_loss_percent')} % (truth "
-          f"{100 * float(np.mean(ramp.loss(np.linspace(onset, days, 2001)))):.2f} %), last hour "
+          f"{100 * float(np.mean(ramp.fraction(np.linspace(onset, days, 2001) * DAY_S))):.2f} %), last hour "
           f"{last.get('current_rubber_stiffness_loss_percent')} % (se {last.get('current_rubber_stiffness_loss_se_percent')}; "
-          f"truth {100 * float(ramp.loss(days)):.2f} %)")
+          f"truth {100 * float(ramp.fraction(days * DAY_S)):.2f} %)")
 
     print("\n(c) naive detector (fixed threshold on the raw hourly static stiffness, no M/f/T compensation):")
     share = float(np.nanmedian(b.bins["rubber_share"]))

@@ -1,7 +1,7 @@
 """Window-level synthetic belts for evaluating detection, with their truth.
 
-A stand-in for the recordings of :mod:`monitor.scenario` (issue 3) that produces the same
-windows and rejects frames the replay writes, without MCAP: bursts of sinusoidal loading
+A faster companion of the MCAP recordings of :mod:`monitor.scenario`: it produces the windows
+and rejects frames the replay would write, without writing and reading MCAP: bursts of sinusoidal loading
 (a few minutes every hour, as a bursty logger records), each at its own amplitude ``M`` and
 frequency ``f`` drawn across the laws' domain, temperature cycling daily, the rubber following
 :class:`monitor.laws.CombinedLaw` at each burst's ``(M, f, T)``. Each burst is simulated in
@@ -12,9 +12,10 @@ skipped, and rolling windows of ``K`` periods stepping one period are fitted
 
 Conditions, all optional:
 
-* :class:`Degumming` - the lead's model (fixed for issue 3): a debonded fraction ``d(t)``,
-  zero before the onset and then growing linearly to ``final_loss`` over ``ramp_days``, scales
-  ``E_m1, E_m2`` by ``1 - d`` and ``eta_m`` by ``1 + g d``; cords unchanged.
+* :class:`monitor.scenario.Degumming` - the recordings' degumming model, reused: a debonded
+  fraction ``d(t)`` (``t`` from the scenario start), zero before the onset and then growing at
+  ``rate_per_day`` up to ``maximum``, scales ``E_m1, E_m2`` by ``1 - d`` and ``eta_m`` by
+  ``1 + g d``; cords unchanged.
 * :class:`GainError` - measured tension ``(1 + gain)`` times the true tension from an onset.
 * :class:`DataFault` - a period of bad data: more force noise, bursts lost entirely, and
   dropouts inside bursts (windows overlapping a dropout are rejected with reason ``gap``).
@@ -36,38 +37,12 @@ from .deviation import OBSERVABLES, whole_belt_log
 from .fourier import fit_rolling
 from .inversion import identify
 from .laws import CombinedLaw
+from .scenario import Degumming
 from .simulate import SimulationState, simulate_force
 
-__all__ = ["Degumming", "GainError", "DataFault", "EvaluationScenario", "EvaluationData", "generate"]
+__all__ = ["GainError", "DataFault", "EvaluationScenario", "EvaluationData", "generate"]
 
 DAY_S = 86400.0
-
-
-@dataclass(frozen=True)
-class Degumming:
-    """Debonding of rubber from the cords.
-
-    Parameters
-    ----------
-    onset_day : float
-        Days from the scenario start.
-    ramp_days : float
-        Days over which the loss grows linearly to ``final_loss`` (then stays).
-    final_loss : float
-        Debonded fraction ``d`` at the end of the ramp.
-    damping_gain : float
-        ``g``: ``eta_m`` scales by ``1 + g d``.
-    """
-
-    onset_day: float
-    ramp_days: float
-    final_loss: float
-    damping_gain: float = 1.0
-
-    def loss(self, day) -> np.ndarray:
-        """``d`` at the given days."""
-        frac = np.clip((np.asarray(day, dtype=float) - self.onset_day) / self.ramp_days, 0.0, 1.0)
-        return self.final_loss * frac
 
 
 @dataclass(frozen=True)
@@ -211,12 +186,11 @@ def generate(scenario: EvaluationScenario) -> EvaluationData:
         T = s.temperature_mean_C + s.temperature_swing_C * math.sin(2 * math.pi * (hour - 9.0) / 24.0)
         T_measured = T + rng.normal(0.0, s.temperature_noise_C)
         x0 = M + s.offset_margin_mm
-        d = float(s.degumming.loss(day)) if s.degumming else 0.0
-        g = s.degumming.damping_gain if s.degumming else 0.0
+        d = float(s.degumming.fraction(t_burst)) if s.degumming else 0.0
         gain = float(s.gain_error.at(day)) if s.gain_error else 0.0
         fault = s.data_fault is not None and s.data_fault.active(day)
         healthy = law.predict(M, f, T).rubber()
-        rubber = healthy.scaled(1.0 - d, 1.0 + g * d)
+        rubber = s.degumming.apply(healthy, d) if s.degumming else healthy
         n_periods = max(int(math.floor(s.burst_duration_s * f)), K + 1)
         n = n_periods * samples_per_period
         t = np.arange(n) / fs

@@ -20,8 +20,9 @@ from monitor.detection import (
     classify_cause, fuse_risk, step_level,
 )
 from monitor.errors import ConfigError, InputDataError
-from monitor.evaluation import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
+from monitor.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
 from monitor.laws import CombinedLaw
+from monitor.scenario import Degumming
 
 START = "2024-03-01T00:00:00+00:00"
 ONSET_DAY = 3.0
@@ -39,8 +40,7 @@ def scenario(seed, **conditions):
 
 
 def loss_at(ramp: Degumming, iso: str) -> float:
-    day = (pd.Timestamp(iso) - pd.Timestamp(START)).total_seconds() / DAY_S
-    return float(ramp.loss(day))
+    return float(ramp.fraction((pd.Timestamp(iso) - pd.Timestamp(START)).total_seconds()))
 
 
 # --- hysteresis -------------------------------------------------------------------------------
@@ -158,7 +158,7 @@ def test_a_healthy_belt_raises_no_warning_and_no_alarm(baseline):
 
 @pytest.fixture(scope="module")
 def degumming(baseline):
-    ramp = Degumming(onset_day=ONSET_DAY, ramp_days=10.0, final_loss=0.05)
+    ramp = Degumming(onset_s=ONSET_DAY * DAY_S, rate_per_day=0.005, maximum=0.05)  # to 5 % over 10 days
     data = scenario(102, degumming=ramp)
     return ramp, data, Detector({"belt-t": baseline}).process(data.windows, data.rejects)
 

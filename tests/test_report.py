@@ -4,9 +4,10 @@ import pytest
 
 from monitor.baseline import fit_baseline
 from monitor.detection import Detector
-from monitor.evaluation import Degumming, EvaluationScenario, GainError, generate
+from monitor.evaluation import DAY_S, EvaluationScenario, GainError, generate
 from monitor.report import render_maintenance_report, write_maintenance_report
 from monitor.report.maintenance import recommendation
+from monitor.scenario import Degumming
 
 EXTERNAL = ("<script src", "<link", 'src="http', "src='http", "url(http", "@import", 'href="http')
 
@@ -16,7 +17,7 @@ def results():
     com = generate(EvaluationScenario(belt_id="belt-r", start="2024-02-23T00:00:00+00:00", days=7, seed=8))
     baseline = fit_baseline(com.windows, rejects=com.rejects)
     out = {}
-    for name, cond in (("degumming", {"degumming": Degumming(1.5, 10.0, 0.05)}), ("gain", {"gain_error": GainError(1.5, 0.03)})):
+    for name, cond in (("degumming", {"degumming": Degumming(1.5 * DAY_S, 0.005, 0.05)}), ("gain", {"gain_error": GainError(1.5, 0.03)})):
         data = generate(EvaluationScenario(belt_id="belt-r", start="2024-03-01T00:00:00+00:00", days=4, seed=9, **cond))
         out[name] = (baseline, Detector({"belt-r": baseline}).process(data.windows, data.rejects))
     return out
