@@ -606,6 +606,8 @@ def fit_baseline(
     from sklearn.model_selection import GroupKFold
     from sklearn.preprocessing import StandardScaler
 
+    if n_splits < 2:
+        raise ValueError(f"the cross-validation needs at least 2 folds, got n_splits={n_splits}")
     if len(windows) == 0:
         raise InputDataError("no accepted windows to learn a baseline from")
     belts = pd.unique(windows["belt_id"].astype(str)) if "belt_id" in windows else np.array([])
@@ -631,11 +633,11 @@ def fit_baseline(
     scaler = StandardScaler().fit(X)
     Z = scaler.transform(X)
     folds = min(n_splits, n_bins)
-    tried = [d for d in degrees if _n_terms(d) * _BINS_PER_TERM <= n_bins * (folds - 1) / folds]
-    if folds < 2 or not tried:
+    tried = [d for d in degrees if _degree_fits(d, n_bins, n_splits)]
+    if not tried:
         raise InputDataError(
             f"commissioning covers only {n_bins} time bins of {bin_s:g} s; a baseline needs at least "
-            f"{_n_terms(min(degrees)) * _BINS_PER_TERM * 2} spread over the operating range"
+            f"{_fewest_bins(min(degrees), n_splits)} spread over the operating range"
         )
     splits = list(GroupKFold(n_splits=folds).split(Z, groups=bins))
 
@@ -729,6 +731,21 @@ def fit_baseline(
 def _n_terms(degree: int) -> int:
     """Terms of a full polynomial in three variables without the constant."""
     return math.comb(degree + 3, 3) - 1
+
+
+def _degree_fits(degree: int, n_bins: int, n_splits: int) -> bool:
+    """Whether ``degree`` is tried on ``n_bins`` bins: at least two folds, and every fold's
+    training part (``(folds - 1)/folds`` of the bins) holds :data:`_BINS_PER_TERM` bins per term."""
+    folds = min(n_splits, n_bins)
+    return folds >= 2 and _n_terms(degree) * _BINS_PER_TERM <= n_bins * (folds - 1) / folds
+
+
+def _fewest_bins(degree: int, n_splits: int) -> int:
+    """The smallest number of bins on which :func:`_degree_fits` tries ``degree``."""
+    n_bins = 2
+    while not _degree_fits(degree, n_bins, n_splits):
+        n_bins += 1
+    return n_bins
 
 
 def baselines_to_json(baselines) -> str:

@@ -6,6 +6,7 @@ from the laws themselves.
 """
 import json
 import math
+import re
 
 import numpy as np
 import pandas as pd
@@ -163,6 +164,19 @@ def test_learned_domain_is_the_commissioning_range(learned, commissioning):
     inside = learned.predict(np.array([1.0]), np.array([0.07]), np.array([20.0])).extrapolated
     outside = learned.predict(np.array([2.0]), np.array([0.07]), np.array([20.0])).extrapolated
     assert inside.tolist() == [False] and outside.tolist() == [True]
+
+
+def test_the_stated_least_number_of_bins_is_the_one_that_fits(commissioning):
+    # the error names the fewest bins; with that many a baseline is fitted, with one fewer not
+    w = commissioning.windows
+    hour = times_ns(w.t_start) // 3_600_000_000_000
+    first = hour.min()
+    with pytest.raises(InputDataError, match="time bins") as info:
+        fit_baseline(w[hour < first + 5])
+    needed = int(re.search(r"needs at least (\d+)", str(info.value)).group(1))
+    with pytest.raises(InputDataError, match=f"only {needed - 1} time bins"):
+        fit_baseline(w[hour < first + needed - 1])
+    assert fit_baseline(w[hour < first + needed]).commissioning.n_bins == needed
 
 
 def test_bad_inputs_are_clear_errors(commissioning):
