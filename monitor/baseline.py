@@ -781,7 +781,10 @@ def baselines_from_json(text: str) -> dict[str, LearnedBaseline]:
     version = data.get("schema_version")
     if version != SCHEMA_VERSION:
         raise InputDataError(f"baseline schema version {version!r}; this version reads {SCHEMA_VERSION}")
+    belts = data.get("belts")
+    if not isinstance(belts, dict) or not all(isinstance(v, dict) for v in belts.values()):
+        raise InputDataError("baseline file holds no 'belts' object of one baseline object per belt id")
     try:
-        return {str(k): LearnedBaseline.from_dict(v) for k, v in data["belts"].items()}
-    except (KeyError, TypeError, ValueError) as exc:
+        return {str(k): LearnedBaseline.from_dict(v) for k, v in belts.items()}
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise InputDataError(f"baseline file is incomplete or malformed ({type(exc).__name__}: {exc})") from None

@@ -698,12 +698,23 @@ class DetectorState:
 
     @classmethod
     def from_dict(cls, data: dict) -> "DetectorState":
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        InputDataError
+            When ``data`` is not a detector state of the schema this version reads.
+        """
+        if not isinstance(data, dict):
+            raise InputDataError(f"a detector state is a JSON object, not a {type(data).__name__}")
         if data.get("schema_version") != STATE_SCHEMA_VERSION:
             raise InputDataError(f"detector state schema {data.get('schema_version')!r}; this version reads {STATE_SCHEMA_VERSION}")
+        belts, parameters = data.get("belts"), data.get("parameters")
+        if not isinstance(belts, dict) or not isinstance(parameters, dict):
+            raise InputDataError("detector state lacks its 'belts' and 'parameters' objects")
         try:
-            return cls({str(k): BeltState.from_dict(v) for k, v in data["belts"].items()}, dict(data["parameters"]))
-        except (KeyError, TypeError, ValueError) as exc:
+            return cls({str(k): BeltState.from_dict(v) for k, v in belts.items()}, dict(parameters))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise InputDataError(f"detector state is incomplete or malformed ({type(exc).__name__}: {exc})") from None
 
 

@@ -74,14 +74,26 @@ def write_baselines(path: str | Path, baselines) -> Path:
 
 
 def read_state(path: str | Path) -> DetectorState:
-    """A detector state written by :meth:`DetectionStage.finish`."""
+    """A detector state written by :meth:`DetectionStage.finish`.
+
+    Raises
+    ------
+    InputDataError
+        When the file is missing, unreadable, not JSON or not a detector state (one line).
+    """
     path = Path(path)
     try:
-        return DetectorState.from_dict(json.loads(path.read_text(encoding="utf-8")))
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputDataError(f"detector state not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputDataError(f"cannot read detector state {path}: {exc}") from None
+    try:
+        return DetectorState.from_dict(json.loads(text))
     except json.JSONDecodeError as exc:
         raise InputDataError(f"{path}: detector state is not valid JSON ({exc.msg})") from None
+    except InputDataError as exc:
+        raise InputDataError(f"{path}: {exc}") from None
 
 
 class DetectionStage:

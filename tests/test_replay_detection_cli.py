@@ -3,6 +3,7 @@ import json
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from monitor.cli import main
 
@@ -58,3 +59,25 @@ def test_demo_prints_where_the_report_is(tmp_path, capsys):
     report = tmp_path / "demo" / "report.html"
     assert f"The maintenance report is at: {report.resolve()}" in out and report.exists()
     assert "belt b1 now: alarm (degumming)" in out
+
+
+@pytest.mark.parametrize("option,content", [
+    ("--state", b"[]"),
+    ("--state", b'{"schema_version": 1, "parameters": {}, "belts": []}'),
+    ("--state", b'{"schema_version": 1, "parameters": {}, "belts": {"b1": []}}'),
+    ("--state", b"\xff\xfe not text"),
+    ("--state", None),  # a directory where the file should be
+    ("--baseline", b'{"kind": "belt-monitor baseline", "schema_version": 1, "belts": []}'),
+    ("--baseline", b'{"kind": "belt-monitor baseline", "schema_version": 1, "belts": {"b1": []}}'),
+])
+def test_a_malformed_state_or_baseline_is_exit_3_with_one_line(tmp_path, capsys, option, content):
+    bad = tmp_path / "bad.json"
+    if content is None:
+        bad.mkdir()
+    else:
+        bad.write_bytes(content)
+    out = tmp_path / "out"
+    assert main(["replay", str(FIXTURES / "recordings" / "healthy.mcap"), "--out", str(out), option, str(bad)]) == 3
+    err = capsys.readouterr().err.strip()
+    assert "bad.json" in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())
