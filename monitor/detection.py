@@ -889,7 +889,8 @@ class Detector:
     Raises
     ------
     ConfigError
-        When ``state`` was made with other parameters.
+        When ``state`` was made with other parameters, or a learned baseline with bins of
+        another width than ``parameters.drift.bin_s`` (its spread is that of its bins).
     """
 
     def __init__(self, baselines=None, parameters: DetectionParameters | None = None,
@@ -900,6 +901,13 @@ class Detector:
         self.state = state or DetectorState(parameters=self.parameters.to_dict())
         if self.state.parameters and self.state.parameters != self.parameters.to_dict():
             raise ConfigError("the detector state was made with other detection parameters; resume with the same")
+        bin_s = self.parameters.drift.bin_s
+        for belt_id, baseline in sorted(self.baselines.items()):
+            commissioning = getattr(baseline, "commissioning", None)
+            if commissioning is not None and commissioning.bin_s != bin_s:
+                raise ConfigError(
+                    f"the baseline of belt {belt_id} was learned with {commissioning.bin_s:g} s bins, detection uses "
+                    f"{bin_s:g} s bins: its spread would not fit the detector's bins; refit it with --bin-s {bin_s:g}")
         self._scorers: dict = {}
         self._reset_run()
 

@@ -6,6 +6,7 @@ Evaluation data: :mod:`monitor.evaluation` (hourly 5-minute bursts across the la
 temperature cycling 0-40 degC, 15 N force noise), the belt commissioned on its own healthy week.
 """
 import json
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -291,6 +292,18 @@ def test_resuming_needs_the_same_parameters_and_newer_data(baseline, degumming):
         Detector({"belt-t": baseline}, DetectionParameters(isolation_weight=0.2), state=whole.state)
     with pytest.raises(InputDataError, match="older"):
         Detector({"belt-t": baseline}, state=whole.state).process(data.windows.head(50), data.rejects.head(0))
+
+
+def test_a_baseline_learned_with_other_bins_is_refused(baseline):
+    # a baseline's spread is that of its own bins (600 s bins: ~2x smaller per bin than hourly
+    # ones), so using it with hourly evidence bins would understate the uncertainty
+    from monitor.detection import DetectionParameters
+    from monitor.drift import DriftParameters
+
+    ten_minutes = replace(baseline, commissioning=replace(baseline.commissioning, bin_s=600.0))
+    with pytest.raises(ConfigError, match="600 s bins"):
+        Detector({"belt-t": ten_minutes})
+    Detector({"belt-t": ten_minutes}, DetectionParameters(drift=DriftParameters(bin_s=600.0)))
 
 
 def test_a_belt_without_baseline_falls_back_to_the_paper_with_a_caution(degumming):

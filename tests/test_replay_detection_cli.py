@@ -81,3 +81,14 @@ def test_a_malformed_state_or_baseline_is_exit_3_with_one_line(tmp_path, capsys,
     err = capsys.readouterr().err.strip()
     assert "bad.json" in err and len(err.splitlines()) == 1 and "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_baseline_with_other_bins_than_the_detector_is_exit_2(tmp_path, capsys):
+    data = json.loads(BASELINE.read_text())
+    for entry in data["belts"].values():
+        entry["commissioning"]["bin_s"] = 600.0
+    other = tmp_path / "b600.json"
+    other.write_text(json.dumps(data))
+    assert main(["replay", str(DEGUMMING), "--out", str(tmp_path / "out"), "--baseline", str(other)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "600 s bins" in err and len(err.splitlines()) == 1

@@ -48,7 +48,8 @@ def register(subparsers) -> None:
     fit.add_argument("--belt-id", action="append", dest="belt_ids", metavar="ID",
                      help="only this belt (repeatable; default every belt found)")
     fit.add_argument("--belt", metavar="FILE.toml", help="belt descriptions overriding the recordings' ([belt], [belts.<id>])")
-    fit.add_argument("--bin-s", type=float, default=3600.0, metavar="S", help="width of the evidence bins, s (default 3600)")
+    fit.add_argument("--bin-s", type=float, default=3600.0, metavar="S", help="width of the evidence bins, s (default 3600, the detector's; detection refuses a baseline "
+                          "learned with other bins)")
     fit.set_defaults(func=run)
 
 
