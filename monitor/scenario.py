@@ -57,8 +57,8 @@ Scenario format (TOML; durations are numbers of seconds or strings such as ``"30
 Fault kinds (each with ``start``, optional ``duration``, and ``channel`` = ``tension``,
 ``displacement``, ``both`` or ``temperature`` where it applies): ``gain`` (``gain``),
 ``noise`` (extra white noise, ``std``), ``dropout`` (samples not logged: a gap), ``clip``
-(``high`` and/or ``low``: saturation), ``stuck`` (the value at the fault's start is repeated:
-a flat line), ``spikes`` (``rate_per_min`` isolated samples offset by +-``magnitude``),
+(``high`` and/or ``low``: saturation), ``stuck`` (the first value measured at or after the
+fault's start is repeated until its end, through every burst it spans: a flat line), ``spikes`` (``rate_per_min`` isolated samples offset by +-``magnitude``),
 ``nan`` (a ``fraction`` of samples logged as NaN), ``jitter`` (logged timestamps off by white
 noise of ``std_s``; the samples themselves are taken on time).
 
@@ -312,7 +312,8 @@ class Schedule:
         return self.times_s if self.kind == "steps" else ()
 
     def value(self, t_s: float, burst: int, start_ns: int, seed_key: tuple) -> float:
-        """The value at ``t_s`` (s from start) in burst ``burst``."""
+        """The value at ``t_s`` (s from start) in burst ``burst``; ``seed_key`` (from
+        :func:`_schedule_key`) seeds the draws of ``random``."""
         if self.kind == "constant":
             return self.values[0]
         if self.kind == "steps":
@@ -429,6 +430,19 @@ class Logging:
 
 _TOP_KEYS = {"name", "start", "duration", "seed", "recording", "logging", "belts", "truth_step_s"}
 _SCHEDULE_KEYS = ("amplitude_mm", "frequency_Hz", "offset_mm", "temperature_C")
+#: Tags that keep the random streams apart: every seed sequence is ``[seed, belt, tag, ...]``.
+_SCHEDULE_STREAM = 0
+_MEASUREMENT_STREAM = 1
+
+
+def _schedule_key(seed: int, belt_index: int, variable: str) -> tuple:
+    """Seed key of a schedule's ``random`` draws (the slot is appended)."""
+    return (seed, belt_index, _SCHEDULE_STREAM, _SCHEDULE_KEYS.index(variable))
+
+
+def _measurement_key(seed: int, belt_index: int, burst: int, piece: int) -> list:
+    """Seed sequence of the noise, faults and temperature noise of one piece of one belt."""
+    return [seed, belt_index, _MEASUREMENT_STREAM, burst, piece]
 _SCHEDULE_DEFAULTS = {"amplitude_mm": 1.25, "frequency_Hz": 0.1, "offset_mm": 1.9, "temperature_C": 20.0}
 
 
@@ -664,8 +678,7 @@ def _simulate_piece(scenario: Scenario, belt: BeltScenario, belt_index: int, bur
     truth = []
 
     def at(var: str, when: float) -> float:
-        key = (scenario.seed, belt_index, 1 + _SCHEDULE_KEYS.index(var))
-        return belt.schedule[var].value(when, burst, scenario.start_ns, key)
+        return belt.schedule[var].value(when, burst, scenario.start_ns, _schedule_key(scenario.seed, belt_index, var))
 
     for a, b in zip(cuts[:-1], cuts[1:]):
         ta, tb = float(t[a]), float(t[b])
@@ -714,8 +727,12 @@ def _simulate_piece(scenario: Scenario, belt: BeltScenario, belt_index: int, bur
     return _Burst(t[own], x[own], force[own], {}, np.zeros(n_own), truth), (state, phase)
 
 
-def _apply_faults(burst: _Burst, belt: BeltScenario, rng: np.random.Generator, fs: float) -> np.ndarray:
-    """Measurement: noise and faults on the true signals; returns the gain error per sample."""
+def _apply_faults(burst: _Burst, belt: BeltScenario, rng: np.random.Generator, fs: float, stuck: dict) -> np.ndarray:
+    """Measurement: noise and faults on the true signals; returns the gain error per sample.
+
+    ``stuck`` holds the value of each ``stuck`` fault (by fault number and channel) once taken,
+    so that it stays the same in every burst and piece the fault spans.
+    """
     t = burst.t_s
     n = t.size
     gain = np.zeros(n)
@@ -728,7 +745,7 @@ def _apply_faults(burst: _Burst, belt: BeltScenario, rng: np.random.Generator, f
                           if belt.noise.displacement_mm else burst.displacement)
     present = {"tension": np.ones(n, bool), "displacement": np.ones(n, bool)}
     signals = {"tension": burst.tension, "displacement": burst.displacement}
-    for fault in belt.faults:
+    for number, fault in enumerate(belt.faults):
         if fault.kind == "gain" or fault.channel == "temperature":
             continue
         active = fault.active(t)
@@ -749,8 +766,8 @@ def _apply_faults(burst: _Burst, belt: BeltScenario, rng: np.random.Generator, f
                 high, low = fault.param("high", math.inf), fault.param("low", -math.inf)
                 y[active] = np.clip(y[active], low, high)
             elif fault.kind == "stuck":
-                first = int(np.flatnonzero(active)[0])
-                y[active] = y[first]
+                value = stuck.setdefault((number, channel), y[int(np.flatnonzero(active)[0])])
+                y[active] = value
             elif fault.kind == "spikes":
                 expected = fault.param("rate_per_min", 1.0) * active.sum() / fs / 60.0
                 count = min(int(rng.poisson(expected)), int(active.sum()))
@@ -869,6 +886,7 @@ def write_scenario(scenario: Scenario, out_path: str | Path) -> tuple[Path, Path
     try:
         out = _McapOut(partial, scenario)
         continuous = scenario.logging.mode == "continuous"
+        stuck = {b.belt_id: {} for b in scenario.belts}  # values of stuck faults, kept across bursts
         for burst_index, t0, t1 in scenario.intervals():
             carries = {b.belt_id: None for b in scenario.belts}
             pieces = _pieces(scenario, t0, t1)
@@ -881,9 +899,10 @@ def write_scenario(scenario: Scenario, out_path: str | Path) -> tuple[Path, Path
                         carries[belt.belt_id], extra)
                     if burst is None:
                         continue
-                    rng = np.random.default_rng([scenario.seed, belt_index, burst_index, piece_index])
-                    gain = _apply_faults(burst, belt, rng, fs)
-                    temperature = _temperature_samples(scenario, belt, belt_index, burst_index, p0, p1, rng)
+                    rng = np.random.default_rng(_measurement_key(scenario.seed, belt_index, burst_index, piece_index))
+                    gain = _apply_faults(burst, belt, rng, fs, stuck[belt.belt_id])
+                    temperature = _temperature_samples(scenario, belt, belt_index, burst_index, p0, p1, rng,
+                                                       stuck[belt.belt_id])
                     messages.extend(_messages(burst, belt.belt_id, scenario, out.channels, temperature))
                     rows.extend(_truth_rows(burst, belt, gain, scenario))
                 messages.extend(_extra_topic_messages(scenario, out.channels, p0, p1))
@@ -926,15 +945,15 @@ def _slow_sample_times(scenario: Scenario, t0: float, t1: float) -> np.ndarray:
     return np.arange(math.ceil(t0 / every - 1e-9) * every, t1, every)
 
 
-def _temperature_samples(scenario, belt, belt_index, burst_index, t0, t1, rng):
+def _temperature_samples(scenario, belt, belt_index, burst_index, t0, t1, rng, stuck: dict):
     times = _slow_sample_times(scenario, t0, t1)
-    key = (scenario.seed, belt_index, 1 + _SCHEDULE_KEYS.index("temperature_C"))
+    key = _schedule_key(scenario.seed, belt_index, "temperature_C")
     sched = belt.schedule["temperature_C"]
     values = np.array([sched.value(ts, burst_index, scenario.start_ns, key) for ts in times])
     if belt.noise.temperature_C and values.size:
         values = values + rng.normal(0.0, belt.noise.temperature_C, values.size)
     keep = np.ones(times.size, bool)
-    for fault in belt.faults:
+    for number, fault in enumerate(belt.faults):
         if fault.channel != "temperature":
             continue
         active = fault.active(times)
@@ -943,7 +962,7 @@ def _temperature_samples(scenario, belt, belt_index, burst_index, t0, t1, rng):
         elif fault.kind == "noise":
             values[active] += rng.normal(0.0, fault.param("std"), int(active.sum()))
         elif fault.kind == "stuck" and np.any(active):
-            values[active] = values[np.flatnonzero(active)[0]]
+            values[active] = stuck.setdefault((number, "temperature"), values[np.flatnonzero(active)[0]])
         elif fault.kind == "nan":
             values[active & (rng.random(times.size) < fault.param("fraction"))] = np.nan
     return times[keep], values[keep]

@@ -201,6 +201,29 @@ def test_faults_show_in_the_recording(tmp_path):
     assert (gain_rows["gain_error"] == 0.03).all()
 
 
+def test_a_stuck_fault_keeps_its_value_through_every_burst(tmp_path):
+    sc = scenario({"belts": {"b1": {"faults": [{"kind": "stuck", "start": "60s"},
+                                               {"kind": "stuck", "channel": "temperature", "start": "60s"}]}}})
+    path, _ = write_scenario(sc, tmp_path / "stuck.mcap")
+    t, f, _ = _tension(path)
+    seconds = (t - t[0]) / 1e9
+    assert np.ptp(f[seconds >= 60]) == 0.0 and (seconds >= 600).any()  # both bursts, one value
+    assert np.ptp(f[seconds < 60]) > 1000.0
+    temperature = [float(d.split(b'"value":')[1].rstrip(b"}")) for topic, _, d in read_messages(path)
+                   if topic == "/belt/b1/temperature"]
+    assert len(temperature) == 6 and len(set(temperature[1:])) == 1  # samples at 0, 60, 120 s of each burst
+
+
+def test_random_streams_have_distinct_seed_sequences():
+    from monitor.scenario import _measurement_key, _schedule_key
+
+    schedules = {(*_schedule_key(5, belt, var), slot) for belt in range(3)
+                 for var in ("amplitude_mm", "frequency_Hz", "offset_mm", "temperature_C") for slot in range(8)}
+    measurements = {tuple(_measurement_key(5, belt, burst, piece)) for belt in range(3) for burst in range(8)
+                    for piece in range(8)}
+    assert len(schedules) == 3 * 4 * 8 and len(measurements) == 3 * 8 * 8 and not schedules & measurements
+
+
 def test_spikes_noise_and_jitter_faults(tmp_path):
     base = scenario({"duration": "4min", "recording": {"message": "scalar"}})
     faults = [
