@@ -12,7 +12,6 @@ recording - and every other record is serialised by the ``mcap`` library's recor
 """
 from __future__ import annotations
 
-import math
 import struct
 import zlib
 from pathlib import Path
@@ -24,8 +23,9 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics, SummaryOffset
 
+from .deviation import times_ns
 from .recording.container import MAGIC
-from .recording.payload import SCHEMAS
+from .recording.payload import SCHEMAS, json_number
 
 __all__ = ["RESULT_QUANTITIES", "ResultsWriter"]
 
@@ -35,10 +35,6 @@ RESULT_QUANTITIES = (
 )
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
-
-
-def _number(value: float) -> str:
-    return repr(value) if math.isfinite(value) else "null"
 
 
 class ResultsWriter:
@@ -86,9 +82,7 @@ class ResultsWriter:
         """Publish the windows of a frame (columns ``belt_id``, ``t_start``, ``t_end`` and the quantities)."""
         if windows.empty:
             return
-        start = windows["t_start"].dt.as_unit("ns").astype("int64").to_numpy()
-        end = windows["t_end"].dt.as_unit("ns").astype("int64").to_numpy()
-        mid = ((start + end) // 2).tolist()
+        mid = ((times_ns(windows["t_start"]) + times_ns(windows["t_end"])) // 2).tolist()
         belts = windows["belt_id"].astype(str).tolist()
         columns = []
         for quantity in self.quantities:
@@ -105,7 +99,7 @@ class ResultsWriter:
             stamp = f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"value":'
             for quantity, values, se in columns:
                 channel = self._channel(belts[i], quantity)
-                text = stamp + _number(values[i]) + (f',"se":{_number(se[i])}}}' if se is not None else "}")
+                text = stamp + json_number(values[i]) + (f',"se":{json_number(se[i])}}}' if se is not None else "}")
                 payload = text.encode()
                 chunk += pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(payload), channel, 0, t, t)
                 chunk += payload

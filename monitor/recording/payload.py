@@ -7,12 +7,15 @@
   "values_b64": "<base64 of little-endian values>"}``
 
 Decoding validates the shape and raises :class:`PayloadError` with a short reason key
-(:data:`PAYLOAD_REASONS`) for a message that breaks it. A non-finite *value* (``NaN``,
-``Infinity`` or ``null``) is not a schema violation: it is kept as ``NaN``/``inf`` and the
-quality gates reject the windows it falls in. Non-finite timestamps or sample rates are.
+(:data:`PAYLOAD_REASONS`) for a message that breaks it. A non-finite *value* is not a schema
+violation: ``NaN`` and ``Infinity`` (which Python's JSON reader accepts) decode as ``NaN`` and
+``inf``, ``null`` as ``NaN``, packed blocks keep their IEEE values; the quality gates reject
+the windows such a sample falls in. Non-finite timestamps or sample rates are violations.
 
-Encoding is used by the simulator and by ``results.mcap``; ``NaN`` values are written as
-``null`` in JSON lists (``NaN`` is not JSON), as IEEE NaN in packed blocks.
+Encoding is used by the simulator (and the tests). Every non-finite value - ``NaN`` and
+``+-inf`` alike, none of which is JSON - is written as ``null`` in scalar and block messages,
+so it decodes as ``NaN``; packed blocks keep IEEE ``NaN`` and ``+-inf``. (``results.mcap``
+packs its messages itself, with :func:`json_number`; see :mod:`monitor.mcap_out`.)
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ __all__ = [
     "encode_scalar",
     "encode_block",
     "encode_packed",
+    "json_number",
     "SCHEMAS",
     "MAX_SAMPLE_RATE_HZ",
 ]
@@ -202,14 +206,14 @@ def _stamp(t_ns: int) -> str:
     return f'{{"sec":{sec},"nsec":{nsec}}}'
 
 
-def _json_number(value: float) -> str:
+def json_number(value: float) -> str:
+    """A float as JSON text: its shortest round-trip repr, ``null`` when not finite."""
     return repr(float(value)) if math.isfinite(value) else "null"
 
 
-def encode_scalar(t_ns: int, value: float, **extra: float) -> bytes:
-    """A scalar message; ``extra`` adds numeric fields (e.g. ``se=...``)."""
-    fields = "".join(f',"{key}":{_json_number(v)}' for key, v in extra.items())
-    return f'{{"timestamp":{_stamp(t_ns)},"value":{_json_number(value)}{fields}}}'.encode()
+def encode_scalar(t_ns: int, value: float) -> bytes:
+    """A scalar message (a non-finite value as ``null``)."""
+    return f'{{"timestamp":{_stamp(t_ns)},"value":{json_number(value)}}}'.encode()
 
 
 def encode_block(t_ns: int, sample_rate_Hz: float, values) -> bytes:
@@ -218,7 +222,7 @@ def encode_block(t_ns: int, sample_rate_Hz: float, values) -> bytes:
     if np.all(np.isfinite(values)):
         body = ",".join(map(repr, values.tolist()))
     else:
-        body = ",".join(_json_number(v) for v in values.tolist())
+        body = ",".join(json_number(v) for v in values.tolist())
     return f'{{"timestamp":{_stamp(t_ns)},"sample_rate_hz":{float(sample_rate_Hz)!r},"values":[{body}]}}'.encode()
 
 
