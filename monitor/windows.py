@@ -56,7 +56,7 @@ from .config import BeltDescription
 from .errors import ConfigError, InputDataError
 from .fourier import HarmonicFit, estimate_frequency, fit_rolling
 from .inversion import identify
-from .recording.assemble import AlignedChunk, TemperatureSamples, join_temperature
+from .recording.assemble import AlignedChunk, TemperatureSamples, join_temperature, sample_times_ns
 
 __all__ = [
     "WindowSettings",
@@ -263,8 +263,7 @@ class _Segment:
         return self.buf_first + self.displacement.size
 
     def time_ns(self, index) -> np.ndarray:
-        k = np.asarray(index, dtype=np.float64)
-        return self.start_ns + np.round(k * self.interval_ns).astype(np.int64)
+        return sample_times_ns(self.start_ns, self.interval_ns, index)
 
 
 class BeltWindower:
@@ -349,12 +348,8 @@ class BeltWindower:
         })
 
     def _merge_temperature(self, samples: TemperatureSamples) -> None:
-        if not len(samples):
-            return
-        t = np.concatenate([self._temperature.t_ns, samples.t_ns])
-        v = np.concatenate([self._temperature.values, samples.values])
-        t, index = np.unique(t, return_index=True)
-        self._temperature = TemperatureSamples(t, v[index])
+        if len(samples):
+            self._temperature = TemperatureSamples.merged([self._temperature, samples])
 
     def _trim_temperature(self, before_ns: int) -> None:
         t = self._temperature.t_ns

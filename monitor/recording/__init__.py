@@ -199,7 +199,7 @@ def load_time_series(
             continue
         first = chunks[0]
         times = np.concatenate([c.times_ns() for c in chunks])
-        samples = _merge_temperature(temperature[number])
+        samples = TemperatureSamples.merged(temperature[number])
         temp, _, _ = join_temperature(samples, times, lookahead_ns)
         out.append(
             TimeSeriesSegment(
@@ -209,12 +209,3 @@ def load_time_series(
             )
         )
     return out
-
-
-def _merge_temperature(pieces: list[TemperatureSamples]) -> TemperatureSamples:
-    if not pieces:
-        return TemperatureSamples.empty()
-    t = np.concatenate([p.t_ns for p in pieces])
-    v = np.concatenate([p.values for p in pieces])
-    t, index = np.unique(t, return_index=True)
-    return TemperatureSamples(t, v[index])

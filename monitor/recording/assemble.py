@@ -41,6 +41,7 @@ __all__ = [
     "ChannelStream",
     "BeltAssembler",
     "cubic_at",
+    "sample_times_ns",
     "join_temperature",
     "TEMPERATURE_FLAGS",
 ]
@@ -52,6 +53,28 @@ _INTERVALS_FOR_RATE = 64
 _ON_GRID = 1e-4
 #: Accepted samples remembered per channel to classify later repeats (about 3 minutes at 20 Hz).
 _RECENT = 4096
+
+
+def sample_times_ns(start_ns, interval_ns: float, index) -> np.ndarray:
+    """Times of samples ``index`` of a uniform series: ``start_ns + round(index * interval_ns)``.
+
+    The one formula for every sample time (block samples, grid samples, window bounds): the
+    offset is computed in floating point and rounded to whole ns before the integer start is
+    added (ns since the epoch do not fit a float's 53 bits).
+
+    Parameters
+    ----------
+    start_ns : int or ndarray of int64
+        Time of sample 0 (ns since the Unix epoch); an array broadcasts against ``index``.
+    interval_ns : float
+    index : int or array of int
+
+    Returns
+    -------
+    ndarray of int64
+    """
+    offset = np.round(np.asarray(index, dtype=np.float64) * interval_ns).astype(np.int64)
+    return start_ns + offset
 
 
 @dataclass(frozen=True)
@@ -71,6 +94,18 @@ class TemperatureSamples:
     @classmethod
     def empty(cls) -> "TemperatureSamples":
         return cls(np.zeros(0, np.int64), np.zeros(0))
+
+    @classmethod
+    def merged(cls, pieces) -> "TemperatureSamples":
+        """One time-ordered series from overlapping pieces; at a time found in several, the
+        first piece's value is kept."""
+        pieces = [p for p in pieces if len(p)]
+        if not pieces:
+            return cls.empty()
+        t = np.concatenate([p.t_ns for p in pieces])
+        v = np.concatenate([p.values for p in pieces])
+        t, first = np.unique(t, return_index=True)
+        return cls(t, v[first])
 
     def __len__(self) -> int:
         return int(self.t_ns.size)
@@ -125,8 +160,7 @@ class AlignedChunk:
 
     def time_ns(self, index) -> np.ndarray:
         """Times of segment sample indices (ns since the epoch)."""
-        k = np.asarray(index, dtype=np.float64)
-        return self.segment_start_ns + np.round(k * self.interval_ns).astype(np.int64)
+        return sample_times_ns(self.segment_start_ns, self.interval_ns, index)
 
     @property
     def start_ns(self) -> int:
@@ -284,7 +318,7 @@ class ChannelStream:
             values = np.concatenate([m[2] for m in messages], dtype=np.float64)
             first = np.cumsum(counts) - counts
             within = np.arange(values.size) - np.repeat(first, counts)
-            t = np.repeat(t0, counts) + np.round(within * (_NS / fs)).astype(np.int64)
+            t = sample_times_ns(np.repeat(t0, counts), _NS / fs, within)
             interval = _NS / fs
         else:
             t = np.fromiter((m[0] for m in messages), dtype=np.int64, count=len(messages))
@@ -385,7 +419,7 @@ class _Segment:
     next_index: int = 0
 
     def time(self, k) -> np.ndarray:
-        return self.start_ns + np.round(np.asarray(k, dtype=np.float64) * self.interval_ns).astype(np.int64)
+        return sample_times_ns(self.start_ns, self.interval_ns, k)
 
 
 class BeltAssembler:
@@ -442,8 +476,7 @@ class BeltAssembler:
         for message in messages:
             t0, fs, values = message[0], message[1], message[2]
             values = np.atleast_1d(np.asarray(values, dtype=np.float64))
-            offsets = np.round(np.arange(values.size) * (_NS / fs)).astype(np.int64) if fs > 0 else np.zeros(1, np.int64)
-            ts.append(t0 + offsets)
+            ts.append(sample_times_ns(t0, _NS / fs, np.arange(values.size)) if fs > 0 else np.array([t0], np.int64))
             vs.append(values)
         if not ts:
             return
