@@ -270,8 +270,12 @@ class PolynomialModel:
 
     def terms(self, z: np.ndarray) -> np.ndarray:
         """The regression terms ``prod_j z_j^p_kj``, (n, k)."""
-        P = np.asarray(self.powers, dtype=float)
-        return np.prod(z[:, None, :] ** P[None, :, :], axis=2)
+        P = np.asarray(self.powers, dtype=int).reshape(-1, z.shape[1])
+        powers = z[:, :, None] ** np.arange(P.max(initial=0) + 1, dtype=float)  # (n, 3, degree + 1)
+        out = np.ones((z.shape[0], P.shape[0]))
+        for j in range(P.shape[1]):
+            out *= powers[:, j, P[:, j]]
+        return out
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
         return self.terms(z) @ np.asarray(self.coefficients) + self.intercept

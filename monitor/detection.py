@@ -619,6 +619,13 @@ class _BinBatch:
     r1: np.ndarray
     baseline_log: np.ndarray
 
+    @classmethod
+    def rejects_only(cls, r0: np.ndarray, r1: np.ndarray) -> "_BinBatch":
+        """A bin of this batch with rejects (start and end times, ns) and no windows."""
+        none = np.zeros(0)
+        return cls(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), none, none, np.zeros(0, bool),
+                   np.zeros(0, bool), np.zeros(0, bool), none, none, none, (none,) * 3, r0, r1, np.zeros((0, 3)))
+
 
 @dataclass(frozen=True)
 class BeltState:
@@ -1013,6 +1020,7 @@ class Detector:
         return replace(self.finish(), windows=w)
 
     def _update_belt(self, belt_id: str, w, r, state: BeltState):
+        """One belt's batch: its bins in time order, each a contiguous slice of the sorted windows."""
         p = self.parameters
         ctx = self._context(belt_id)
         bin_ns = p.drift.bin_s * 1e9
@@ -1021,7 +1029,9 @@ class Detector:
         tw1 = times_ns(w["t_end"]) if w is not None else np.zeros(0, np.int64)
         tr0 = times_ns(r["t_start"]) if r is not None else np.zeros(0, np.int64)
         tr1 = times_ns(r["t_end"]) if r is not None else np.zeros(0, np.int64)
-        bw = np.floor(tw0 / bin_ns).astype(np.int64)
+        order = np.argsort(tr0, kind="stable")
+        tr0, tr1 = tr0[order], tr1[order]
+        bw = np.floor(tw0 / bin_ns).astype(np.int64)  # non-decreasing: the windows are sorted
         br = np.floor(tr0 / bin_ns).astype(np.int64)
         bins = np.unique(np.concatenate([bw, br]))
         current = state.open_bin.bin if state.open_bin is not None else (state.last_bin + 1 if state.last_bin is not None else None)
@@ -1038,38 +1048,37 @@ class Detector:
             residual_N = w["force_residual_N"].to_numpy(dtype=float) if "force_residual_N" in w else np.full(len(w), np.nan)
             noise_ref = getattr(getattr(ctx.baseline, "commissioning", None), "noise_reference_N", None)
             operating = [w[c].to_numpy(dtype=float) for c in ("amplitude_mm", "frequency_Hz", "temperature_C")]
-        window_outcomes = np.full(len(bw), None, dtype=object)
-        for b in bins:
-            in_w, in_r = bw == b, br == b
-            if np.any(in_w):
-                valid = dev.valid[in_w]
-                rn = residual_N[in_w][valid]
+        w_edges = np.searchsorted(bw, bins, side="left"), np.searchsorted(bw, bins, side="right")
+        r_edges = np.searchsorted(br, bins, side="left"), np.searchsorted(br, bins, side="right")
+        outcomes: dict[int, _Outcome] = {}
+        for b, w_lo, w_hi, r_lo, r_hi in zip(bins.tolist(), *w_edges, *r_edges):
+            rejected = tr0[r_lo:r_hi], tr1[r_lo:r_hi]
+            if w_hi > w_lo:
+                at = slice(w_lo, w_hi)
+                valid = dev.valid[at]
+                rn = residual_N[at][valid]
                 rn = rn[np.isfinite(rn) & (rn > 0)]
-                batch = _BinBatch(dev.residual[in_w], dev.window_covariance[in_w], dev.baseline_covariance[in_w],
-                                  tw0[in_w], tw1[in_w], dev.usable[in_w], valid, dev.in_domain[in_w], iso[in_w],
-                                  dev.rubber_share[in_w], np.log(rn / noise_ref) if noise_ref else np.zeros(0),
-                                  tuple(v[in_w][valid] for v in operating), tr0[in_r], tr1[in_r],
-                                  dev.baseline_log_values[in_w])
+                batch = _BinBatch(dev.residual[at], dev.window_covariance[at], dev.baseline_covariance[at],
+                                  tw0[at], tw1[at], dev.usable[at], valid, dev.in_domain[at], iso[at],
+                                  dev.rubber_share[at], np.log(rn / noise_ref) if noise_ref else np.zeros(0),
+                                  tuple(v[at][valid] for v in operating), *rejected, dev.baseline_log_values[at])
             else:
-                empty3 = np.zeros((0, 3))
-                batch = _BinBatch(empty3, np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0),
-                                  np.zeros(0, bool), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0), np.zeros(0),
-                                  np.zeros(0), (np.zeros(0),) * 3, tr0[in_r], tr1[in_r], np.zeros((0, 3)))
+                batch = _BinBatch.rejects_only(*rejected)
             if state.open_bin is not None and state.open_bin.bin != b:
+                completed = state.open_bin.bin
                 state, outcome, closed = _commit(state, state.open_bin, ctx)
                 self._alerts.extend(closed)
                 self._bins.append(dict(outcome.record, complete=True))
-                window_outcomes[window_outcomes == state.last_bin] = outcome  # placeholders of that bin
-            acc = state.open_bin if state.open_bin is not None else BinAccumulator(int(b))
+                outcomes[completed] = outcome
+            acc = state.open_bin if state.open_bin is not None else BinAccumulator(b)
             state = replace(state, open_bin=acc.added(batch))
-            window_outcomes[in_w] = int(b)
-        if state.open_bin is not None and np.any(window_outcomes == state.open_bin.bin):
-            _, outcome, _ = _commit(state, state.open_bin, ctx)
-            window_outcomes[window_outcomes == state.open_bin.bin] = outcome
         if w is None:
             return state, None
+        if bw[-1] == state.open_bin.bin:  # windows of the bin still open: its result with the data so far
+            outcomes[state.open_bin.bin] = _commit(state, state.open_bin, ctx)[1]
         w_out = w.copy().reset_index(drop=True)
-        _add_window_columns(w_out, dev, iso, window_outcomes)
+        window_bins, index = np.unique(bw, return_inverse=True)
+        _add_window_columns(w_out, dev, iso, [outcomes[b] for b in window_bins.tolist()], index)
         unusable = ~dev.valid
         if np.any(unusable):
             dropped = w_out.loc[unusable, ["belt_id", "t_start", "t_end"]].copy()
@@ -1173,7 +1182,8 @@ def _bin_record(belt_id, acc: BinAccumulator, bin_s, t_first, t_last, pooled, st
     return rec
 
 
-def _add_window_columns(frame: pd.DataFrame, dev, iso, outcomes) -> None:
+def _add_window_columns(frame: pd.DataFrame, dev, iso, outcomes, index) -> None:
+    """Deviation, change and alert columns; window ``i`` takes the outcome ``outcomes[index[i]]`` of its bin."""
     cov = dev.covariance
     sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
     for j, name in enumerate(OBSERVABLES):
@@ -1185,6 +1195,7 @@ def _add_window_columns(frame: pd.DataFrame, dev, iso, outcomes) -> None:
     frame["loss_factor_change"], frame["loss_factor_change_se"] = t, t_se
     frame["in_baseline_domain"] = dev.in_domain
     frame["isolation_risk"] = iso
-    frame["risk"] = [o.risk for o in outcomes]
-    frame["alert_level"] = pd.Series([LEVELS[o.level] for o in outcomes], index=frame.index, dtype="string")
-    frame["cause"] = pd.Series([o.cause for o in outcomes], index=frame.index, dtype="string")
+    frame["risk"] = np.array([o.risk for o in outcomes], dtype=float)[index]
+    frame["alert_level"] = pd.Series(np.array([LEVELS[o.level] for o in outcomes], dtype=object)[index],
+                                     index=frame.index, dtype="string")
+    frame["cause"] = pd.Series(np.array([o.cause for o in outcomes], dtype=object)[index], index=frame.index, dtype="string")

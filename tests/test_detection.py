@@ -284,6 +284,19 @@ def test_streamed_batches_split_mid_bin_give_the_same_state_and_alerts(baseline,
     pd.testing.assert_frame_equal(streamed.bins, whole.bins)
 
 
+def test_a_batch_in_any_order_gives_the_results_of_one_in_time_order(baseline, degumming):
+    # each bin is a contiguous slice of the time-sorted windows and rejects: shuffled input
+    # must give the same windows (in time order), bins, alerts and state
+    _, data, whole = degumming
+    rng = np.random.default_rng(9)
+    shuffled = Detector({"belt-t": baseline}).process(data.windows.sample(frac=1.0, random_state=rng),
+                                                      data.rejects.sample(frac=1.0, random_state=rng))
+    pd.testing.assert_frame_equal(shuffled.windows, whole.windows)
+    pd.testing.assert_frame_equal(shuffled.bins, whole.bins)
+    assert [a.to_record() for a in shuffled.alerts] == [a.to_record() for a in whole.alerts]
+    assert shuffled.state.to_dict() == whole.state.to_dict()
+
+
 def test_resuming_needs_the_same_parameters_and_newer_data(baseline, degumming):
     from monitor.detection import DetectionParameters
 
