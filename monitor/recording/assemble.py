@@ -284,7 +284,6 @@ class ChannelStream:
 
     def __init__(self) -> None:
         self.runs: list[_Run] = []
-        self.last_t: int | None = None
         self.accepted = 0
         self.repeated = 0
         self.conflicting = 0
@@ -331,14 +330,13 @@ class ChannelStream:
         self.accepted += t.size
         self.first_ns = int(t[0]) if self.first_ns is None else self.first_ns
         self.last_ns = int(t[-1])
-        self.last_t = int(t[-1])
         self._recent_t = np.concatenate([self._recent_t, t[-_RECENT:]])[-_RECENT:]
         self._recent_v = np.concatenate([self._recent_v, values[-_RECENT:]])[-_RECENT:]
         self._extend_runs(t, values, interval, fs)
 
     def _drop_old(self, t: np.ndarray, v: np.ndarray, tol: float):
         tol = int(tol)
-        before = np.iinfo(np.int64).min // 2 if self.last_t is None else self.last_t
+        before = np.iinfo(np.int64).min // 2 if self.last_ns is None else self.last_ns
         if t[0] > before + tol and (t.size == 1 or np.all(np.diff(t) > tol)):
             return t, v
         running = np.maximum.accumulate(np.concatenate([np.array([before], np.int64), t[:-1]]))
@@ -433,9 +431,9 @@ class BeltAssembler:
     temperature_lookahead_s : float
         Temperature kept (and awaited) around each chunk.
 
-    Use :meth:`push` for decoded messages of a channel, :meth:`advance` with the reader's
-    watermark after each MCAP chunk, :meth:`finish` at the end of the input; each returns the
-    chunks ready to leave, in time order.
+    Use :meth:`push` for decoded messages of a channel and :meth:`advance` with the reader's
+    watermark after each MCAP chunk (``None`` at the end of the input: every segment closed);
+    it returns the chunks ready to leave, in time order.
     """
 
     def __init__(self, belt_id: str, chunk_samples: int = 1 << 18, temperature_lookahead_s: float = 120.0,
@@ -518,10 +516,6 @@ class BeltAssembler:
         self._align(watermark)
         self.peak_buffered_samples = max(self.peak_buffered_samples, self.buffered_samples)
         return self._release(watermark)
-
-    def finish(self) -> list[AlignedChunk]:
-        """End of input: everything left, segments closed."""
-        return self.advance(None)
 
     @property
     def buffered_samples(self) -> int:
