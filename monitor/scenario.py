@@ -294,19 +294,6 @@ class Schedule:
                              _number(spec.get("amplitude", 0.0), f"{name}.daily.amplitude"),
                              hours * 3600.0 + minutes * 60.0))
 
-    def to_mapping(self):
-        if self.kind == "constant":
-            return self.values[0]
-        per = {} if self.per == "burst" else {"per": self.per}
-        if self.kind == "steps":
-            return {"steps": [[t, v] for t, v in zip(self.times_s, self.values)]}
-        if self.kind == "random":
-            return {"random": list(self.values), **per}
-        if self.kind == "cycle":
-            return {"cycle": list(self.values), **per}
-        mean, amplitude, peak = self.values
-        return {"daily": {"mean": mean, "amplitude": amplitude, "peak": f"{int(peak // 3600):02d}:{int(peak % 3600 // 60):02d}"}}
-
     def step_times(self) -> tuple:
         """Times (s from start) where the value jumps within a burst."""
         return self.times_s if self.kind == "steps" else ()

@@ -96,8 +96,10 @@ def test_overrides_by_belt_id_and_schedules():
     temperature = belt.schedule["temperature_C"]
     assert temperature.value(peak, 0, sc.start_ns, key) == pytest.approx(40.0)
     assert temperature.value(peak + 12 * 3600, 0, sc.start_ns, key) == pytest.approx(0.0)
-    # the TOML form survives a round trip through the mapping
-    assert Scenario.from_mapping(sc.source).belts == sc.belts
+    # overrides compose: a later one keeps what the earlier ones set
+    reseeded = sc.with_overrides({"seed": 9})
+    assert reseeded.seed == 9 and reseeded.belts == sc.belts and reseeded.duration_s == sc.duration_s
+    assert reseeded.belts != scenario().belts
 
 
 @pytest.fixture(scope="module")
