@@ -172,13 +172,27 @@ class WindowSettings:
         return cls(**values)
 
 
+_TIME = "time"  # a column of int ns since the epoch, stored as timestamp[ns, UTC]
+#: Columns of ``windows.parquet`` this module adds before the identification's own, and their types.
+_WINDOW_HEAD_TYPES = {
+    "belt_id": "string", "segment": "int64", "epoch": "int64", "t_start": _TIME, "t_end": _TIME,
+    "n_samples": "int64", "sample_rate_Hz": "float64", "temperature_C": "float64",
+    "temperature_flag": "string", "temperature_age_s": "float64",
+}
+#: Columns of ``windows.parquet`` after the identification's own: the window's diagnostics.
+_WINDOW_DIAGNOSTIC_TYPES = {
+    name: "float64"
+    for name in ("frequency_se_Hz", "timing_jitter", "amplitude_spread", "offset_spread", "phase_spread_rad", "spike_score")
+}
+#: Columns of ``rejects.parquet`` and their types.
+_REJECT_TYPES = {
+    "belt_id": "string", "segment": "int64", "t_start": _TIME, "t_end": _TIME, "reason": "string",
+    "detail": "string", "frequency_Hz": "Float64",
+}
 #: Columns of ``windows.parquet`` this module adds before the identification's own.
-WINDOW_COLUMNS = (
-    "belt_id", "segment", "epoch", "t_start", "t_end", "n_samples", "sample_rate_Hz",
-    "temperature_C", "temperature_flag", "temperature_age_s",
-)
+WINDOW_COLUMNS = tuple(_WINDOW_HEAD_TYPES)
 #: Columns of ``rejects.parquet``.
-REJECT_COLUMNS = ("belt_id", "segment", "t_start", "t_end", "reason", "detail", "frequency_Hz")
+REJECT_COLUMNS = tuple(_REJECT_TYPES)
 
 
 @dataclass(frozen=True)
@@ -205,26 +219,22 @@ def _time_column(values_ns) -> pd.Series:
     return pd.Series(pd.to_datetime(np.asarray(values_ns, dtype=np.int64), unit="ns", utc=True))
 
 
+def _typed_frame(types: dict, values: dict) -> pd.DataFrame:
+    """A frame with the columns of ``types`` (in its order and with its types) from ``values``."""
+    if values.keys() != types.keys():
+        raise ValueError(f"columns {sorted(values)} given for {sorted(types)}")
+    return pd.DataFrame({
+        name: _time_column(values[name]) if kind == _TIME else pd.Series(values[name], dtype=kind)
+        for name, kind in types.items()
+    })
+
+
 def empty_rejects_frame() -> pd.DataFrame:
     """A rejects frame with no rows and the right column types."""
     return _EMPTY_REJECTS.copy()
 
 
-def _rejects_frame(belt, segment, start, end, reason, detail, freq) -> pd.DataFrame:
-    return pd.DataFrame(
-        {
-            "belt_id": pd.Series(belt, dtype="string"),
-            "segment": pd.Series(segment, dtype="int64"),
-            "t_start": _time_column(start),
-            "t_end": _time_column(end),
-            "reason": pd.Series(reason, dtype="string"),
-            "detail": pd.Series(detail, dtype="string"),
-            "frequency_Hz": pd.Series(freq, dtype="Float64"),
-        }
-    )
-
-
-_EMPTY_REJECTS = _rejects_frame([], [], [], [], [], [], [])
+_EMPTY_REJECTS = _typed_frame(_REJECT_TYPES, {name: [] for name in _REJECT_TYPES})
 
 
 @dataclass
@@ -283,7 +293,7 @@ class BeltWindower:
         self._temperature = TemperatureSamples.empty()
         self.peak_buffered_samples = 0
         self._windows: list[pd.DataFrame] = []
-        self._rejects: list[dict] = []
+        self._rejects: list[tuple] = []  # rows of rejects.parquet, in the order of REJECT_COLUMNS
 
     # -- public ------------------------------------------------------------------------------
     def process(self, chunk: AlignedChunk) -> WindowBatch:
@@ -330,22 +340,23 @@ class BeltWindower:
         rejects = self._rejects
         self._windows, self._rejects = [], []
         if rejects:
-            frame = _rejects_frame(*(list(x) for x in zip(*[
-                (r["belt_id"], r["segment"], r["t_start"], r["t_end"], r["reason"], r["detail"], r["frequency_Hz"])
-                for r in rejects
-            ])))
+            frame = _typed_frame(_REJECT_TYPES, dict(zip(REJECT_COLUMNS, map(list, zip(*rejects)))))
             frame = frame.sort_values("t_start", kind="stable", ignore_index=True)
         else:
             frame = empty_rejects_frame()
         return WindowBatch(windows if windows is not None else empty_windows_frame(), frame)
 
     def _reject(self, seg: _Segment, start: int, stop: int, reason: str, detail: str, frequency=None) -> None:
+        """Reject the samples ``[start, stop)`` of the segment."""
         times = seg.time_ns([start, stop])
-        self._rejects.append({
-            "belt_id": self.description.belt_id, "segment": seg.number, "t_start": int(times[0]),
-            "t_end": int(times[1]), "reason": reason, "detail": detail,
-            "frequency_Hz": None if frequency is None else float(frequency),
-        })
+        self._reject_span(seg, times[0], times[1], reason, detail, frequency)
+
+    def _reject_span(self, seg: _Segment, t_start_ns, t_end_ns, reason, detail, frequency=None) -> None:
+        """Add a row to ``rejects.parquet`` (times in ns since the epoch)."""
+        self._rejects.append((
+            self.description.belt_id, seg.number, int(t_start_ns), int(t_end_ns), str(reason), str(detail),
+            None if frequency is None else float(frequency),
+        ))
 
     def _merge_temperature(self, samples: TemperatureSamples) -> None:
         if len(samples):
@@ -460,10 +471,13 @@ class BeltWindower:
             return False
         lo = block0 - seg.buf_first
         span = slice(lo, lo + n_blocks * L)
-        disp = seg.displacement[span]
-        force = seg.tension[span]
+        disp, force = seg.displacement[span], seg.tension[span]
+        finite_disp, finite_force = np.isfinite(disp), np.isfinite(force)
+        # non-finite samples as 0 for the fits: the non_finite_samples gate rejects their windows
+        disp, force = np.where(finite_disp, disp, 0.0), np.where(finite_force, force, 0.0)
         jitter = None if seg.jitter is None else seg.jitter[span]
-        blocks = _BlockStats.compute(disp, force, jitter, seg.sample_rate_Hz, epoch, first_block, s)
+        blocks = _BlockStats.compute(disp, force, finite_disp & finite_force, jitter, seg.sample_rate_Hz, epoch,
+                                     first_block, s)
         if epoch.phase_ref is None:
             epoch.phase_ref = float(blocks.phase[0])
         drift = _wrap(blocks.phase - epoch.phase_ref)
@@ -494,13 +508,12 @@ class BeltWindower:
         return True
 
     def _emit_windows(self, seg, epoch, disp, force, blocks, first_block, n_windows) -> None:
+        """Gate, identify and record ``n_windows`` windows (``disp``, ``force``: finite samples)."""
         s = self.settings
         fs, f, L, K = seg.sample_rate_Hz, epoch.frequency_Hz, epoch.block_len, s.periods
-        clean_disp = np.where(np.isfinite(disp), disp, 0.0)
-        clean_force = np.where(np.isfinite(force), force, 0.0)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            disp_fit = fit_rolling(clean_disp, fs, f, L, K)
-            force_fit = fit_rolling(clean_force, fs, f, L, K)
+            disp_fit = fit_rolling(disp, fs, f, L, K)
+            force_fit = fit_rolling(force, fs, f, L, K)
         gates = blocks.window_gates(K, n_windows, disp_fit, force_fit, s)
         j = first_block + np.arange(n_windows)
         starts = epoch.origin + j * L
@@ -508,11 +521,7 @@ class BeltWindower:
         t_end = seg.time_ns(starts + K * L)
         passed = gates.reason == ""
         for i in np.flatnonzero(~passed):
-            self._rejects.append({
-                "belt_id": self.description.belt_id, "segment": seg.number, "t_start": int(t_start[i]),
-                "t_end": int(t_end[i]), "reason": str(gates.reason[i]), "detail": str(gates.detail[i]),
-                "frequency_Hz": float(f),
-            })
+            self._reject_span(seg, t_start[i], t_end[i], gates.reason[i], gates.detail[i], f)
         if not np.any(passed):
             return
         index = np.flatnonzero(passed)
@@ -520,36 +529,24 @@ class BeltWindower:
         accepted = ident.accepted
         for k in np.flatnonzero(~accepted):
             i = index[k]
-            self._rejects.append({
-                "belt_id": self.description.belt_id, "segment": seg.number, "t_start": int(t_start[i]),
-                "t_end": int(t_end[i]), "reason": str(ident.reason[k]), "detail": str(ident.detail[k]),
-                "frequency_Hz": float(f),
-            })
+            self._reject_span(seg, t_start[i], t_end[i], ident.reason[k], ident.detail[k], f)
         if not np.any(accepted):
             return
         keep = index[accepted]
         frame = ident.to_frame()
         mid = (t_start[keep] + t_end[keep]) // 2
         temperature, age, flag = join_temperature(self._temperature, mid, int(s.temperature_max_age_s * _NS))
-        head = pd.DataFrame({
-            "belt_id": pd.Series([self.description.belt_id] * keep.size, dtype="string"),
-            "segment": np.full(keep.size, seg.number, dtype=np.int64),
-            "epoch": np.full(keep.size, epoch.number, dtype=np.int64),
-            "t_start": _time_column(t_start[keep]),
-            "t_end": _time_column(t_end[keep]),
-            "n_samples": np.full(keep.size, K * L, dtype=np.int64),
-            "sample_rate_Hz": np.full(keep.size, fs),
-            "temperature_C": temperature,
-            "temperature_flag": pd.Series(flag, dtype="string"),
-            "temperature_age_s": age,
+        n = keep.size
+        head = _typed_frame(_WINDOW_HEAD_TYPES, {
+            "belt_id": [self.description.belt_id] * n, "segment": np.full(n, seg.number),
+            "epoch": np.full(n, epoch.number), "t_start": t_start[keep], "t_end": t_end[keep],
+            "n_samples": np.full(n, K * L), "sample_rate_Hz": np.full(n, fs), "temperature_C": temperature,
+            "temperature_flag": flag, "temperature_age_s": age,
         })
-        extra = pd.DataFrame({
-            "frequency_se_Hz": np.full(keep.size, epoch.frequency_se_Hz),
-            "timing_jitter": gates.jitter[keep],
-            "amplitude_spread": gates.amplitude_spread[keep],
-            "offset_spread": gates.offset_spread[keep],
-            "phase_spread_rad": gates.phase_spread[keep],
-            "spike_score": gates.spike_score[keep],
+        extra = _typed_frame(_WINDOW_DIAGNOSTIC_TYPES, {
+            "frequency_se_Hz": np.full(n, epoch.frequency_se_Hz), "timing_jitter": gates.jitter[keep],
+            "amplitude_spread": gates.amplitude_spread[keep], "offset_spread": gates.offset_spread[keep],
+            "phase_spread_rad": gates.phase_spread[keep], "spike_score": gates.spike_score[keep],
         })
         self._windows.append(pd.concat([head, frame.reset_index(drop=True), extra], axis=1))
 
@@ -587,14 +584,13 @@ class _BlockStats:
     jitter: np.ndarray
 
     @classmethod
-    def compute(cls, disp, force, jitter, fs, epoch: _Epoch, first_block: int, s: WindowSettings) -> "_BlockStats":
+    def compute(cls, clean_d, clean_f, finite, jitter, fs, epoch: _Epoch, first_block: int,
+                s: WindowSettings) -> "_BlockStats":
+        """From the displacement and force with non-finite samples set to 0, and where both were finite."""
         L = epoch.block_len
-        n = disp.size // L
+        n = clean_d.size // L
         omega = 2 * np.pi * epoch.frequency_Hz
-        finite_d, finite_f = np.isfinite(disp), np.isfinite(force)
-        non_finite = ~(finite_d & finite_f).reshape(n, L).all(axis=1)
-        clean_d = np.where(finite_d, disp, 0.0)
-        clean_f = np.where(finite_f, force, 0.0)
+        non_finite = ~finite.reshape(n, L).all(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             block_fit = fit_rolling(clean_d, fs, epoch.frequency_Hz, L, 1)
         c0, c1, s1 = block_fit.coefficients.T
@@ -729,13 +725,6 @@ def _empty_windows() -> pd.DataFrame:
     empty_fit = HarmonicFit(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0),
                             np.zeros((0, 2)), np.zeros(0, dtype=np.int64))
     frame = identify(empty_fit, empty_fit, BeltDescription().geometry, BeltDescription().cords).to_frame()
-    head = pd.DataFrame({
-        "belt_id": pd.Series([], dtype="string"), "segment": pd.Series([], dtype="int64"),
-        "epoch": pd.Series([], dtype="int64"), "t_start": _time_column([]), "t_end": _time_column([]),
-        "n_samples": pd.Series([], dtype="int64"), "sample_rate_Hz": pd.Series([], dtype="float64"),
-        "temperature_C": pd.Series([], dtype="float64"), "temperature_flag": pd.Series([], dtype="string"),
-        "temperature_age_s": pd.Series([], dtype="float64"),
-    })
-    extra = pd.DataFrame({name: pd.Series([], dtype="float64") for name in (
-        "frequency_se_Hz", "timing_jitter", "amplitude_spread", "offset_spread", "phase_spread_rad", "spike_score")})
+    head = _typed_frame(_WINDOW_HEAD_TYPES, {name: [] for name in _WINDOW_HEAD_TYPES})
+    extra = _typed_frame(_WINDOW_DIAGNOSTIC_TYPES, {name: [] for name in _WINDOW_DIAGNOSTIC_TYPES})
     return pd.concat([head, frame, extra], axis=1)
