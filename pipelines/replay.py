@@ -15,11 +15,14 @@ renamed when complete, so a failed run leaves no half-written file.
 The optional stage (``window_sink``) is any object with
 ``update(windows: DataFrame, rejects: DataFrame) -> DataFrame`` (called with the batches of
 one belt in time order; batches of several belts interleave; the returned frame is written),
-and optionally ``finish(out_dir: Path)`` or ``finish()``, called once at the end (before the
-outputs are renamed into place, so a stage may write its own files in ``out_dir``). What it
-returns is kept in :attr:`ReplayResult.stage`; plain JSON data goes into ``summary.json`` under
-``"stage"``; the per-belt alert counts come from its ``"alerts"`` entry (a ``{belt_id: n}``
-mapping) or ``alerts`` attribute (a sequence of alerts with a ``belt_id``). A plain callable
+optionally ``describe(belt_id: str, description: BeltDescription)``, called once per belt
+before its first batch with the description the windows were identified with (geometry and
+cords, from the recording or the belt file), and optionally ``finish(out_dir: Path)`` or
+``finish()``, called once at the end (before the outputs are renamed into place, so a stage
+may write its own files in ``out_dir``). What it returns is kept in
+:attr:`ReplayResult.stage`; plain JSON data goes into ``summary.json`` under ``"stage"``; the
+per-belt alert counts come from its ``"alerts"`` entry (a ``{belt_id: n}`` mapping) or
+``alerts`` attribute (a sequence of alerts with a ``belt_id``). A plain callable
 ``f(windows, rejects) -> windows`` is accepted too.
 """
 from __future__ import annotations
@@ -243,8 +246,7 @@ def replay(
     stage_summary = None
     try:
         def emit(belt_id: str, batch) -> None:
-            tally = counts.setdefault(belt_id, {"windows": 0, "rejects": 0, "reasons": Counter(),
-                                                "temperature_flags": Counter(), "first": None, "last": None})
+            tally = counts.setdefault(belt_id, _new_tally())
             windows = batch.windows
             if update is not None and not (windows.empty and batch.rejects.empty):
                 windows = update(windows, batch.rejects)
@@ -299,6 +301,12 @@ def replay(
     return ReplayResult(out_dir, final, belts, report, summary, time.perf_counter() - started, stage_summary)
 
 
+def _new_tally() -> dict:
+    """What a replay counts per belt."""
+    return {"windows": 0, "rejects": 0, "reasons": Counter(), "temperature_flags": Counter(), "first": None,
+            "last": None}
+
+
 def _progress_bar(total: int, show: bool):
     if not show:
         return None
@@ -312,8 +320,7 @@ def _summary(paths, report: RecordingReport, counts, settings, windowers, stage_
     recorded = report.to_dict()
     belts = {}
     for belt_id, belt in recorded["belts"].items():
-        tally = counts.get(belt_id, {"windows": 0, "rejects": 0, "reasons": Counter(), "temperature_flags": Counter(),
-                                     "first": None, "last": None})
+        tally = counts.get(belt_id) or _new_tally()
         windower = windowers.get(belt_id)
         belts[belt_id] = {
             "counts": {

@@ -111,9 +111,15 @@ class Stage:
 
     def __init__(self):
         self.calls = []
+        self.described = {}
+
+    def describe(self, belt_id, description):
+        self.described[belt_id] = description
 
     def update(self, windows, rejects):
-        self.calls.append((windows["belt_id"].unique().tolist(), windows["t_start"].tolist(), len(rejects)))
+        belts = windows["belt_id"].unique().tolist()
+        assert set(belts) <= set(self.described)  # each belt described before its first batch
+        self.calls.append((belts, windows["t_start"].tolist(), len(rejects)))
         return windows.assign(risk=0.25)
 
     def finish(self, out_dir):
@@ -126,6 +132,7 @@ def test_a_stage_sees_each_belt_in_time_order_and_adds_columns(tmp_path):
     stage = Stage()
     result = replay(recording, tmp_path / "out", window_sink=stage, chunk_samples=500)
     assert len(stage.calls) > 4
+    assert {b: d.belt_id for b, d in stage.described.items()} == {"b1": "b1", "b2": "b2"}
     for belt in ("b1", "b2"):
         times = [t for belts, ts, _ in stage.calls if belts == [belt] for t in ts]
         assert times == sorted(times) and len(times) == result.belts[belt]["windows"]
