@@ -248,6 +248,30 @@ def test_no_temperature_topic_is_reported(tmp_path):
     assert reader.report.belts["b1"].description_source == "default"
 
 
+def test_reading_the_report_mid_stream_changes_nothing(tmp_path):
+    # a cut file (no summary) whose temperature sensor comes up late: at the first chunk the
+    # temperature topic is not known yet; the report read then must not leave its warning behind
+    messages = []
+    for k in range(300):  # 300 s of 1 s blocks, temperature from 200 s on
+        t = T0 + k * 10**9
+        x = 1.9 + 1.25 * np.sin(2 * np.pi * 0.1 * (k + np.arange(20) / 20))
+        messages += [_block("/belt/b1/tension", t, 3000 * x), _block("/belt/b1/displacement", t, x)]
+        if k >= 200 and k % 10 == 0:
+            messages.append(("/belt/b1/temperature", t, encode_scalar(t, 21.0)))
+    whole = write_messages(tmp_path / "late.mcap", messages, chunk_size=4096)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[: int(whole.stat().st_size * 0.9)])
+    reader = read_recordings(cut, chunk_samples=100)
+    early = None
+    for chunk in reader:
+        early = early or reader.report
+    warning = "belt b1: no temperature topic; windows are flagged 'absent'"
+    assert warning in early.warnings  # true when it was read
+    final = reader.report
+    assert "temperature" in final.belts["b1"].topics and final.belts["b1"].samples["temperature"] > 0
+    assert warning not in final.warnings and final.warnings == reader.report.warnings
+
+
 def test_rotated_files_replay_as_one_stream(packed64, tmp_path):
     reference, ref_chunks = samples_of(read_recordings(packed64))
     messages = read_messages(packed64)

@@ -293,8 +293,12 @@ class RecordingReader:
     # -- report ----------------------------------------------------------------------------
     @property
     def report(self) -> RecordingReport:
-        """What was found, used and lost so far (final once iteration has ended)."""
+        """What was found, used and lost so far (final once iteration has ended).
+
+        Reading it changes nothing: the per-belt warnings are derived anew each time.
+        """
         belts = {}
+        warnings = list(self._builder.warnings)
         for belt_id in sorted(self._topics):
             description, source = self.description(belt_id)
             assembler = self._assemblers.get(belt_id)
@@ -322,10 +326,9 @@ class RecordingReader:
                 peak_buffered_samples=assembler.peak_buffered_samples if assembler else 0,
             )
             if "temperature" not in self._topics[belt_id]:
-                self._builder.warn(f"belt {belt_id}: no temperature topic; windows are flagged 'absent'")
+                warnings.append(f"belt {belt_id}: no temperature topic; windows are flagged 'absent'")
             if source == "default":
-                self._builder.warn(f"belt {belt_id}: no 'belt' metadata record; ST1600 specimen defaults used")
-        warnings = list(self._builder.warnings)
+                warnings.append(f"belt {belt_id}: no 'belt' metadata record; ST1600 specimen defaults used")
         if self._log_time_mismatch:
             warnings.append(f"{self._log_time_mismatch} message(s) have a log_time more than 1 s from their "
                             "timestamp; reading follows log_time, samples their timestamps")
