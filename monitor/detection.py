@@ -922,6 +922,7 @@ class Detector:
         self._alerts: list = []
         self._bins: list = []
         self._rejects: list = []
+        self._rejects_taken = 0
         self._notes: dict = {}
 
     def baseline_for(self, belt_id: str):
@@ -990,6 +991,20 @@ class Detector:
             return windows.iloc[0:0].copy() if windows is not None else pd.DataFrame()
         return pd.concat(out, ignore_index=True)
 
+    def take_rejects(self) -> pd.DataFrame:
+        """The windows :meth:`update` dropped since the last call (or the start of the run), as rejects.
+
+        :meth:`update` leaves out of what it returns the windows it cannot use (reason
+        ``non_positive_stiffness``: a whole-belt stiffness or the damping is not positive); a
+        caller that writes rejects as it goes (the replay) takes them after each batch. They
+        carry ``belt_id, t_start, t_end, reason, detail``, and ``segment`` and ``frequency_Hz``
+        when the windows had them (the columns of ``rejects.parquet``). :meth:`finish` still
+        returns every one of the run.
+        """
+        new = self._rejects[self._rejects_taken:]
+        self._rejects_taken = len(self._rejects)
+        return pd.concat(new, ignore_index=True) if new else _dropped_rows(pd.DataFrame())
+
     def finish(self) -> DetectionResult:
         """Alerts, bins and state of the run so far; open bins are evaluated, and stay open.
 
@@ -1007,8 +1022,7 @@ class Detector:
                 state = provisional
             if state.episode is not None:
                 alerts.append(state.episode)
-        rejects = (pd.concat(self._rejects, ignore_index=True) if self._rejects
-                   else pd.DataFrame(columns=["belt_id", "t_start", "t_end", "reason", "detail"]))
+        rejects = pd.concat(self._rejects, ignore_index=True) if self._rejects else _dropped_rows(pd.DataFrame())
         result = DetectionResult(None, rejects, pd.DataFrame(bins), tuple(alerts), self.state,
                                  tuple(self._notes[k] for k in sorted(self._notes)))
         self._reset_run()
@@ -1081,12 +1095,24 @@ class Detector:
         _add_window_columns(w_out, dev, iso, [outcomes[b] for b in window_bins.tolist()], index)
         unusable = ~dev.valid
         if np.any(unusable):
-            dropped = w_out.loc[unusable, ["belt_id", "t_start", "t_end"]].copy()
-            dropped["reason"] = "non_positive_stiffness"
-            dropped["detail"] = "a whole-belt stiffness or the damping coefficient is not positive"
-            self._rejects.append(dropped)
+            self._rejects.append(_dropped_rows(w_out[unusable]))
             w_out = w_out[~unusable].reset_index(drop=True)
         return state, w_out
+
+
+def _dropped_rows(windows: pd.DataFrame) -> pd.DataFrame:
+    """Reject rows (the columns and types of ``rejects.parquet`` the windows have) for windows detection cannot use."""
+    n = len(windows)
+    out = {"belt_id": pd.Series(windows["belt_id"] if n else [], dtype="string")}
+    if "segment" in windows:
+        out["segment"] = windows["segment"].astype("int64")
+    for name in ("t_start", "t_end"):
+        out[name] = windows[name] if n else pd.Series([], dtype="datetime64[ns, UTC]")
+    out["reason"] = pd.Series(["non_positive_stiffness"] * n, dtype="string")
+    out["detail"] = pd.Series(["a whole-belt stiffness or the damping coefficient is not positive"] * n, dtype="string")
+    if "frequency_Hz" in windows:
+        out["frequency_Hz"] = windows["frequency_Hz"].astype("Float64")
+    return pd.DataFrame({k: pd.Series(v).reset_index(drop=True) for k, v in out.items()})
 
 
 def _debonded_fraction(log_change: float, measured_share: float, log_change_se: float = 0.0) -> tuple[float, float]:

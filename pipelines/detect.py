@@ -7,7 +7,8 @@ How ``belt-monitor replay ... --baseline BASELINE.json`` uses it (the replay own
 
 The replay calls ``stage.update(windows, rejects)`` with each batch of one belt, in time
 order, and writes what it returns (the windows with ``risk``, ``alert_level``, ``cause`` and
-the deviation columns); then ``stage.finish(out_dir)``, which writes
+the deviation columns) and, with the batch's rejects, the windows detection could not use
+(``stage.take_rejects()``); then ``stage.finish(out_dir)``, which writes
 
 * ``alerts.jsonl`` - one record per alert episode (:mod:`monitor.alerts`);
 * ``report.html`` - the maintenance report (:mod:`monitor.report.maintenance`);
@@ -151,6 +152,16 @@ class DetectionStage:
                           file=self.stream)
                 self._cautioned.add(belt_id)
         return self.detector.update(windows, rejects)
+
+    def take_rejects(self) -> pd.DataFrame:
+        """Windows the last batches lost to detection, as rows for ``rejects.parquet``.
+
+        :meth:`update` returns only the windows detection can use; those it drops (reason
+        ``non_positive_stiffness``) are handed out here once, with the columns and types of the
+        replay's rejects (:meth:`monitor.detection.Detector.take_rejects`). The replay calls it
+        after each :meth:`update` and writes what it returns with the batch's rejects.
+        """
+        return self.detector.take_rejects()
 
     def finish(self, out_dir) -> dict:
         """Write the detection outputs into ``out_dir``; return the summary entry."""

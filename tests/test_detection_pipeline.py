@@ -108,3 +108,22 @@ def test_a_corrupt_baseline_file_is_a_clear_error(tmp_path):
     bad.write_text('{"kind": "belt-monitor baseline", "schema_version": 1, "belts": {"b1": {"kind": "learned"}}}')
     with pytest.raises(InputDataError, match="bad.json"):
         read_baselines(bad)
+
+
+def test_windows_detection_cannot_use_are_handed_out_as_rejects(tmp_path, degumming_run):
+    from monitor.windows import empty_rejects_frame, empty_windows_frame
+
+    windows = pd.read_parquet(degumming_run / "windows.parquet")
+    windows = windows[[c for c in empty_windows_frame().columns if c in windows.columns]]  # as the replay hands them
+    bad = windows.index[::50]
+    windows.loc[bad, "a1_N"] = -windows.loc[bad, "a1_N"]  # a negative damping coefficient
+    stage = DetectionStage.from_files(DEMO["baseline"], stream=None)
+    kept = stage.update(windows, empty_rejects_frame())
+    dropped = stage.take_rejects()
+    assert len(kept) == len(windows) - len(bad) and len(dropped) == len(bad)
+    assert set(dropped.reason) == {"non_positive_stiffness"}
+    pd.testing.assert_series_equal(dropped.t_start, windows.loc[bad, "t_start"].reset_index(drop=True))
+    # the columns and types of the replay's rejects, so that it can write them in the same file
+    pd.testing.assert_series_equal(dropped.dtypes, empty_rejects_frame().dtypes)
+    assert stage.take_rejects().empty  # handed out once
+    assert stage.finish(tmp_path)["detector_rejects"] == len(bad)
