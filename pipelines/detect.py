@@ -103,22 +103,17 @@ class DetectionStage:
     Parameters
     ----------
     baselines : mapping, optional
-        ``{belt_id: LearnedBaseline}``.
+        ``{belt_id: LearnedBaseline}``. Belts without one get the paper's laws, with the cords
+        and geometry the replay tells :meth:`describe` (the ST1600 specimen's otherwise).
     parameters : DetectionParameters, optional
     state : DetectorState, optional
         To resume an earlier run.
-    descriptions : mapping, optional
-        ``{belt_id: BeltDescription}``: for belts without a learned baseline, the paper's laws
-        are applied with these cords and geometry (default the ST1600 specimen).
     stream : file, optional
         Where cautions are printed once per belt (default stderr; None to stay silent).
     """
 
     def __init__(self, baselines=None, parameters: DetectionParameters | None = None, state: DetectorState | None = None,
-                 descriptions=None, stream="stderr"):
-        baselines = dict(baselines or {})
-        for belt_id, description in (descriptions or {}).items():
-            baselines.setdefault(belt_id, PaperBaseline.from_paper(belt=description))
+                 stream="stderr"):
         self.detector = Detector(baselines, parameters, state)
         self.stream = sys.stderr if stream == "stderr" else stream  # looked up now, not at import
         self._cautioned: set = set()
