@@ -1,5 +1,6 @@
 """``belt-monitor simulate``, and the fixtures it rebuilds deterministically."""
 import importlib.util
+import json
 import math
 import sys
 from pathlib import Path
@@ -76,6 +77,21 @@ def test_truncated_fixture_rebuilds_cut_recording(tmp_path):
         assert result.summary["data_lost"] and len(windows) > 0
         # what survives is the start of the recording: the last bursts are lost with the cut
         assert windows["t_end"].max() < truth["t_end"].max() and windows["t_start"].min() < truth["t_start"].quantile(0.2)
+
+
+def test_every_builder_writes_where_it_is_told(tmp_path):
+    """main() builds each fixture in its own directory; given another one (as here), the
+    baseline builder too writes there and leaves the committed b1.json alone."""
+    builders = {b.name: b for b in _make_fixtures().BUILDERS}
+    assert {n: b.directory.name for n, b in builders.items()} == {
+        "healthy": "recordings", "degumming": "recordings", "sensor_fault": "recordings", "truncated": "recordings",
+        "baseline_b1": "baselines"}
+    committed = FIXTURES / "baselines" / "b1.json"
+    before = committed.read_bytes()
+    written = builders["baseline_b1"].build(tmp_path)
+    assert written == [tmp_path / "b1.json"] and committed.read_bytes() == before
+    rebuilt = json.loads(written[0].read_text())
+    assert rebuilt["kind"] == "belt-monitor baseline" and list(rebuilt["belts"]) == ["b1"]
 
 
 def test_fixtures_are_small():
