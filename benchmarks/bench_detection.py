@@ -81,7 +81,7 @@ def synthetic_case(belt_id, seed, days, conditions, params) -> Case:
     t0 = time.perf_counter()
     base = EvaluationScenario(belt_id=belt_id, start=(START - pd.Timedelta(days=7)).isoformat(), days=7, seed=seed)
     com = generate(base)
-    baseline = fit_baseline(com.windows, rejects=com.rejects)
+    baseline = fit_baseline(com.windows, rejects=com.rejects, bin_s=params.drift.bin_s)
     kw = {}
     if "degumming" in conditions:
         kw["degumming"] = conditions["degumming"]
@@ -143,7 +143,7 @@ def true_change_from_truth(truth: pd.DataFrame, bin_s: float) -> pd.Series:
 
 def scenario_case(belt_id, seed, days, conditions, params) -> Case:
     from monitor.scenario import Scenario, write_scenario
-    from pipelines.detect import DetectionStage
+    from pipelines.detect import DetectionStage, fit_baselines_from_recordings
     from pipelines.replay import replay
 
     with tempfile.TemporaryDirectory(prefix="bench-detection-") as tmp:
@@ -151,10 +151,9 @@ def scenario_case(belt_id, seed, days, conditions, params) -> Case:
         t0 = time.perf_counter()
         com_rec, _ = write_scenario(Scenario.from_mapping(scenario_mapping(belt_id, START - pd.Timedelta(days=7), 7, seed, {})),
                                     tmp / "commissioning.mcap")
-        com = replay([com_rec], tmp / "commissioning", results_mcap=False, progress=False)
+        (tmp / "commissioning").mkdir()
+        baseline = fit_baselines_from_recordings([com_rec], bin_s=params.drift.bin_s, out_dir=tmp / "commissioning")[belt_id]
         com_windows = pd.read_parquet(tmp / "commissioning" / "windows.parquet")
-        description = BeltDescription.from_mapping(com.summary["belts"][belt_id]["description"])
-        baseline = fit_baseline(com_windows, belt=description, rejects=pd.read_parquet(tmp / "commissioning" / "rejects.parquet"))
         rec, truth_path = write_scenario(Scenario.from_mapping(scenario_mapping(belt_id, START, days, seed + 1000, conditions)),
                                          tmp / "evaluation.mcap")
         t1 = time.perf_counter()

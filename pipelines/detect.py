@@ -18,23 +18,32 @@ the deviation columns) and, with the batch's rejects, the windows detection coul
 
 and returns the ``"stage"`` entry of ``summary.json`` (alerts per belt, baselines used, notes).
 Everything is written under a temporary name and renamed when complete.
+
+Baselines (``belt-monitor baseline fit``): :func:`fit_baselines_from_recordings` replays healthy
+commissioning recordings (without detection) and learns each belt's baseline from the windows,
+rejects and description the replay produced; :func:`fit_baselines` does the same from frames
+already at hand. :func:`write_baselines` / :func:`read_baselines` store them as one JSON file.
 """
 from __future__ import annotations
 
 import json
 import sys
+import tempfile
+from contextlib import nullcontext
 from pathlib import Path
 
 import pandas as pd
 
 from monitor.alerts import alerts_to_jsonl
-from monitor.baseline import PaperBaseline, baselines_from_json, baselines_to_json
+from monitor.baseline import PaperBaseline, baselines_from_json, baselines_to_json, fit_baseline
+from monitor.config import BeltDescription
 from monitor.detection import DetectionParameters, Detector, DetectorState
 from monitor.errors import InputDataError
 from monitor.fileio import atomic_output, atomic_write_text
 from monitor.report import write_maintenance_report
 
-__all__ = ["OUTPUT_NAMES", "DetectionStage", "read_baselines", "write_baselines", "read_state", "demo", "DEMO"]
+__all__ = ["OUTPUT_NAMES", "DetectionStage", "read_baselines", "write_baselines", "read_state", "fit_baselines",
+           "fit_baselines_from_recordings", "demo", "DEMO"]
 
 #: The bundled demonstration: a degumming recording and its belt's commissioning baseline.
 DEMO = {
@@ -72,6 +81,93 @@ def write_baselines(path: str | Path, baselines) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     return atomic_write_text(path, baselines_to_json(baselines) + "\n")
+
+
+def fit_baselines(windows: pd.DataFrame, rejects: pd.DataFrame | None = None, descriptions=None, belt_ids=None,
+                  bin_s: float | None = None, created_utc: str | None = None) -> dict:
+    """Learn the baseline of every belt in healthy commissioning windows.
+
+    Parameters
+    ----------
+    windows : DataFrame
+        Accepted windows (``windows.parquet``) of one or several belts.
+    rejects : DataFrame, optional
+        Their rejects (for each belt's reference reject fraction).
+    descriptions : mapping, optional
+        ``{belt_id: BeltDescription}``; a belt without one is taken for the ST1600 specimen.
+    belt_ids : sequence of str, optional
+        Only these belts (default every belt in ``windows``).
+    bin_s : float, optional
+        Width of the time bins, s; default the detector's (:class:`monitor.drift.DriftParameters`).
+    created_utc : str, optional
+        Creation time to record (default now).
+
+    Returns
+    -------
+    dict
+        ``{belt_id: LearnedBaseline}``, in the order of ``belt_ids`` (default sorted).
+
+    Raises
+    ------
+    InputDataError
+        No windows, a requested belt missing, or a belt's data not enough for a baseline.
+    """
+    if windows is None or windows.empty or "belt_id" not in windows:
+        raise InputDataError("no accepted windows in the input: nothing to learn a baseline from")
+    bin_s = DetectionParameters().drift.bin_s if bin_s is None else bin_s
+    found = sorted(pd.unique(windows["belt_id"].astype(str)))
+    wanted = list(belt_ids) if belt_ids else found
+    missing = sorted(set(wanted) - set(found))
+    if missing:
+        raise InputDataError(f"belt(s) {', '.join(missing)} not in the input; found {', '.join(found)}")
+    descriptions = descriptions or {}
+    baselines = {}
+    for belt_id in wanted:
+        w = windows[windows["belt_id"].astype(str) == belt_id]
+        r = rejects[rejects["belt_id"].astype(str) == belt_id] if rejects is not None and len(rejects) else None
+        belt = descriptions.get(belt_id) or BeltDescription(belt_id=belt_id)
+        baselines[belt_id] = fit_baseline(w, belt=belt, rejects=r, bin_s=bin_s, created_utc=created_utc)
+    return baselines
+
+
+def fit_baselines_from_recordings(paths, belt_file=None, created_utc: str | None = None, *, belt_ids=None,
+                                  bin_s: float | None = None, out_dir=None) -> dict:
+    """Replay healthy commissioning recordings and learn each belt's baseline (:func:`fit_baselines`).
+
+    The replay runs without detection; each belt's description is the one it used (the
+    recording's ``belt`` metadata with ``belt_file`` over it, as in ``summary.json``).
+
+    Parameters
+    ----------
+    paths : sequence of path
+        MCAP recordings of healthy operation covering the belts' operating range.
+    belt_file : path, optional
+        Belt descriptions overriding the recordings' (``[belt]``, ``[belts.<id>]``).
+    created_utc : str, optional
+        Creation time to record (default now).
+    belt_ids : sequence of str, optional
+        Only these belts.
+    bin_s : float, optional
+        Width of the time bins, s; default the detector's.
+    out_dir : path, optional
+        Where the replay writes ``windows.parquet``, ``rejects.parquet`` and ``summary.json``
+        (kept); default a temporary directory, removed afterwards.
+
+    Returns
+    -------
+    dict
+        ``{belt_id: LearnedBaseline}``.
+    """
+    from pipelines.replay import replay
+
+    where = nullcontext(out_dir) if out_dir is not None else tempfile.TemporaryDirectory(prefix="belt-monitor-baseline-")
+    with where as directory:
+        result = replay(paths, directory, belt_file=belt_file, results_mcap=False, progress=False)
+        windows = pd.read_parquet(result.outputs["windows"])
+        rejects = pd.read_parquet(result.outputs["rejects"])
+    descriptions = {belt_id: BeltDescription.from_mapping(entry["description"])
+                    for belt_id, entry in result.summary["belts"].items() if "description" in entry}
+    return fit_baselines(windows, rejects, descriptions, belt_ids, bin_s, created_utc)
 
 
 def read_state(path: str | Path) -> DetectorState:

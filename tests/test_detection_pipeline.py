@@ -82,9 +82,12 @@ def test_a_described_belt_without_baseline_gets_the_paper_laws_for_its_own_geome
 
 def test_baseline_fit_command_from_a_recording_and_from_windows(tmp_path, degumming_run, capsys):
     out = tmp_path / "b.json"
-    assert main(["baseline", "fit", str(RECORDINGS / "healthy.mcap"), "--out", str(out)]) == 0
+    belt_file = tmp_path / "belt.toml"
+    belt_file.write_text("[belts.b1]\nwidth_mm = 80.0\n")  # applied by the replay, over the recording's description
+    assert main(["baseline", "fit", str(RECORDINGS / "healthy.mcap"), "--belt", str(belt_file), "--out", str(out)]) == 0
     learned = read_baselines(out)["b1"]
-    assert learned.commissioning.n_bins == 24 and learned.belt.geometry.gauge_length_mm == 1000.0
+    assert learned.commissioning.n_bins == 24
+    assert learned.belt.geometry.width_mm == 80.0 and learned.belt.geometry.gauge_length_mm == 1000.0
     assert main(["baseline", "fit", str(degumming_run), "--belt-id", "b1", "--out", str(tmp_path / "w.json")]) == 0
     assert "b1:" in capsys.readouterr().out
 

@@ -1,27 +1,26 @@
 """``belt-monitor baseline fit INPUT [INPUT ...] --out BASELINE.json``: learn belts' own baselines.
 
-INPUT is either MCAP recordings of healthy commissioning (replayed here, into a temporary
-directory, with :func:`pipelines.replay.replay`), or ``windows.parquet`` files / replay output
-directories (``rejects.parquet`` and ``summary.json`` beside them are used when present: the
-rejects for the reference reject fraction, the summary for each belt's description). One
-baseline is learned per belt (:func:`monitor.baseline.fit_baseline`); all go into one JSON file.
+INPUT is either MCAP recordings of healthy commissioning (replayed into a temporary directory,
+:func:`pipelines.detect.fit_baselines_from_recordings`; ``--belt`` applies as in the replay), or
+``windows.parquet`` files / replay output directories (``rejects.parquet`` and ``summary.json``
+beside them are used when present: the rejects for the reference reject fraction, the summary
+for each belt's description, with ``--belt`` over it). One baseline is learned per belt
+(:func:`pipelines.detect.fit_baselines`); all go into one JSON file.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from monitor.baseline import fit_baseline
 from monitor.config import BeltDescription, load_belt_file
 from monitor.deviation import OBSERVABLES
 from monitor.errors import ConfigError, InputDataError
-from pipelines.detect import write_baselines
+from pipelines.detect import fit_baselines, fit_baselines_from_recordings, write_baselines
 
 
 def register(subparsers) -> None:
@@ -63,6 +62,7 @@ def _read_parquet(path: Path, what: str) -> pd.DataFrame:
 
 
 def _from_windows_files(inputs: list[Path]):
+    """Windows, rejects and the descriptions the replays used (``summary.json``), from replay outputs."""
     windows, rejects, descriptions = [], [], {}
     for item in inputs:
         path = item / "windows.parquet" if item.is_dir() else item
@@ -72,23 +72,27 @@ def _from_windows_files(inputs: list[Path]):
         summary = path.parent / "summary.json"
         if summary.exists():
             try:
-                belts = json.loads(summary.read_text()).get("belts", {})
-            except json.JSONDecodeError:
-                raise InputDataError(f"{summary}: not valid JSON") from None
+                belts = json.loads(summary.read_text(encoding="utf-8")).get("belts", {})
+            except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+                raise InputDataError(f"{summary}: not a replay summary") from None
             for belt_id, entry in belts.items():
                 if "description" in entry:
                     descriptions[belt_id] = BeltDescription.from_mapping(entry["description"])
-    return windows, rejects, descriptions
+    windows = pd.concat(windows, ignore_index=True)
+    return windows, (pd.concat(rejects, ignore_index=True) if rejects else None), descriptions
 
 
-def _from_recordings(inputs: list[Path], belt_file):
-    try:
-        from pipelines.replay import replay
-    except ImportError:  # the replay is a separate issue; without it only windows.parquet can be read
-        raise InputDataError("recordings need the replay, which is not installed; give a windows.parquet instead") from None
-    with tempfile.TemporaryDirectory(prefix="belt-monitor-baseline-") as tmp:
-        replay(inputs, tmp, belt_file=belt_file, results_mcap=False)
-        return _from_windows_files([Path(tmp)])
+def _with_belt_file(descriptions: dict, belt_ids, belt_file) -> dict:
+    """The replays' descriptions with a belt file's ``[belt]`` (where none) and ``[belts.<id>]`` over them."""
+    default, overrides = load_belt_file(belt_file) if belt_file else (None, {})
+    out = {}
+    for belt_id in belt_ids:
+        base = descriptions.get(belt_id) or default
+        if base is None and belt_id not in overrides:
+            print(f"belt-monitor: belt {belt_id}: no description found; the ST1600 specimen's is assumed", file=sys.stderr)
+        out[belt_id] = BeltDescription.from_mapping({**overrides.get(belt_id, {}), "belt_id": belt_id}, error=ConfigError,
+                                                    base=base or BeltDescription())
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -97,33 +101,18 @@ def run(args: argparse.Namespace) -> int:
     if any(recordings) and not all(recordings):
         raise ConfigError("give either MCAP recordings or windows.parquet files, not both")
     if all(recordings):
-        windows, rejects, descriptions = _from_recordings(inputs, args.belt)
+        baselines = fit_baselines_from_recordings(inputs, belt_file=args.belt, belt_ids=args.belt_ids, bin_s=args.bin_s)
     else:
         windows, rejects, descriptions = _from_windows_files(inputs)
-    windows = pd.concat(windows, ignore_index=True)
-    rejects = pd.concat(rejects, ignore_index=True) if rejects else None
-    if windows.empty or "belt_id" not in windows:
-        raise InputDataError("no accepted windows in the input: nothing to learn a baseline from")
-    default, overrides = load_belt_file(args.belt) if args.belt else (None, {})
-    found = sorted(pd.unique(windows["belt_id"].astype(str)))
-    wanted = args.belt_ids or found
-    missing = sorted(set(wanted) - set(found))
-    if missing:
-        raise InputDataError(f"belt(s) {', '.join(missing)} not in the input; found {', '.join(found)}")
-    baselines = []
-    for belt_id in wanted:
-        base = descriptions.get(belt_id) or default or BeltDescription()
-        belt = BeltDescription.from_mapping({**overrides.get(belt_id, {}), "belt_id": belt_id}, error=ConfigError, base=base)
-        if belt_id not in descriptions and default is None and belt_id not in overrides:
-            print(f"belt-monitor: belt {belt_id}: no description found; the ST1600 specimen's is assumed", file=sys.stderr)
-        w = windows[windows["belt_id"].astype(str) == belt_id]
-        r = rejects[rejects["belt_id"].astype(str) == belt_id] if rejects is not None else None
-        baseline = fit_baseline(w, belt=belt, rejects=r, bin_s=args.bin_s)
-        baselines.append(baseline)
+        found = sorted(pd.unique(windows["belt_id"].astype(str))) if "belt_id" in windows else []
+        wanted = [b for b in args.belt_ids or found if b in found]  # fit_baselines names any missing one
+        descriptions = _with_belt_file(descriptions, wanted, args.belt)
+        baselines = fit_baselines(windows, rejects, descriptions, belt_ids=args.belt_ids, bin_s=args.bin_s)
+    for belt_id, baseline in baselines.items():
         c = baseline.commissioning
         spread = ", ".join(f"{name} {100 * np.sqrt(baseline.spread[j, j]):.3f} %" for j, name in enumerate(OBSERVABLES))
         print(f"{belt_id}: {c.n_windows} windows in {c.n_bins} bins ({c.t_first[:16]} to {c.t_last[:16]}); "
               f"degrees {[m.degree for m in baseline.models]}; spread {spread}")
-    path = write_baselines(args.out, baselines)
+    path = write_baselines(args.out, baselines.values())
     print(f"baseline written: {path}")
     return 0
