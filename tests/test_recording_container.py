@@ -46,9 +46,12 @@ def test_not_mcap_empty_missing(tmp_path):
         read_recordings(tmp_path)
 
 
+def test_the_foreign_files_are_there():
+    assert len(FOREIGN) >= 5, "the shared foreign MCAP files (../shared/data/mcap-foreign) are missing"
+
+
 @pytest.mark.parametrize("path", FOREIGN, ids=[p.name for p in FOREIGN])
 def test_foreign_files_have_no_belt_channels(path):
-    assert FOREIGN, "the shared foreign MCAP files are missing"
     with pytest.raises(InputDataError) as info:
         list(read_recordings(path))
     message = str(info.value)

@@ -123,13 +123,17 @@ def test_overlapping_and_conflicting_blocks_keep_the_first(tmp_path):
     ]
     path = write_messages(tmp_path / "overlap.mcap", messages)
     reader = read_recordings(path)
-    samples, _ = samples_of(reader)
+    samples, chunks = samples_of(reader)
     belt = reader.report.belts["b1"]
     assert belt.overlapping["tension"] == 10 and belt.conflicting["displacement"] == 20
     assert samples["b1"][T0 + 5 * H] == (x[5] * 3000, x[5])  # the first block's values
     # the overlapping block's tail continues the tension stream, off the grid by half an interval:
-    # interpolated (all zeros there) and flagged as timing jitter
+    # interpolated (all zeros there); the junction's interval of 1.5 h is timing jitter |dt - h|/h
+    # = 0.5 on the two grid samples interpolated across it, the tail's own intervals none
     assert samples["b1"][T0 + 25 * H][0] == 0.0
+    [chunk] = chunks
+    assert chunk.first_index == 0 and chunk.n_samples == 30  # tension ends at 29.5 h
+    assert chunk.timing_jitter.tolist() == [0.0] * 19 + [0.5, 0.5] + [0.0] * 9
     assert any("overlapping" in line for line in reader.report.lost_lines())
 
 
@@ -379,7 +383,9 @@ def test_load_time_series(tmp_path, packed64):
     first = segments[0]
     assert len(first) == 180 * 20 and first.sample_rate_Hz == 20.0
     np.testing.assert_allclose(np.diff(first.t_s), 0.05)
-    assert np.all(np.abs(first.temperature_C - 20.0) < 0.5)  # 20 degC with 0.05 degC noise
+    # 20 degC sampled with 0.05 degC noise; joined values interpolate between samples, so none is
+    # farther from 20 than the farthest of the few samples: within 5 standard deviations
+    assert np.all(np.abs(first.temperature_C - 20.0) < 5 * 0.05)
     assert first.description.belt_id == "b1"
     sc = scenario({"belts": [{"belt_id": "a"}, {"belt_id": "b"}]})
     two, _ = write_scenario(sc, tmp_path / "two.mcap")

@@ -49,8 +49,10 @@ def test_identified_values_match_the_truth(round_trip):
     windows = pd.read_parquet(result.outputs["windows"])
     merged = _with_truth(windows, pd.read_parquet(truth_path))
     assert len(merged) > 100
-    assert np.allclose(merged["frequency_Hz"], merged["frequency_Hz_true"], rtol=1e-3)
-    assert np.allclose(merged["amplitude_mm"], merged["amplitude_mm_true"], rtol=2e-3)
+    # frequency (one estimate per epoch) and amplitude within 5 of their standard errors
+    for name, se in (("frequency_Hz", "frequency_se_Hz"), ("amplitude_mm", "amplitude_mm_se")):
+        z = (merged[name] - merged[f"{name}_true"]) / merged[se]
+        assert np.max(np.abs(z)) < 5, name
     # E_m1 = q0 + E''(1 + (w tau)^2)/(w tau) with w tau = (E' - q0)/E'': its first-order standard
     # error holds only where E' - q0 is well determined (PHYSICS.md section 5); at 0.05 Hz it is not
     gap = merged["storage_MPa"] - merged["relaxed_MPa"]
@@ -257,6 +259,10 @@ def test_cli_sensor_fault_fixture(capsys, tmp_path):
     assert summary["belts"]["b1"]["segments"] == 2  # the 30 s dropout
 
 
+def test_the_foreign_files_are_there():
+    assert len(FOREIGN) >= 5, "the shared foreign MCAP files (../shared/data/mcap-foreign) are missing"
+
+
 @pytest.mark.parametrize("path", FOREIGN, ids=[p.name for p in FOREIGN])
 def test_cli_foreign_files_exit_3_with_one_line(capsys, tmp_path, path):
     code, err = _cli(capsys, "replay", path, "--out", tmp_path / "out")
@@ -316,7 +322,7 @@ def test_operating_point_steps_inside_a_continuous_recording(tmp_path):
         straddling = rejects[(rejects["t_start"] < change) & (rejects["t_end"] > change)]
         assert len(straddling) >= 1 and reason in set(straddling["reason"])
     late = windows[windows["t_start"] > start + pd.Timedelta("10min")]
-    assert np.allclose(late["frequency_Hz"], 0.05, rtol=1e-3)
+    assert len(late) > 10 and np.max(np.abs(late["frequency_Hz"] - 0.05) / late["frequency_se_Hz"]) < 5
     merged = _with_truth(windows, pd.read_parquet(truth_path))
     z = (merged["storage_MPa"] - merged["storage_MPa_true"]) / merged["storage_MPa_se"]
     assert np.max(np.abs(z)) < 5

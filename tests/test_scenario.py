@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import BASE_SCENARIO, read_messages, scenario
+from conftest import read_messages, scenario
 from monitor.errors import ConfigError
 from monitor.laws import CombinedLaw
 from monitor.recording import read_recordings
@@ -237,7 +237,10 @@ def test_spikes_noise_and_jitter_faults(tmp_path):
     messages = [m for m in read_messages(path) if m[0] == "/belt/b1/tension"]
     stamps = np.array(sorted(m[1] for m in messages))
     offsets = (stamps - stamps[0]) / 1e9 - np.round((stamps - stamps[0]) / 1e9 * 20) / 20
-    assert 0.001 < np.std(offsets) < 0.003  # logged times off by ~2 ms
+    # logged times off by white noise of 2 ms (the first stamp's own offset only shifts them all):
+    # the sample standard deviation of n Gaussian values has a relative standard error 1/sqrt(2(n-1))
+    n = offsets.size
+    assert n == 180 * 20 and abs(np.std(offsets) / 0.002 - 1) < 5 / math.sqrt(2 * (n - 1))
     values = np.array([float(m[2].split(b'"value":')[1].rstrip(b"}")) for m in sorted(messages, key=lambda m: m[1])])
     jumps = np.abs(values - np.median(values)) > 6000.0  # spikes of 5000 N on a ~3300 +- 3700 N signal
     assert 3 <= jumps.sum() <= 20  # Poisson with mean 10
@@ -263,5 +266,10 @@ def test_shapes_and_compressions(tmp_path, overrides):
     assert reader.report.belts["b1"].aligned_samples == 2 * 180 * 20 and not reader.report.losses
 
 
-def test_base_scenario_is_small():
-    assert BASE_SCENARIO["recording"]["sample_rate_hz"] == 20.0  # the tests' sizes assume it
+def test_the_base_scenario_is_two_bursts_of_3600_samples(tmp_path):
+    # the sizes the recording and replay tests count on
+    reader = read_recordings(write_scenario(scenario(), tmp_path / "base.mcap")[0])
+    chunks = list(reader)
+    belt = reader.report.belts["b1"]
+    assert belt.segments == 2 and belt.aligned_samples == 2 * 180 * 20 and {c.sample_rate_Hz for c in chunks} == {20.0}
+    assert [c.start_ns for c in chunks if c.first_index == 0] == [T0.value, T0.value + 600 * 10**9]

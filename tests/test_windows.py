@@ -72,7 +72,7 @@ def test_clean_windows_count_skip_and_accuracy():
     assert len(windows) == (x.size - skip) // L - 3 + 1
     first = (windows["t_start"].iloc[0].value - T0) / 1e9
     assert first == pytest.approx(skip / FS, abs=1 / FS)
-    assert np.allclose(windows["frequency_Hz"], 0.1, rtol=1e-4)
+    assert np.max(np.abs(windows["frequency_Hz"] - 0.1) / windows["frequency_se_Hz"]) < 5
     n = len(windows)
     for name, value in truth(belt, 0.1).items():
         z = (windows[name] - value) / windows[f"{name}_se"]
@@ -180,7 +180,7 @@ def test_amplitude_step_rejects_straddling_windows_only():
     assert len(straddling) >= 2
     assert all((straddling["t_start"] < change) & (straddling["t_end"] > change))
     after = windows[windows["t_start"] > change]
-    assert np.allclose(after["amplitude_mm"], 1.0, atol=0.005)
+    assert len(after) > 5 and np.max(np.abs(after["amplitude_mm"] - 1.0) / after["amplitude_mm_se"]) < 5
     assert not any((windows["t_start"] < change) & (windows["t_end"] > change))
 
 
@@ -191,7 +191,7 @@ def test_frequency_step_splits_the_segment():
     assert len(_rejected(rejects, "frequency_change")) == 3
     assert sorted(windows["epoch"].unique()) == [0, 1]
     late = windows[windows["epoch"] == 1]
-    assert np.allclose(late["frequency_Hz"], 0.12, rtol=1e-3) and all(late["t_start"] > change)
+    assert np.max(np.abs(late["frequency_Hz"] - 0.12) / late["frequency_se_Hz"]) < 5 and all(late["t_start"] > change)
     value = truth(belt, 0.12)["storage_MPa"]
     z = (late["storage_MPa"] - value) / late["storage_MPa_se"]
     assert np.max(np.abs(z)) < 5
