@@ -26,7 +26,8 @@ rejected (``operating_point_change``).
 (:data:`GATE_REASONS`): non-finite samples, flat line (stuck sensor), clipping/saturation,
 spikes, timing jitter, operating-point change, harmonic distortion (a specific cause of a poor
 fit, so checked before the general ones), fit R^2, signal-to-noise ratio. The windows that pass
-are identified together, one call of :func:`monitor.inversion.identify` per chunk; the
+are identified together, one call of :func:`monitor.inversion.identify` for the windows an
+epoch's buffered samples complete (one per pass over the epoch, usually one per chunk); the
 inversion's own rejections (:data:`monitor.inversion.REASONS`) are added.
 
 Thresholds (:class:`WindowSettings`) and why: R^2 0.99 and SNR 20 sit far below healthy
