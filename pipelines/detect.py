@@ -43,9 +43,10 @@ from monitor.fileio import atomic_output, atomic_write_text
 from monitor.report import write_maintenance_report
 
 __all__ = ["OUTPUT_NAMES", "DetectionStage", "read_baselines", "write_baselines", "read_state", "fit_baselines",
-           "fit_baselines_from_recordings", "demo", "DEMO"]
+           "fit_baselines_from_recordings", "DEMO"]
 
-#: The bundled demonstration: a degumming recording and its belt's commissioning baseline.
+#: The bundled demonstration (``make demo``, :mod:`pipelines.demo`): a degumming recording and its belt's
+#: commissioning baseline.
 DEMO = {
     "recording": Path(__file__).resolve().parent.parent / "fixtures" / "recordings" / "degumming.mcap",
     "baseline": Path(__file__).resolve().parent.parent / "fixtures" / "baselines" / "b1.json",
@@ -280,20 +281,3 @@ class DetectionStage:
             "detector_rejects": int(len(result.rejects)),
             "files": {name: str(p.name) for name, p in paths.items()},
         }
-
-
-def demo(out_dir="reports/demo"):
-    """Replay the bundled degumming recording with its bundled baseline.
-
-    The recording is ``fixtures/recordings/degumming.mcap``; the baseline
-    ``fixtures/baselines/b1.json`` is rebuilt by ``fixtures/baselines/make_baselines.py``.
-
-    Returns
-    -------
-    ReplayResult
-        Its ``out_dir`` holds ``report.html``.
-    """
-    from pipelines.replay import replay
-
-    stage = DetectionStage.from_files(DEMO["baseline"])
-    return replay([DEMO["recording"]], Path(out_dir), window_sink=stage)
