@@ -32,8 +32,12 @@ Per belt, in time order, each evidence bin (:mod:`monitor.drift`) goes through:
    =============== ======================================================================
    degumming       static and dynamic stiffness fall together (by the rubber's share of
                    the debonded fraction, about 0.62 d) **and** the loss factor ``a1/b1``
-                   rises by at least about as much as the stiffness fell (for any
-                   ``g >= 0``; about 1.5x for ``g = 1``)
+                   rises by at least what a degumming with unchanged damping (``g = 0``)
+                   causes at the change's operating points: 0.70 to 1.00 times the
+                   stiffness loss over the laws' domain (lowest at f 0.12 Hz, M 0.75 mm),
+                   computed from the baseline and the belt's cords
+                   (:func:`monitor.deviation.degumming_loss_factor_ratio`); ``g = 1`` gives
+                   1.1 to 1.6 times
    calibration     stiffnesses and damping scaled alike (a load-cell gain scales the whole
                    force): stiffness up or down, loss factor unchanged
    data_quality    the change coincides with bad data (many rejects, noise well above the
@@ -74,8 +78,8 @@ import pandas as pd
 from .alerts import Alert
 from .baseline import PAPER_CAUTION, PaperBaseline
 from .deviation import (
-    MEAN_CONTRASTS, OBSERVABLES, DeviationSums, compute_deviations, loss_factor_change, signature_contrasts,
-    stiffness_change, times_ns,
+    MEAN_CONTRASTS, OBSERVABLES, DeviationSums, compute_deviations, degumming_loss_factor_ratio, loss_factor_change,
+    signature_contrasts, stiffness_change, times_ns,
 )
 from .drift import DriftParameters, DriftState, update_drift
 from .errors import ConfigError, InputDataError
@@ -114,8 +118,8 @@ CAUSES = {
     "out_of_domain": "operation outside the baseline's domain",
     "unexplained": "a significant change that fits neither the degumming nor the calibration signature",
 }
-#: Version of the detector state JSON.
-STATE_SCHEMA_VERSION = 1
+#: Version of the detector state JSON (2: the degumming ratio kept with bins and change evidence).
+STATE_SCHEMA_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -301,9 +305,12 @@ class CauseRule:
 
     Parameters
     ----------
-    min_loss_factor_ratio : float
-        Smallest rise of the log loss factor per unit log stiffness loss that a degumming
-        produces (about 0.96 for ``g = 0`` across the laws' domain; 0.9 leaves a margin).
+    degumming_ratio_margin : float
+        Fraction of the loss-factor rise a degumming with unchanged damping causes (the ratio
+        passed to :func:`classify_cause`) that a softening must show to count as degumming. The
+        ratio is first order in the loss; at a 5 % loss the exact rise is up to 2.5 % lower, and
+        the detector's stiffness change weighs the static and dynamic stiffness by their
+        uncertainty rather than equally (they fall by up to 3 % differently): 0.9 covers both.
     significance : float
         Standard errors by which the loss-factor change must fall short of the degumming
         minimum for degumming to be ruled out.
@@ -320,7 +327,7 @@ class CauseRule:
         this many bins as uncertainty, besides the baseline's level uncertainty.
     """
 
-    min_loss_factor_ratio: float = 0.9
+    degumming_ratio_margin: float = 0.9
     significance: float = 2.0
     consistency: float = 4.0
     data_quality_limit: float = 0.4
@@ -329,7 +336,7 @@ class CauseRule:
 
 @dataclass(frozen=True)
 class Diagnosis:
-    """A cause with the numbers behind it (log units)."""
+    """A cause with the numbers behind it (log units; ``degumming_ratio`` as passed to :func:`classify_cause`)."""
 
     cause: str
     ambiguous: bool
@@ -337,10 +344,12 @@ class Diagnosis:
     stiffness_change_se: float
     loss_factor_change: float
     loss_factor_change_se: float
+    degumming_ratio: float
     reason: str
 
 
-def classify_cause(change, covariance, direction: str, mean_data_quality: float, rule: CauseRule) -> Diagnosis:
+def classify_cause(change, covariance, direction: str, mean_data_quality: float, rule: CauseRule, *,
+                   degumming_ratio: float) -> Diagnosis:
     """Name the cause of a change (see the table in the module docstring).
 
     Parameters
@@ -355,6 +364,11 @@ def classify_cause(change, covariance, direction: str, mean_data_quality: float,
     mean_data_quality : float
         Mean data-quality score over the change.
     rule : CauseRule
+    degumming_ratio : float
+        Rise of the log loss factor per unit log stiffness loss that a degumming with
+        unchanged damping causes at the change's operating points
+        (:func:`monitor.deviation.degumming_loss_factor_ratio`, averaged as
+        :attr:`monitor.drift.ChangeEvidence.degumming_ratio`); any ``g > 0`` raises it.
 
     Returns
     -------
@@ -362,18 +376,19 @@ def classify_cause(change, covariance, direction: str, mean_data_quality: float,
     """
     s, t = (float(v) for v in change)
     s_se, t_se = (float(v) for v in np.sqrt(np.diag(covariance)))
-    numbers = (s, s_se, t, t_se)
+    numbers = (s, s_se, t, t_se, float(degumming_ratio))
     pct = f"stiffness {100 * s:+.3f} % (se {100 * s_se:.3f}), loss factor {100 * t:+.3f} % (se {100 * t_se:.3f})"
     if mean_data_quality >= rule.data_quality_limit:
         return Diagnosis("data_quality", False, *numbers, f"{pct}; the change coincides with bad data "
                          f"(mean data-quality score {mean_data_quality:.2f})")
     zero_like = abs(t) <= rule.consistency * t_se
     if direction == "softening":
-        expected = rule.min_loss_factor_ratio * abs(s)
+        expected = rule.degumming_ratio_margin * degumming_ratio * abs(s)
         degumming_possible = t >= expected - rule.significance * t_se
         if degumming_possible:
             return Diagnosis("degumming", zero_like, *numbers,
-                             f"{pct}; softening with the loss factor up by at least {100 * expected:.3f} % as degumming implies"
+                             f"{pct}; softening with the loss factor up by at least {100 * expected:.3f} %, as a degumming "
+                             f"implies at these operating points ({degumming_ratio:.2f} x the stiffness loss, less a margin)"
                              + ("; a gain error cannot be ruled out yet" if zero_like else ""))
         if zero_like:
             return Diagnosis("calibration", False, *numbers,
@@ -525,6 +540,9 @@ class BinAccumulator:
         Min and max of ``M``, ``f``, ``T`` over valid windows.
     baseline_log_sum : tuple of 3 float
         Sum of the usable windows' baseline predictions (logs), for the report.
+    degumming_ratio_sum : float
+        Sum over the usable windows of the loss-factor rise per unit stiffness loss a degumming
+        with unchanged damping causes at their operating points.
     """
 
     bin: int
@@ -541,6 +559,13 @@ class BinAccumulator:
     t_last: int | None = None
     ranges: tuple[float, ...] = _NO_RANGE
     baseline_log_sum: tuple[float, ...] = (0.0, 0.0, 0.0)
+    degumming_ratio_sum: float = 0.0
+
+    @property
+    def degumming_ratio(self) -> float:
+        """Mean degumming ratio of the usable windows (NaN without any)."""
+        n = self.deviations.n_windows
+        return self.degumming_ratio_sum / n if n else float("nan")
 
     def added(self, batch: "_BinBatch") -> "BinAccumulator":
         """With one batch's windows and rejects of this bin."""
@@ -569,6 +594,7 @@ class BinAccumulator:
             _max_opt(self.t_last, int(times1.max()) if times1.size else None),
             tuple(ranges),
             tuple((np.asarray(self.baseline_log_sum) + batch.baseline_log[u].sum(axis=0)).tolist()),
+            self.degumming_ratio_sum + float(batch.degumming_ratio[u].sum()),
         )
 
     def to_dict(self) -> dict:
@@ -578,7 +604,7 @@ class BinAccumulator:
                 "share_sum": self.share_sum, "share_count": self.share_count, "log_noise_sum": self.log_noise_sum,
                 "noise_count": self.noise_count, "t_first": self.t_first, "t_last": self.t_last,
                 "ranges": [v if math.isfinite(v) else None for v in self.ranges],
-                "baseline_log_sum": list(self.baseline_log_sum)}
+                "baseline_log_sum": list(self.baseline_log_sum), "degumming_ratio_sum": self.degumming_ratio_sum}
 
     @classmethod
     def from_dict(cls, data: dict) -> "BinAccumulator":
@@ -588,7 +614,7 @@ class BinAccumulator:
                    int(data["rejected"]), int(data["out_of_domain"]), float(data["isolation_sum"]),
                    float(data["share_sum"]), int(data["share_count"]), float(data["log_noise_sum"]),
                    int(data["noise_count"]), data["t_first"], data["t_last"], ranges,
-                   tuple(map(float, data["baseline_log_sum"])))
+                   tuple(map(float, data["baseline_log_sum"])), float(data["degumming_ratio_sum"]))
 
 
 def _min_opt(a, b):
@@ -618,13 +644,14 @@ class _BinBatch:
     r0: np.ndarray
     r1: np.ndarray
     baseline_log: np.ndarray
+    degumming_ratio: np.ndarray
 
     @classmethod
     def rejects_only(cls, r0: np.ndarray, r1: np.ndarray) -> "_BinBatch":
         """A bin of this batch with rejects (start and end times, ns) and no windows."""
         none = np.zeros(0)
         return cls(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), none, none, np.zeros(0, bool),
-                   np.zeros(0, bool), np.zeros(0, bool), none, none, none, (none,) * 3, r0, r1, np.zeros((0, 3)))
+                   np.zeros(0, bool), np.zeros(0, bool), none, none, none, (none,) * 3, r0, r1, np.zeros((0, 3)), none)
 
 
 @dataclass(frozen=True)
@@ -808,7 +835,8 @@ def _commit(state: BeltState, acc: BinAccumulator, ctx: _Context) -> tuple[BeltS
     n_usable = acc.deviations.n_windows
     if n_usable:
         pooled = acc.deviations.pooled()
-        drift, step = update_drift(drift, pooled[0], pooled[1] + pooled[2], dq, _iso(t_first), p.drift)
+        drift, step = update_drift(drift, pooled[0], pooled[1] + pooled[2], dq, _iso(t_first), p.drift,
+                                   degumming_ratio=acc.degumming_ratio)
     iso_bin = acc.isolation_sum / n_usable if n_usable else 0.0
     drift_risk = p.threshold.risk(drift.cusum)
     risk = fuse_risk(drift_risk, iso_bin, p.isolation_weight)
@@ -823,15 +851,16 @@ def _commit(state: BeltState, acc: BinAccumulator, ctx: _Context) -> tuple[BeltS
         # the isolation forest) is judged on the bin itself
         change = drift.change
         estimate = change.estimate() if drift.cusum > 0 else None
-        direction, mean_dq = drift.direction, change.mean_data_quality
+        direction, mean_dq, ratio = drift.direction, change.mean_data_quality, change.degumming_ratio
         if estimate is None and pooled is not None:
             estimate = signature_contrasts(pooled[0], pooled[1] + pooled[2])
             direction = "softening" if step.stiffness_change <= 0 else "stiffening"
-            mean_dq = dq
+            mean_dq, ratio = dq, acc.degumming_ratio
         if estimate is not None:
             systematic = ctx.baseline.level_covariance + ctx.baseline.spread / p.cause.independent_bins
             level_cov = MEAN_CONTRASTS @ systematic @ MEAN_CONTRASTS.T
-            diagnosis = classify_cause(estimate[0], estimate[1] + level_cov, direction, mean_dq, p.cause)
+            diagnosis = classify_cause(estimate[0], estimate[1] + level_cov, direction, mean_dq, p.cause,
+                                       degumming_ratio=ratio)
     cause = diagnosis.cause if diagnosis is not None else (state.cause if condition.level > 0 else None)
     if condition.level > 0 and cause is None:
         cause = "unexplained"
@@ -1062,6 +1091,7 @@ class Detector:
             residual_N = w["force_residual_N"].to_numpy(dtype=float) if "force_residual_N" in w else np.full(len(w), np.nan)
             noise_ref = getattr(getattr(ctx.baseline, "commissioning", None), "noise_reference_N", None)
             operating = [w[c].to_numpy(dtype=float) for c in ("amplitude_mm", "frequency_Hz", "temperature_C")]
+            ratio = degumming_loss_factor_ratio(dev.baseline_log_values, operating[1], ctx.baseline.belt)
         w_edges = np.searchsorted(bw, bins, side="left"), np.searchsorted(bw, bins, side="right")
         r_edges = np.searchsorted(br, bins, side="left"), np.searchsorted(br, bins, side="right")
         outcomes: dict[int, _Outcome] = {}
@@ -1075,7 +1105,8 @@ class Detector:
                 batch = _BinBatch(dev.residual[at], dev.window_covariance[at], dev.baseline_covariance[at],
                                   tw0[at], tw1[at], dev.usable[at], valid, dev.in_domain[at], iso[at],
                                   dev.rubber_share[at], np.log(rn / noise_ref) if noise_ref else np.zeros(0),
-                                  tuple(v[at][valid] for v in operating), *rejected, dev.baseline_log_values[at])
+                                  tuple(v[at][valid] for v in operating), *rejected, dev.baseline_log_values[at],
+                                  ratio[at])
             else:
                 batch = _BinBatch.rejects_only(*rejected)
             if state.open_bin is not None and state.open_bin.bin != b:
@@ -1157,6 +1188,7 @@ def _evidence(drift: DriftState, step, diagnosis, risk, drift_risk, iso_bin, dq,
             "loss_factor_change_percent": round(100 * diagnosis.loss_factor_change, 4),
             "loss_factor_change_se_percent": round(100 * diagnosis.loss_factor_change_se, 4),
             "change_since": drift.change.t_start, "bins_in_change": drift.change.n_bins,
+            "degumming_loss_factor_ratio": round(diagnosis.degumming_ratio, 4),
             "cause_reason": diagnosis.reason, "cause_ambiguous": diagnosis.ambiguous,
         })
         if diagnosis.cause == "degumming" and math.isfinite(share) and share > 0:

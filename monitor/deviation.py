@@ -45,6 +45,7 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "StandardLinearSolidArray",
     "whole_belt_log",
+    "degumming_loss_factor_ratio",
     "Observations",
     "observe",
     "times_ns",
@@ -123,6 +124,60 @@ def whole_belt_log(belt: BeltDescription, rubber: StandardLinearSolid, amplitude
     omega = 2 * np.pi * np.asarray(frequency_Hz, dtype=float)
     coef = belt.belt(rubber).steady_state(M, frequency_Hz, 1.0)  # a0 per mm of offset at x0 = 1 mm
     return np.log(np.stack(np.broadcast_arrays(coef.a0_N, coef.b1_N / M, coef.a1_N / (omega * M)), axis=-1))
+
+
+def degumming_loss_factor_ratio(log_values, frequency_Hz, belt: BeltDescription, damping_gain: float = 0.0) -> np.ndarray:
+    """Rise of the whole-belt log loss factor per unit fall of the log stiffness in an early degumming.
+
+    Degumming (:class:`monitor.scenario.Degumming`) scales the rubber's springs by ``1 - d`` and its
+    dashpot by ``1 + g d``, i.e. ``E*(w) -> (1 - d) E*(w (1 + g d)/(1 - d))``. To first order in
+    ``d`` the relaxed modulus falls by ``d q0`` and
+
+        dE' = -d [E' - (1 + g) w dE'/dw],     dE'' = -d [E'' - (1 + g) w dE''/dw],
+
+    where for a standard linear solid with ``x = w tau = (E' - q0)/E''`` (PHYSICS.md section 2)
+    ``w dE'/dw = 2 x E''/(1 + x^2)`` and ``w dE''/dw = E'' (1 - x^2)/(1 + x^2)``. The rubber's
+    ``q0, E', E''`` at each point are those the given whole-belt observables imply once the cords'
+    known part is removed, so the ratio follows the baseline it is computed from (learned or the
+    paper's). It is the loss-factor change ``dlog c - dlog k_d`` over minus the stiffness change,
+    the plain mean of ``dlog k_s`` and ``dlog k_d``; ``g = 0`` (damping unchanged) gives the
+    smallest ratio of any ``g >= 0``. Over the laws' domain it runs from about 0.70 (f 0.12 Hz,
+    M 0.75 mm, where ``w tau`` reaches 0.4) to 1.00 (f 0.02 Hz) for ``g = 0``; an exact finite
+    ``d`` of 5 % gives up to 2.5 % less than this first-order value.
+
+    Parameters
+    ----------
+    log_values : ndarray, (..., 3)
+        Log whole-belt observables (:data:`OBSERVABLES`) of the healthy belt, e.g. a baseline's.
+    frequency_Hz : ndarray, (...)
+    belt : BeltDescription
+        Cords and geometry.
+    damping_gain : float
+        ``g``.
+
+    Returns
+    -------
+    ndarray, (...)
+        The ratio; 1 (the limit without dispersion) where the observables imply no rubber
+        stiffness to lose.
+    """
+    k_static, k_dynamic, damping = np.moveaxis(np.exp(np.asarray(log_values, dtype=float)), -1, 0)
+    g, cords = belt.geometry, belt.cords
+    omega = 2 * np.pi * np.asarray(frequency_Hz, dtype=float)
+    area = g.matrix_area_mm2 / g.gauge_length_mm
+    cord_stiffness = g.total_cord_area_mm2 * cords.modulus_MPa / g.gauge_length_mm
+    relaxed = (k_static - cord_stiffness) / area
+    storage = (k_dynamic - cord_stiffness) / area
+    loss = omega * (damping - g.total_cord_area_mm2 * cords.damping_MPa_s / g.gauge_length_mm) / area
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.where((loss > 0) & (storage > relaxed), (storage - relaxed) / loss, 0.0)
+        lag = 1.0 + damping_gain
+        d_static = -area * relaxed / k_static
+        d_dynamic = -area * (storage - lag * 2 * x * loss / (1 + x**2)) / k_dynamic
+        d_damping = -area * (loss - lag * loss * (1 - x**2) / (1 + x**2)) / (omega * damping)
+        stiffness = (d_static + d_dynamic) / 2
+        ratio = (d_damping - d_dynamic) / -stiffness
+    return np.where(np.isfinite(ratio) & (stiffness < 0), ratio, 1.0)
 
 
 def _require(frame: pd.DataFrame, columns) -> None:

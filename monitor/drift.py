@@ -16,7 +16,8 @@ damping coefficient) and covariance ``C``:
 
 * for each side, the inverse-variance means of the bins' stiffness change and loss-factor
   change (:func:`monitor.deviation.signature_contrasts`) since that side last left zero (the
-  CUSUM's estimate of the change and of when it began), used to name the cause
+  CUSUM's estimate of the change and of when it began), with the loss-factor rise a degumming
+  would cause at those bins' operating points, used to name the cause
   (:func:`monitor.detection.classify_cause`);
 * an EWMA of the deviation vector with weight ``lambda`` and its covariance
   (``V <- (1-lambda)^2 V + lambda^2 C``), the smoothed trend a report shows.
@@ -99,6 +100,9 @@ class ChangeEvidence:
         ISO time of the first bin of the change.
     data_quality_sum : float
         Sum of the bins' data-quality scores (their mean tells whether bad data coincided).
+    degumming_ratio_sum : float
+        ``sum r_b / V_b,11`` with ``r_b`` the bin's loss-factor rise per unit stiffness loss of a
+        degumming with unchanged damping (:func:`monitor.deviation.degumming_loss_factor_ratio`).
     """
 
     weights: tuple[float, ...] = (0.0, 0.0)
@@ -107,9 +111,10 @@ class ChangeEvidence:
     n_bins: int = 0
     t_start: str | None = None
     data_quality_sum: float = 0.0
+    degumming_ratio_sum: float = 0.0
 
-    def added(self, contrasts, covariance, data_quality: float, t_iso: str) -> "ChangeEvidence":
-        """With one more bin's contrasts (2,) and their covariance (2, 2)."""
+    def added(self, contrasts, covariance, data_quality: float, t_iso: str, degumming_ratio: float) -> "ChangeEvidence":
+        """With one more bin's contrasts (2,), their covariance (2, 2) and its degumming ratio."""
         var = np.diag(covariance)
         return ChangeEvidence(
             tuple((np.asarray(self.weights) + 1.0 / var).tolist()),
@@ -118,7 +123,18 @@ class ChangeEvidence:
             self.n_bins + 1,
             self.t_start or t_iso,
             self.data_quality_sum + float(data_quality),
+            self.degumming_ratio_sum + float(degumming_ratio) / float(var[1]),
         )
+
+    @property
+    def degumming_ratio(self) -> float:
+        """Loss-factor rise per unit stiffness loss a degumming (``g = 0``) causes in the mean change.
+
+        The loss-factor mean weighs bin ``b`` by ``1 / V_b,11``; if the stiffness loss is about the
+        same in every bin, degumming moves that mean by this weighted mean of the bins' ratios
+        times the stiffness loss. NaN when empty.
+        """
+        return self.degumming_ratio_sum / self.weights[1] if self.n_bins else float("nan")
 
     def estimate(self):
         """Mean contrasts since the change began (2,) and their covariance (2, 2), or None."""
@@ -137,13 +153,15 @@ class ChangeEvidence:
     def to_dict(self) -> dict:
         """Plain data."""
         return {"weights": list(self.weights), "weighted_sum": list(self.weighted_sum), "cross": self.cross,
-                "n_bins": self.n_bins, "t_start": self.t_start, "data_quality_sum": self.data_quality_sum}
+                "n_bins": self.n_bins, "t_start": self.t_start, "data_quality_sum": self.data_quality_sum,
+                "degumming_ratio_sum": self.degumming_ratio_sum}
 
     @classmethod
     def from_dict(cls, data: dict) -> "ChangeEvidence":
         """Inverse of :meth:`to_dict`."""
         return cls(tuple(map(float, data["weights"])), tuple(map(float, data["weighted_sum"])), float(data["cross"]),
-                   int(data["n_bins"]), data["t_start"], float(data["data_quality_sum"]))
+                   int(data["n_bins"]), data["t_start"], float(data["data_quality_sum"]),
+                   float(data["degumming_ratio_sum"]))
 
 
 @dataclass(frozen=True)
@@ -222,7 +240,7 @@ class DriftStep:
 
 
 def update_drift(state: DriftState, residual, covariance, data_quality: float, t_iso: str,
-                 parameters: DriftParameters) -> tuple[DriftState, DriftStep]:
+                 parameters: DriftParameters, *, degumming_ratio: float) -> tuple[DriftState, DriftStep]:
     """Track one bin.
 
     Parameters
@@ -237,6 +255,9 @@ def update_drift(state: DriftState, residual, covariance, data_quality: float, t
     t_iso : str
         ISO time of the bin's first window.
     parameters : DriftParameters
+    degumming_ratio : float
+        The bin's loss-factor rise per unit stiffness loss of a degumming with unchanged
+        damping (kept with the change evidence).
 
     Returns
     -------
@@ -252,8 +273,8 @@ def update_drift(state: DriftState, residual, covariance, data_quality: float, t
     k = parameters.allowance
     soft = max(0.0, state.softening - zc - k)
     stiff = max(0.0, state.stiffening + zc - k)
-    soft_change = state.softening_change.added(x, V, data_quality, t_iso) if soft > 0 else ChangeEvidence()
-    stiff_change = state.stiffening_change.added(x, V, data_quality, t_iso) if stiff > 0 else ChangeEvidence()
+    soft_change = state.softening_change.added(x, V, data_quality, t_iso, degumming_ratio) if soft > 0 else ChangeEvidence()
+    stiff_change = state.stiffening_change.added(x, V, data_quality, t_iso, degumming_ratio) if stiff > 0 else ChangeEvidence()
     lam = parameters.ewma_lambda
     ewma = (1 - lam) * np.asarray(state.ewma) + lam * residual
     ewma_cov = (1 - lam) ** 2 * np.asarray(state.ewma_covariance).reshape(3, 3) + lam**2 * covariance

@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 
 from monitor.alerts import alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
-from monitor.baseline import fit_baseline
+from monitor.baseline import PaperBaseline, fit_baseline
 from monitor.config import BeltDescription
-from monitor.deviation import times_ns, whole_belt_log
+from monitor.deviation import degumming_loss_factor_ratio, times_ns, whole_belt_log
 from monitor.detection import (
     CauseRule, Detector, DetectorState, Hysteresis, IsolationScorer, LevelState, ThresholdDetector,
     classify_cause, fuse_risk, step_level,
@@ -110,6 +110,10 @@ def test_isolation_scorer_counts_only_beyond_the_commissioning_tail():
 
 # --- causes from the physics -------------------------------------------------------------------
 
+def healthy_logs(M, f, T=20.0):
+    return whole_belt_log(BeltDescription(), CombinedLaw.from_paper().predict(M, f, T).rubber(), M, f)
+
+
 def signature(d=0.0, g=1.0, gain=0.0, M=1.1, f=0.07, T=20.0):
     """True (stiffness change, loss-factor change) of the whole belt, from the model."""
     belt = BeltDescription()
@@ -118,32 +122,73 @@ def signature(d=0.0, g=1.0, gain=0.0, M=1.1, f=0.07, T=20.0):
     return np.array([(r[0] + r[1]) / 2, r[2] - r[1]])
 
 
+def ratio_at(M, f, T=20.0):
+    """The g = 0 loss-factor ratio a healthy belt's observables imply at (M, f, T)."""
+    return float(degumming_loss_factor_ratio(healthy_logs(M, f, T), f, BeltDescription()))
+
+
 SMALL = np.diag([1e-8, 1e-6])  # se 0.01 % on the stiffness, 0.1 % on the loss factor
+#: corners and middle of the laws' domain (M 0.75-1.5 mm, f 0.02-0.12 Hz)
+POINTS = [(1.1, 0.07), (0.75, 0.12), (0.9, 0.11), (1.5, 0.12), (0.75, 0.02), (1.5, 0.02)]
 
 
-@pytest.mark.parametrize("d,g", [(0.02, 1.0), (0.02, 0.0), (0.05, 2.0)])
-def test_degumming_signature_is_named_degumming(d, g):
-    change = signature(d=d, g=g)
+@pytest.mark.parametrize("M,f", POINTS)
+@pytest.mark.parametrize("g", [0.0, 1.0])
+def test_the_degumming_ratio_is_the_first_order_change_of_the_belt_model(M, f, g):
+    # the exact change of the model at a finite d differs from the first-order ratio by O(d)
+    # relative: at d = 5 % by up to 2.5 % for g = 0 and 6 % for g = 1 (slope <= 1.2 per unit d),
+    # so ~1.2e-5 at d = 1e-5; the logs' rounding (1e-15 on changes of 1e-5) is negligible
+    d = 1e-5
+    exact = signature(d=d, g=g, M=M, f=f)
+    ratio = degumming_loss_factor_ratio(healthy_logs(M, f), f, BeltDescription(), damping_gain=g)
+    assert float(ratio) == pytest.approx(exact[1] / -exact[0], rel=3e-5)
+
+
+def test_the_degumming_ratio_spans_the_stated_range_over_the_domain():
+    M, f, T = (a.ravel() for a in np.meshgrid(np.linspace(0.75, 1.5, 6), np.linspace(0.02, 0.12, 11), [0.0, 20.0, 40.0]))
+    logs = PaperBaseline.from_paper().predict(M, f, T).log_values
+    g0 = degumming_loss_factor_ratio(logs, f, BeltDescription())
+    g1 = degumming_loss_factor_ratio(logs, f, BeltDescription(), damping_gain=1.0)
+    assert g0.min() == pytest.approx(0.70, abs=0.005) and g0.max() == pytest.approx(1.00, abs=0.005)
+    assert g0[(M == 0.75) & (f == 0.12)].min() == g0.min()  # lowest where w tau is largest
+    assert g1.min() > 1.1 and g1.max() < 1.65
+
+
+@pytest.mark.parametrize("M,f", POINTS)
+@pytest.mark.parametrize("d,g", [(0.005, 0.0), (0.02, 0.0), (0.05, 0.0), (0.02, 1.0), (0.05, 2.0)])
+def test_degumming_signature_is_named_degumming_across_the_domain(M, f, d, g):
+    change = signature(d=d, g=g, M=M, f=f)
     assert change[0] < 0 and change[1] > 0
-    assert classify_cause(change, SMALL, "softening", 0.0, CauseRule()).cause == "degumming"
+    assert classify_cause(change, SMALL, "softening", 0.0, CauseRule(), degumming_ratio=ratio_at(M, f)).cause == "degumming"
 
 
+def test_at_the_corner_a_domain_wide_constant_ratio_would_miss_the_degumming():
+    # f 0.12 Hz, M 0.75 mm, g = 0: the loss factor rises by only 0.69 x the stiffness loss; with
+    # the ratio of the middle of the domain (~0.99) the rule called this 'unexplained'
+    change = signature(d=0.02, g=0.0, M=0.75, f=0.12)
+    assert ratio_at(0.75, 0.12) < 0.72
+    assert classify_cause(change, SMALL, "softening", 0.0, CauseRule(), degumming_ratio=ratio_at(1.1, 0.07)).cause == "unexplained"
+    assert classify_cause(change, SMALL, "softening", 0.0, CauseRule(), degumming_ratio=ratio_at(0.75, 0.12)).cause == "degumming"
+
+
+@pytest.mark.parametrize("M,f", POINTS)
 @pytest.mark.parametrize("gain,direction", [(0.03, "stiffening"), (-0.03, "softening")])
-def test_gain_error_signature_is_named_calibration(gain, direction):
-    change = signature(gain=gain)
+def test_gain_error_signature_is_named_calibration(M, f, gain, direction):
+    change = signature(gain=gain, M=M, f=f)
     assert abs(change[1]) < 1e-12  # a gain scales a1 and b1 alike
-    assert classify_cause(change, SMALL, direction, 0.0, CauseRule()).cause == "calibration"
+    assert classify_cause(change, SMALL, direction, 0.0, CauseRule(), degumming_ratio=ratio_at(M, f)).cause == "calibration"
 
 
 def test_a_falling_loss_factor_fits_no_signature_and_bad_data_takes_precedence():
-    rule = CauseRule()
-    assert classify_cause(np.array([-0.01, -0.02]), SMALL, "softening", 0.0, rule).cause == "unexplained"
-    assert classify_cause(signature(d=0.02), SMALL, "softening", 0.6, rule).cause == "data_quality"
+    rule, ratio = CauseRule(), ratio_at(1.1, 0.07)
+    assert classify_cause(np.array([-0.01, -0.02]), SMALL, "softening", 0.0, rule, degumming_ratio=ratio).cause == "unexplained"
+    assert classify_cause(signature(d=0.02), SMALL, "softening", 0.6, rule, degumming_ratio=ratio).cause == "data_quality"
 
 
 def test_an_undecided_softening_is_called_degumming_and_flagged():
-    # loss factor se 1 %: both 0 and the degumming minimum (0.9 x 1 %) are within reach
-    diag = classify_cause(np.array([-0.01, 0.0]), np.diag([1e-8, 1e-4]), "softening", 0.0, CauseRule())
+    # loss factor se 1 %: both 0 and the degumming minimum (0.9 x 0.99 x 1 %) are within reach
+    diag = classify_cause(np.array([-0.01, 0.0]), np.diag([1e-8, 1e-4]), "softening", 0.0, CauseRule(),
+                          degumming_ratio=ratio_at(1.1, 0.07))
     assert diag.cause == "degumming" and diag.ambiguous
 
 
@@ -188,6 +233,8 @@ def test_degumming_evidence_estimates_the_loss(degumming):
     assert se < 0.05
     assert latest["current_rubber_stiffness_loss_percent"] == pytest.approx(100 * truth, abs=4 * se + 0.03 * 100 * truth)
     assert latest["loss_factor_change_percent"] > 0 and latest["stiffness_change_percent"] < 0
+    # the g = 0 ratio of the change's operating points lies in the laws' range (0.70 to 1.00)
+    assert 0.70 <= latest["degumming_loss_factor_ratio"] <= 1.0
     assert res.alerts[-1].open
 
 

@@ -22,7 +22,8 @@ def run(zs, params=DriftParameters(), state=None, first_hour=0):
     state = state or DriftState()
     steps = []
     for i, z in enumerate(zs, start=first_hour):
-        state, step = update_drift(state, bin_with_z(z), COV, 0.0, f"2024-01-{1 + i // 24:02d}T{i % 24:02d}:00:00+00:00", params)
+        state, step = update_drift(state, bin_with_z(z), COV, 0.0, f"2024-01-{1 + i // 24:02d}T{i % 24:02d}:00:00+00:00", params,
+                                   degumming_ratio=1.0)
         steps.append(step)
     return state, steps
 
@@ -56,19 +57,21 @@ def test_change_evidence_restarts_when_the_cusum_returns_to_zero():
 def test_change_estimate_is_the_inverse_variance_mean_of_the_contrasts():
     ev = ChangeEvidence()
     rng = np.random.default_rng(0)
-    xs, Vs = [], []
-    for _ in range(5):
+    xs, Vs, ratios = [], [], rng.uniform(0.7, 1.0, 5)
+    for ratio in ratios:
         r = rng.normal(0, 1e-3, 3)
         C = COV * rng.uniform(0.5, 2.0)
         x, V = signature_contrasts(r, C)
         xs.append(x)
         Vs.append(V)
-        ev = ev.added(x, V, 0.2, "t")
+        ev = ev.added(x, V, 0.2, "t", ratio)
     mean, cov = ev.estimate()
     w = np.array([1 / np.diag(V) for V in Vs])
     np.testing.assert_allclose(mean, (w * np.array(xs)).sum(0) / w.sum(0), rtol=1e-12)
     np.testing.assert_allclose(np.diag(cov), 1 / w.sum(0), rtol=1e-12)
     assert ev.mean_data_quality == pytest.approx(0.2)
+    # the degumming ratio is averaged with the weights of the loss-factor mean
+    assert ev.degumming_ratio == pytest.approx(np.sum(w[:, 1] * ratios) / w[:, 1].sum(), rel=1e-12)
 
 
 def test_ewma_converges_geometrically_to_a_constant_deviation():
@@ -76,7 +79,7 @@ def test_ewma_converges_geometrically_to_a_constant_deviation():
     state = DriftState()
     r = np.array([-0.01, -0.01, 0.02])
     for _ in range(30):
-        state, _ = update_drift(state, r, COV, 0.0, "t", DriftParameters(ewma_lambda=lam))
+        state, _ = update_drift(state, r, COV, 0.0, "t", DriftParameters(ewma_lambda=lam), degumming_ratio=1.0)
     np.testing.assert_allclose(state.ewma, r * (1 - (1 - lam) ** 30), rtol=1e-12)
     # variance of an EWMA of independent bins: lam^2 sum (1-lam)^(2i) C
     expected = lam**2 * sum((1 - lam) ** (2 * i) for i in range(30)) * COV
