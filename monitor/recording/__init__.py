@@ -69,8 +69,8 @@ def read_recordings(
 
     Files are opened and scanned now (an unusable file raises at once); samples are read when
     the returned reader is iterated, each file opened again while its chunks are due (at most
-    ``reader.MAX_OPEN_FILES`` at once, however many files). Several files replay as one
-    time-ordered stream.
+    :data:`monitor.recording.reader.MAX_OPEN_FILES`, 16, at once, however many files).
+    Several files replay as one time-ordered stream.
 
     Parameters
     ----------
