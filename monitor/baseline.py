@@ -253,9 +253,10 @@ class PolynomialModel:
     information_inverse : ndarray, (k + 1, k + 1), optional
         ``(F'WF)^-1`` of the fit (``F`` the terms with a leading 1, ``W`` the bin weights), for
         the leverage of a new point.
-    leverage_gain : float
-        ``g``: how much faster than the fit's own variance the baseline's error grows with
-        leverage (learned from the commissioning residuals; see :func:`fit_baseline`).
+    leverage_share : float
+        ``phi`` in [0, 1]: the share of the baseline's error variance (at the mean leverage)
+        that grows in proportion to the leverage, learned from the commissioning residuals
+        (see :func:`fit_baseline`); the rest is the same everywhere.
     leverage_mean : float
         Mean leverage of the commissioning bins, at which the spread is the stated one.
     """
@@ -265,7 +266,7 @@ class PolynomialModel:
     coefficients: tuple[float, ...]
     intercept: float
     information_inverse: np.ndarray | None = field(default=None, compare=False)
-    leverage_gain: float = 0.0
+    leverage_share: float = 0.0
     leverage_mean: float = 0.0
 
     def terms(self, z: np.ndarray) -> np.ndarray:
@@ -286,28 +287,37 @@ class PolynomialModel:
         return np.einsum("ij,jk,ik->i", F, self.information_inverse, F)
 
     def spread_factor(self, z: np.ndarray) -> np.ndarray:
-        """Factor on the spread's variance at ``z``: ``(1 + g h) / (1 + g h_mean)`` (1 without leverage data)."""
-        if self.information_inverse is None:
+        """Factor on the spread's variance at ``z``: ``(1 - phi) + phi h / h_mean`` (1 without leverage data)."""
+        if self.information_inverse is None or self.leverage_mean <= 0:
             return np.ones(len(z))
-        return (1.0 + self.leverage_gain * self.leverage(z)) / (1.0 + self.leverage_gain * self.leverage_mean)
+        return (1.0 - self.leverage_share) + self.leverage_share * self.leverage(z) / self.leverage_mean
 
     def to_dict(self) -> dict:
         """Plain data."""
         out = {"degree": self.degree, "powers": [list(p) for p in self.powers],
                "coefficients": list(self.coefficients), "intercept": self.intercept}
         if self.information_inverse is not None:
-            out.update(information_inverse=self.information_inverse.tolist(), leverage_gain=self.leverage_gain,
+            out.update(information_inverse=self.information_inverse.tolist(), leverage_share=self.leverage_share,
                        leverage_mean=self.leverage_mean)
         return out
 
     @classmethod
     def from_dict(cls, data: dict) -> "PolynomialModel":
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`.
+
+        Files written before the share was introduced store a gain ``g`` of
+        ``(1 + g h)/(1 + g h_mean)``: the same factor with ``phi = g h_mean/(1 + g h_mean)``.
+        """
         inverse = data.get("information_inverse")
+        h_mean = float(data.get("leverage_mean", 0.0))
+        if "leverage_share" in data:
+            share = float(data["leverage_share"])
+        else:
+            gain = float(data.get("leverage_gain", 0.0))
+            share = gain * h_mean / (1.0 + gain * h_mean)
         return cls(int(data["degree"]), tuple(tuple(int(v) for v in p) for p in data["powers"]),
                    tuple(float(c) for c in data["coefficients"]), float(data["intercept"]),
-                   None if inverse is None else np.asarray(inverse, dtype=float),
-                   float(data.get("leverage_gain", 0.0)), float(data.get("leverage_mean", 0.0)))
+                   None if inverse is None else np.asarray(inverse, dtype=float), share, h_mean)
 
 
 @dataclass(frozen=True)
@@ -504,23 +514,22 @@ def _information_inverse(F: np.ndarray, weight: np.ndarray, alpha: float) -> np.
     return np.linalg.inv(F.T @ (F * weight[:, None]) + penalty)
 
 
-#: Largest leverage gain allowed (the error variance may grow at most this much per unit leverage).
-_MAX_LEVERAGE_GAIN = 20.0
-
-
-def _leverage_gain(leverage: np.ndarray, excess: np.ndarray) -> float:
-    """``g`` of ``E[excess] ~ B0 (1 + g h)``, least squares, clipped to ``[0, 20]``.
+def _leverage_share(leverage: np.ndarray, excess: np.ndarray) -> float:
+    """``phi`` of ``E[excess] = b0 + b1 h`` (``b0, b1 >= 0``, non-negative least squares): ``b1 h_mean / (b0 + b1 h_mean)``.
 
     ``excess`` is a bin's squared out-of-fold residual less its noise variance, ``h`` its
-    leverage. With ``g = 0`` the spread is the same everywhere.
+    out-of-fold leverage. ``b1 h`` is the part of the error that comes from the fit itself: the
+    commissioning noise propagated to the prediction (``h`` times the bins' error variance)
+    and any misfit that grows where data were sparse; ``b0`` is the rest. Where the
+    commissioning noise dominates, ``b0`` is small or, fitted freely, negative, and the whole
+    error grows with the leverage (``phi = 1``). ``phi = 0`` (spread the same everywhere) when
+    the excess does not grow with ``h``.
     """
-    A = np.column_stack([np.ones_like(leverage), leverage])
-    (b0, b1), *_ = np.linalg.lstsq(A, excess, rcond=None)
-    if b1 <= 0:
-        return 0.0
-    if b0 <= 0:
-        return _MAX_LEVERAGE_GAIN
-    return float(min(b1 / b0, _MAX_LEVERAGE_GAIN))
+    from scipy.optimize import nnls
+
+    (b0, b1), _ = nnls(np.column_stack([np.ones_like(leverage), leverage]), excess)
+    at_mean = b1 * float(np.mean(leverage))
+    return float(at_mean / (b0 + at_mean)) if b0 + at_mean > 0 else 0.0
 
 
 def _spread_from_bins(residual: np.ndarray, noise: np.ndarray) -> np.ndarray:
@@ -573,8 +582,12 @@ def fit_baseline(
     noise covariance of those means; it is what the baseline will miss at an operating point
     it has not seen. That error is larger where commissioning was sparse (near the corners of
     the domain): the squared out-of-fold residuals of the bins are regressed on their
-    out-of-fold leverage, and each variance is scaled by ``(1 + g h)/(1 + g h_mean)`` at a
-    point of leverage ``h`` (:meth:`PolynomialModel.spread_factor`).
+    out-of-fold leverage (non-negative least squares), and each variance is scaled by
+    ``(1 - phi) + phi h / h_mean`` at a point of leverage ``h``, ``phi`` the share of the error
+    that grows with the leverage (:meth:`PolynomialModel.spread_factor`). The isolation forest's
+    training data are the out-of-fold deviations of the windows standardised exactly as
+    detection standardises new ones: by the window covariance plus the baseline's covariance at
+    the window's own operating point (:meth:`LearnedBaseline.predict`).
 
     Parameters
     ----------
@@ -687,18 +700,13 @@ def fit_baseline(
     for j, model in enumerate(models):
         lev = np.bincount(bin_of, weights=out_of_fold_leverage(model) * weight, minlength=n_bins)
         excess = pooled.residual[:, j] ** 2 - pooled.noise_covariance[:, j, j]
-        gain = _leverage_gain(lev, excess)
+        share = _leverage_share(lev, excess)
         models[j] = replace(model, information_inverse=model.information_inverse * inflation,
-                            leverage_gain=gain, leverage_mean=float(np.mean(lev)))
-        cv[OBSERVABLES[j]]["leverage_gain"] = round(gain, 4)
+                            leverage_share=share, leverage_mean=float(np.mean(lev)))
+        cv[OBSERVABLES[j]]["leverage_share"] = round(share, 4)
     z_bins = pooled.residual / np.sqrt(np.diagonal(pooled.noise_covariance + spread, axis1=1, axis2=2))
     for j, name in enumerate(OBSERVABLES):
         cv[name]["fraction_beyond_3_sd"] = round(float(np.mean(np.abs(z_bins[:, j]) > 3)), 5)
-
-    standardized = residual / np.sqrt(np.diagonal(window_cov + spread, axis1=1, axis2=2))
-    if len(standardized) > _ISOLATION_SAMPLES:
-        pick = np.linspace(0, len(standardized) - 1, _ISOLATION_SAMPLES).round().astype(int)
-        standardized = standardized[pick]
 
     lo, hi = X.min(axis=0), X.max(axis=0)
     domain = OperatingDomain(*((float(a), float(b)) for a, b in zip(lo, hi)), tolerance=domain_tolerance)
@@ -719,7 +727,7 @@ def fit_baseline(
         bin_coverage=float(n_bins / (last_bin - first_bin + 1)),
         reject_fraction=reject_fraction, noise_reference_N=noise, cross_validation=cv,
     )
-    return LearnedBaseline(
+    baseline = LearnedBaseline(
         belt=belt,
         feature_mean=tuple(float(v) for v in scaler.mean_),
         feature_scale=tuple(float(v) for v in scaler.scale_),
@@ -727,9 +735,17 @@ def fit_baseline(
         spread=spread,
         domain=domain,
         commissioning=summary,
-        isolation_training=standardized,
+        isolation_training=np.zeros((0, 3)),
         created_utc=created_utc or pd.Timestamp.now(tz="UTC").isoformat(),
     )
+    # the forest's training deviations on the scale detection scores new ones on
+    # (monitor.deviation.Deviations.standardized): window covariance plus the baseline's at the point
+    pick = np.arange(len(X))
+    if len(pick) > _ISOLATION_SAMPLES:
+        pick = np.linspace(0, len(pick) - 1, _ISOLATION_SAMPLES).round().astype(int)
+    at = baseline.predict(*X[pick].T).covariance
+    standardized = residual[pick] / np.sqrt(np.diagonal(window_cov[pick] + at, axis1=1, axis2=2))
+    return replace(baseline, isolation_training=standardized)
 
 
 def _n_terms(degree: int) -> int:

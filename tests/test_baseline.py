@@ -147,6 +147,53 @@ def test_isolation_forest_refits_identically_from_the_stored_deviations(learned)
     np.testing.assert_array_equal(r1, r2)
 
 
+def test_isolation_training_is_standardised_as_detection_scores(commissioning, learned, monkeypatch):
+    # the forest's training deviations are divided by the window noise plus the baseline's
+    # covariance at each window's own operating point (LearnedBaseline.predict, as detection's
+    # Deviations.standardized); a baseline 100 times wider there changes each row by exactly
+    # sqrt((w + S) / (w + 100 S)), the out-of-fold residuals being the same
+    from monitor.baseline import LearnedBaseline
+
+    spread_at = LearnedBaseline.spread_at
+    monkeypatch.setattr(LearnedBaseline, "spread_at", lambda self, *args: 100 * spread_at(self, *args))
+    wide = fit_baseline(commissioning.windows, rejects=commissioning.rejects, created_utc="2024-03-01T00:00:00+00:00")
+    monkeypatch.undo()
+    w = commissioning.windows
+    obs = observe(w, ST1600_GEOMETRY)
+    keep = obs.valid & np.isfinite(obs.temperature_C)
+    pick = np.linspace(0, keep.sum() - 1, len(learned.isolation_training)).round().astype(int)
+    window_var = np.diagonal(obs.covariance[keep][pick], axis1=1, axis2=2)
+    points = (obs.amplitude_mm[keep][pick], obs.frequency_Hz[keep][pick], obs.temperature_C[keep][pick])
+    at = np.diagonal(learned.spread_at(*points), axis1=1, axis2=2)
+    expected = learned.isolation_training * np.sqrt((window_var + at) / (window_var + 100 * at))
+    np.testing.assert_allclose(wide.isolation_training, expected, rtol=1e-9)
+
+
+def test_a_baseline_file_with_a_leverage_gain_reads_as_the_same_spread():
+    # files written before the share stored g of (1 + g h)/(1 + g h_mean)
+    rng = np.random.default_rng(2)
+    F = np.column_stack([np.ones(40), rng.normal(size=(40, 3))])
+    inverse = np.linalg.inv(F.T @ F)
+    old = {"degree": 1, "powers": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "coefficients": [0.1, 0.2, 0.3], "intercept": 1.0,
+           "information_inverse": inverse.tolist(), "leverage_gain": 20.0, "leverage_mean": 0.1}
+    model = PolynomialModel.from_dict(old)
+    z = rng.normal(size=(30, 3))
+    h = np.einsum("ij,jk,ik->i", np.column_stack([np.ones(30), z]), inverse, np.column_stack([np.ones(30), z]))
+    np.testing.assert_allclose(model.spread_factor(z), (1 + 20 * h) / (1 + 20 * 0.1), rtol=1e-12)
+    assert PolynomialModel.from_dict(model.to_dict()) == model
+
+
+def test_a_spread_dominated_by_the_fits_own_noise_grows_with_the_leverage_uncapped():
+    # squared out-of-fold residuals proportional to the leverage (no constant part): the share
+    # is 1, so the spread scales as h / h_mean (a free fit of (1 + g h) put g at infinity)
+    from monitor.baseline import _leverage_share
+
+    h = np.random.default_rng(4).uniform(0.05, 2.0, 400)
+    assert _leverage_share(h, 3e-8 * h) == pytest.approx(1.0)
+    assert _leverage_share(h, np.full(400, 3e-8)) == pytest.approx(0.0, abs=1e-12)
+    assert _leverage_share(h, 3e-8 * (1 + h)) == pytest.approx(h.mean() / (1 + h.mean()), rel=1e-9)
+
+
 def test_polynomial_model_matches_scikit_learn_features():
     from sklearn.preprocessing import PolynomialFeatures
 
