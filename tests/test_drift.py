@@ -47,11 +47,17 @@ def test_one_corrupted_bin_adds_at_most_clip_minus_allowance():
 
 
 def test_change_evidence_restarts_when_the_cusum_returns_to_zero():
-    # two softening bins (sum 2 x 2), then a stiffening one (-(4 + 1) once clipped)
-    state, _ = run([-3.0, -3.0, 6.0])
-    assert state.softening == 0.0 and state.softening_change.n_bins == 0
-    state, _ = run([-3.0, -3.0])
-    assert state.softening_change.n_bins == 2 and state.softening_change.t_start == "2024-01-01T00:00:00+00:00"
+    # two softening bins (sums 1, then 3), then a stiffening one (3 - 4 - 1 once clipped: back to 0)
+    state, _ = run([-2.0, -3.0, 6.0])
+    assert state.softening == 0.0 and state.softening_change == ChangeEvidence()
+    assert state.stiffening == pytest.approx(3.0) and state.stiffening_change.n_bins == 1
+    # the same state goes on: a new change starts at hour 3 and knows nothing of hours 0-1
+    state, _ = run([-3.5, -3.0], state=state, first_hour=3)
+    assert state.softening == pytest.approx(2.5 + 2.0) and state.stiffening == 0.0
+    change = state.softening_change
+    assert change.n_bins == 2 and change.t_start == "2024-01-01T03:00:00+00:00"
+    assert change.estimate()[0][0] == pytest.approx(-3.25 * SE, rel=1e-12)  # equal weights: the plain mean
+    assert state.stiffening_change == ChangeEvidence()
 
 
 def test_change_estimate_is_the_inverse_variance_mean_of_the_contrasts():
