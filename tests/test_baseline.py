@@ -71,12 +71,36 @@ def test_paper_baseline_marks_extrapolations_at_the_laws_domain():
 
 
 def test_paper_spread_is_the_laws_misfit_on_the_tables():
-    # the refit laws miss Table 1's E_m1 by up to ~1 % and the tables disagree by 49 MPa at
-    # their shared point, so the static stiffness (62 % rubber) spread lies between 0.1 and 3 %
-    spread = PaperBaseline.from_paper("refit").spread
-    sd = np.sqrt(np.diag(spread))
-    assert 0.001 < sd[0] < 0.03 and 0.001 < sd[1] < 0.03
-    assert np.all(np.linalg.eigvalsh(spread) > 0)
+    # the spread is the mean outer product, over the 15 rows of Tables 1, 3 and 4, of the log
+    # whole-belt observables with the table's rubber minus those with the law's prediction at
+    # that row; recomputed here by hand ((n S_f E_f + S_m E)/L for the stiffnesses,
+    # (n S_f eta_f + S_m E''/w)/L for the damping), it must agree to rounding
+    from monitor import paper
+    from monitor.model import StandardLinearSolid
+
+    for source in ("refit", "printed"):
+        law = CombinedLaw.from_paper(source)
+        g, c = ST1600_GEOMETRY, ST1600_CORDS
+
+        def logs(rubber, w):
+            cords = g.total_cord_area_mm2 * c.modulus_MPa
+            return np.log([(cords + g.matrix_area_mm2 * rubber.q0) / g.gauge_length_mm,
+                           (cords + g.matrix_area_mm2 * rubber.storage_modulus(w)) / g.gauge_length_mm,
+                           (g.total_cord_area_mm2 * c.damping_MPa_s + g.matrix_area_mm2 * rubber.loss_modulus(w) / w)
+                           / g.gauge_length_mm])
+
+        misfit = []
+        for table in paper.LAW_TABLES.values():
+            for row in table.itertuples(index=False):
+                T = getattr(row, "temperature_C", 20.0)
+                w = 2 * math.pi * row.frequency_Hz
+                table_rubber = StandardLinearSolid(row.E_m1_MPa, row.E_m2_MPa, row.eta_m_MPa_s)
+                misfit.append(logs(table_rubber, w) - logs(law.predict(row.amplitude_mm, row.frequency_Hz, T).rubber(), w))
+        misfit = np.array(misfit)
+        assert misfit.shape == (15, 3)
+        expected = misfit.T @ misfit / 15 + 1e-10 * np.eye(3)  # plus the stated floor of (0.001 %)^2
+        np.testing.assert_allclose(PaperBaseline.from_paper(source).spread, expected, rtol=1e-9, atol=1e-18)
+    assert np.all(np.linalg.eigvalsh(PaperBaseline.from_paper("refit").spread) > 0)
 
 
 def test_missing_temperature_averages_over_the_domain_and_widens_the_spread():
