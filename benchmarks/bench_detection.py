@@ -22,13 +22,18 @@ Figures:
     (no M/f/T compensation), set either at the drop that 2 % degumming causes or at 3
     commissioning standard deviations: its false alarms on (a) and its detection on (b);
 (d) the delay of the first warning and alarm against an oracle CUSUM that knows the true
-    post-change mean of every bin (the log-likelihood-ratio CUSUM with the true shift, on the
-    same bin statistics, same thresholds): their ratio (target at most 1.5);
+    post-change mean of every bin: the log-likelihood-ratio CUSUM with each bin's true shift
+    ``delta`` (in bin standard errors) on the same bin statistics. Its sum is on another scale
+    than ours (``k = 1``: for ``delta = 2`` it is twice ours), so it is compared at an equal
+    in-control false-alarm rate: its threshold gives it, by Siegmund's approximation, the
+    in-control average run length of our CUSUM at our threshold, for the shift it tracks at its
+    crossing (solved to a fixed point); the ratio of the delays (target at most 1.5);
 (e) a 3 % load-cell gain error from day 10 (cause must be ``calibration``, not
     ``degumming``) and a week of noisy (150 N), gappy data from day 10 (cause
     ``data_quality``).
 
-It also prints the speed of detection (windows per second).
+It also prints the speed of detection (windows per second), for the evaluation windows and for
+one batch four times as long (equal rates: the work is linear in the batch).
 
 Run: ``python -m benchmarks.bench_detection [--quick] [--source scenario|synthetic]``
 (quick: 16 days, onset day 4).
@@ -36,6 +41,7 @@ Run: ``python -m benchmarks.bench_detection [--quick] [--source scenario|synthet
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 import time
 from dataclasses import dataclass, replace
@@ -48,7 +54,7 @@ from monitor.alerts import alerts_from_jsonl
 from monitor.baseline import fit_baseline
 from monitor.config import BeltDescription
 from monitor.deviation import OBSERVABLES, StandardLinearSolidArray, times_ns, whole_belt_log
-from monitor.detection import DetectionParameters, Detector
+from monitor.detection import DETECTION_COLUMNS, DetectionParameters, Detector
 from monitor.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
 from monitor.laws import CombinedLaw
 from monitor.scenario import Degumming
@@ -67,8 +73,10 @@ class Case:
     bins: pd.DataFrame
     alerts: list
     true_change: pd.Series  # mean true log change of the two stiffnesses, per bin index
-    detect_s: float
-    make_s: float
+    detect_s: float  # detection alone, on the evaluation windows
+    data_s: float  # simulation, commissioning and baseline fit
+    replay_s: float | None  # the evaluation replay with detection (scenario source only)
+    inputs: pd.DataFrame  # the evaluation windows as detection receives them
 
 
 def bin_index(times, bin_s: float) -> np.ndarray:
@@ -96,7 +104,8 @@ def synthetic_case(belt_id, seed, days, conditions, params) -> Case:
     truth = data.truth
     change = (truth["true_dev_static_stiffness"] + truth["true_dev_dynamic_stiffness"]) / 2
     true_change = pd.Series(change.to_numpy(), index=bin_index(truth["t"], params.drift.bin_s)).groupby(level=0).mean()
-    return Case(baseline, com.windows, data.windows, res.bins, list(res.alerts), true_change, t2 - t1, t1 - t0)
+    return Case(baseline, com.windows, res.windows, res.bins, list(res.alerts), true_change, t2 - t1, t1 - t0, None,
+                data.windows)
 
 
 # --- the scenario source (MCAP recordings through the replay) ----------------------------------
@@ -151,7 +160,6 @@ def scenario_case(belt_id, seed, days, conditions, params) -> Case:
         t0 = time.perf_counter()
         com_rec, _ = write_scenario(Scenario.from_mapping(scenario_mapping(belt_id, START - pd.Timedelta(days=7), 7, seed, {})),
                                     tmp / "commissioning.mcap")
-        (tmp / "commissioning").mkdir()
         baseline = fit_baselines_from_recordings([com_rec], bin_s=params.drift.bin_s, out_dir=tmp / "commissioning")[belt_id]
         com_windows = pd.read_parquet(tmp / "commissioning" / "windows.parquet")
         rec, truth_path = write_scenario(Scenario.from_mapping(scenario_mapping(belt_id, START, days, seed + 1000, conditions)),
@@ -167,10 +175,11 @@ def scenario_case(belt_id, seed, days, conditions, params) -> Case:
         true_change = true_change_from_truth(pd.read_parquet(truth_path), params.drift.bin_s)
     # the replay time includes reading, windowing and identification: detection alone is
     # timed on the windows it produced
+    inputs = windows.drop(columns=list(DETECTION_COLUMNS))
     t3 = time.perf_counter()
-    Detector({belt_id: baseline}, params).process(windows.drop(columns=["risk", "alert_level", "cause"]))
+    Detector({belt_id: baseline}, params).process(inputs)
     detect_s = time.perf_counter() - t3
-    return Case(baseline, com_windows, windows, bins, alerts, true_change, detect_s, (t1 - t0) + (t2 - t1))
+    return Case(baseline, com_windows, windows, bins, alerts, true_change, detect_s, t1 - t0, t2 - t1, inputs)
 
 
 # --- figures ------------------------------------------------------------------------------------
@@ -196,8 +205,28 @@ def naive(commissioning_windows: pd.DataFrame, windows: pd.DataFrame, threshold_
     return drop, values[values < ref.mean() - drop]
 
 
-def oracle_time(bins: pd.DataFrame, true_change: pd.Series, threshold: float, bin_s: float):
-    """First bin end at which the LLR CUSUM with the true shift of every bin crosses ``threshold``."""
+def siegmund_arl(h: float, k: float) -> float:
+    """In-control average run length of ``S <- max(0, S + x - k)``, ``x ~ N(0, 1)``, threshold ``h``.
+
+    Siegmund's approximation (Siegmund 1985, ch. X): ``(e^(2kb) - 2kb - 1) / (2k^2)``, ``b = h + 1.166``.
+    """
+    b = h + 1.166
+    return (math.exp(2 * k * b) - 2 * k * b - 1) / (2 * k * k)
+
+
+def oracle_threshold(arl: float, delta: float) -> float:
+    """Threshold of the LLR CUSUM ``S <- max(0, S + delta x - delta^2/2)`` with in-control ARL ``arl``.
+
+    ``S / delta`` is the CUSUM of :func:`siegmund_arl` with ``k = delta/2`` and threshold
+    ``h / delta``; solved for ``h``.
+    """
+    from scipy.optimize import brentq
+
+    return brentq(lambda h: math.log(siegmund_arl(h / delta, delta / 2)) - math.log(arl), 1e-9, 200.0)
+
+
+def oracle_crossing(bins: pd.DataFrame, true_change: pd.Series, threshold: float, bin_s: float):
+    """First bin (its end, and the true shift there) at which the LLR CUSUM with every bin's true shift crosses."""
     b = bin_index(bins["bin_start"], bin_s)
     S = 0.0
     for i in range(len(bins)):
@@ -207,8 +236,39 @@ def oracle_time(bins: pd.DataFrame, true_change: pd.Series, threshold: float, bi
         delta = -true_change.get(b[i], 0.0) / se  # the true mean of -z: positive for softening
         S = max(0.0, S + delta * (-z) - delta**2 / 2)
         if S >= threshold:
-            return bins["t_last"].iloc[i]
-    return None
+            return bins["t_last"].iloc[i], delta
+    return None, None
+
+
+def oracle_at_equal_arl(bins, true_change, h: float, k: float, bin_s: float):
+    """The oracle's crossing at the in-control ARL of our CUSUM (``k``, ``h``): (time, its threshold, its shift)."""
+    arl = siegmund_arl(h, k)
+    delta, seen = 2 * k, []  # start from our reference shift
+    for _ in range(50):
+        threshold = oracle_threshold(arl, delta)
+        t, at = oracle_crossing(bins, true_change, threshold, bin_s)
+        if t is None or at in seen:  # none, or a fixed point (or a cycle of crossing bins)
+            return t, threshold, delta
+        seen.append(at)
+        delta = at
+    return t, threshold, delta
+
+
+def batch_speed(case: Case, params, copies: int) -> float:
+    """Windows per second of one batch of ``copies`` back-to-back copies of the windows (update and finish)."""
+    w = case.inputs
+    span = times_ns(w["t_end"]).max() - times_ns(w["t_start"]).min()
+    shift = pd.Timedelta(int(np.ceil(span / 86400e9)), "D")
+    tiled = pd.concat([w.assign(t_start=w["t_start"] + i * shift, t_end=w["t_end"] + i * shift) for i in range(copies)],
+                      ignore_index=True)
+    detector = Detector({case.baseline.belt.belt_id: case.baseline}, params)
+    # one window two days earlier first: the isolation forest is fitted then, outside the timing
+    detector.update(w.head(1).assign(t_start=w["t_start"].iloc[0] - pd.Timedelta("2D"),
+                                     t_end=w["t_end"].iloc[0] - pd.Timedelta("2D")))
+    t0 = time.perf_counter()
+    detector.update(tiled)
+    detector.finish()
+    return len(tiled) / (time.perf_counter() - t0)
 
 
 def main(argv=None) -> int:
@@ -236,10 +296,15 @@ def main(argv=None) -> int:
         cv = case.baseline.commissioning.cross_validation
         print(f"  {key}: {len(case.windows)} windows; baseline from {case.baseline.commissioning.n_bins} bins, degrees "
               f"{[cv[o]['degree'] for o in OBSERVABLES]}, spread % {np.round(100 * np.sqrt(np.diag(case.baseline.spread)), 4).tolist()}"
-              f"; data {case.make_s:.1f} s")
+              f"; simulation and commissioning {case.data_s:.1f} s"
+              + (f", evaluation replay with detection {case.replay_s:.1f} s" if case.replay_s is not None else ""))
     n = sum(len(c.windows) for c in results.values())
     det_s = sum(c.detect_s for c in results.values())
-    print(f"detection speed: {n / det_s:,.0f} windows/s ({det_s:.1f} s for {n:,} windows)")
+    print(f"detection speed: {n / det_s:,.0f} windows/s ({det_s:.1f} s for {n:,} windows, detection alone)")
+    b = results["b_degumming"]
+    one, four = batch_speed(b, params, 1), batch_speed(b, params, 4)
+    print(f"detection of one batch: {len(b.inputs):,} windows {one:,.0f} windows/s; {4 * len(b.inputs):,} windows "
+          f"{four:,.0f} windows/s (linear in the batch when equal)")
 
     def episodes(case, level):
         return sum(a.level == level for a in case.alerts)
@@ -250,7 +315,6 @@ def main(argv=None) -> int:
           f"  [target: no warning, no alarm] max CUSUM {a.bins[['cusum_softening', 'cusum_stiffening']].max().max():.2f}, "
           f"bin z: mean {a.bins.z.mean():+.3f}, sd {a.bins.z.std():.3f}")
 
-    b = results["b_degumming"]
     print(f"\n(b) degumming from day {onset:g}, linear to 5 % by day {onset + 10:g}:")
     for name, levels, target in (("warning", ("warning", "alarm"), 0.01), ("alarm", ("alarm",), 0.02)):
         alert = first(b.alerts, levels)
@@ -282,20 +346,25 @@ def main(argv=None) -> int:
         print(f"    threshold {label} ({100 * d_a:.2f} % below the commissioning mean): false alarms on (a) "
               f"{len(alarms_a)} of {a.bins.shape[0]} hours; first alarm on (b) after the onset: {when}")
 
-    print("\n(d) detection delay against an oracle CUSUM knowing the true post-change mean:")
+    k = params.drift.allowance
+    print("\n(d) detection delay against an oracle CUSUM knowing the true post-change mean, at our in-control ARL")
+    print(f"    (oracle: LLR CUSUM with each bin's true shift delta; its threshold gives the in-control ARL of our "
+          f"k = {k:g} CUSUM at our h, Siegmund's approximation, for the delta at its crossing):")
     onset_ts = START + pd.Timedelta(days=onset)
     hours = lambda t: (pd.Timestamp(t) - onset_ts).total_seconds() / 3600  # noqa: E731
     for name, levels, h in (("warning", ("warning", "alarm"), params.threshold.thresholds[1]),
                             ("alarm", ("alarm",), params.threshold.thresholds[2])):
         alert = first(b.alerts, levels)
-        t_oracle = oracle_time(b.bins, b.true_change, h, bin_s)
+        t_oracle, h_oracle, delta = oracle_at_equal_arl(b.bins, b.true_change, h, k, bin_s)
         crossed = b.bins.loc[b.bins["cusum_softening"] >= h, "t_last"]
         if alert is None or t_oracle is None or crossed.empty:
             print(f"    {name}: not detected (ours {alert}, oracle {t_oracle})")
             continue
         ours, tracker, best = hours(alert.t_raised), hours(crossed.iloc[0]), hours(t_oracle)
-        print(f"    {name} (h = {h:g}): oracle {best:.2f} h; our CUSUM crosses at {tracker:.2f} h (ratio {tracker / best:.2f}); "
-              f"our alert (with persistence) at {ours:.2f} h, ratio {ours / best:.2f}  [target <= 1.5]")
+        print(f"    {name} (our h = {h:g}, in-control ARL {siegmund_arl(h, k):,.0f} bins): oracle threshold {h_oracle:.2f} "
+              f"(delta {delta:.2f}; {h_oracle / delta:.2f} on our scale) crosses at {best:.2f} h; our CUSUM at "
+              f"{tracker:.2f} h (ratio {tracker / best:.2f}); our alert (with persistence) at {ours:.2f} h, "
+              f"ratio {ours / best:.2f}  [target <= 1.5]")
 
     fault_end = onset_ts + pd.Timedelta(days=7)
     for key, expected in (("e_gain", "calibration"), ("e_bad_data", "data_quality")):

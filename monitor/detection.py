@@ -105,6 +105,7 @@ __all__ = [
     "DetectorState",
     "DetectionResult",
     "Detector",
+    "DETECTION_COLUMNS",
     "STATE_SCHEMA_VERSION",
 ]
 
@@ -118,6 +119,12 @@ CAUSES = {
     "out_of_domain": "operation outside the baseline's domain",
     "unexplained": "a significant change that fits neither the degumming nor the calibration signature",
 }
+#: Columns :meth:`Detector.update` adds to the windows (``windows.parquet`` with detection).
+DETECTION_COLUMNS: tuple[str, ...] = (
+    *(f"dev_{name}{suffix}" for name in OBSERVABLES for suffix in ("", "_se")),
+    "stiffness_change", "stiffness_change_se", "loss_factor_change", "loss_factor_change_se",
+    "in_baseline_domain", "isolation_risk", "risk", "alert_level", "cause",
+)
 #: Version of the detector state JSON (2: the degumming ratio kept with bins and change evidence).
 STATE_SCHEMA_VERSION = 2
 

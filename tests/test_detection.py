@@ -366,6 +366,13 @@ def test_a_baseline_learned_with_other_bins_is_refused(baseline):
     Detector({"belt-t": ten_minutes}, DetectionParameters(drift=DriftParameters(bin_s=600.0)))
 
 
+def test_detection_adds_exactly_its_columns(degumming):
+    from monitor.detection import DETECTION_COLUMNS
+
+    _, data, whole = degumming
+    assert list(whole.windows.columns) == list(data.windows.columns) + list(DETECTION_COLUMNS)
+
+
 def test_a_belt_without_baseline_falls_back_to_the_paper_with_a_caution(degumming):
     _, data, _ = degumming
     res = Detector().process(data.windows.head(300), None)
