@@ -9,11 +9,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from monitor.discovery import Discovery
+from monitor.discovery import Discovery, SweepRecord
 from monitor.discovery.io import load_sweep_csv
+from monitor.discovery.report import report_html
+from monitor.discovery.sweep import LawSweepBase, SweepProblem
 from monitor.discovery.synthetic import SWEEP_TYPICAL_MAGNITUDES, simulate_sweep
+from monitor.laws import CombinedLaw
 
 DMA = Path(__file__).resolve().parents[2] / "shared" / "data" / "dma-sweep" / "freq_user_raw.csv"
 
@@ -49,3 +53,51 @@ def test_real_dma_sweep_needs_temperature_and_frequency_dependence():
     # held-out temperatures; the master curve with a relaxation spectrum by a few per cent
     assert result.gap_before > 0.5
     assert result.gap_after < 0.2 * result.gap_before
+
+
+def test_a_sweep_at_two_temperatures_is_held_out_by_frequency_groups_and_says_so(tmp_path):
+    record = simulate_sweep(relative_noise=0.005, seed=1, temperatures_C=(20.0, 30.0)).record
+    result = Discovery().fit(record)
+    assert result.effects == ()
+    assert set(result.groups.values()) == {f"frequency group {k}" for k in range(1, 6)}
+    metric = result.gap_metric
+    assert metric["name"] == "RMS relative modulus error on held-out frequency groups"
+    assert "interleaved groups of frequencies" in metric["definition"] and "temperature level out" not in metric["definition"]
+    page = report_html(result, record)
+    assert "Disagreement on held-out frequency groups" in page
+    assert result.not_applicable["temperature_dependence"] == "fewer than three temperature levels"
+
+
+def _law_sweep(law, relative_noise, seed, skew_s=0.0):
+    """A sweep of the law's standard linear solid at 1.2 mm (PHYSICS.md section 1 moduli)."""
+    rng = np.random.default_rng(seed)
+    f, T = (a.ravel() for a in np.meshgrid(np.geomspace(0.02, 0.12, 8), (0.0, 10.0, 20.0, 30.0, 40.0)))
+    storage, loss = _sls_moduli(law, f, T)
+    modulus = (storage + 1j * loss) * np.exp(-1j * 2 * np.pi * f * skew_s)
+    noise = np.exp(rng.normal(0.0, relative_noise, (2, f.size)))
+    return SweepRecord(f, T, modulus.real * noise[0], modulus.imag * noise[1], np.full(f.size, 1.2))
+
+
+def _sls_moduli(law, f, T):
+    values = law.predict(np.full(f.size, 1.2), f, T).values
+    e1, e2, eta = (np.asarray(values[k]) for k in ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s"))
+    p1, q0, q1 = eta / (e1 + e2), e1 * e2 / (e1 + e2), eta * e1 / (e1 + e2)
+    w = 2 * np.pi * f
+    return (q0 + q1 * w**2 * p1) / (1 + w**2 * p1**2), w * (q1 - q0 * p1) / (1 + w**2 * p1**2)
+
+
+def test_a_law_base_predicts_the_moduli_of_its_standard_linear_solid_and_finds_what_is_added():
+    law = CombinedLaw.from_paper()
+    record = _law_sweep(law, 0.005, seed=6)
+    problem = SweepProblem(record)
+    storage, loss = _sls_moduli(law, record.frequency_Hz, record.temperature_C)
+    known = LawSweepBase(law).known(problem, problem.all_points, problem.omega)
+    # the same standard linear solid by PHYSICS.md's closed forms: equal to rounding
+    np.testing.assert_allclose(known.real, storage, rtol=1e-12)
+    np.testing.assert_allclose(known.imag, loss, rtol=1e-12)
+    clean = Discovery(law=law).fit(record)
+    assert clean.effects == () and clean.base == "standard linear solid from the baseline law"
+    # the law explains its own sweep to the noise: gap about 0.5 %
+    assert clean.gap_before < 1.5 * 0.005
+    skewed = Discovery(law=law).fit(_law_sweep(law, 0.005, seed=6, skew_s=0.002))  # loss 8 % low
+    assert skewed.effects == ("channel_time_skew",)

@@ -10,14 +10,38 @@ Units: time s, displacement mm, force N, temperature degC, frequency Hz, moduli 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from ..config import BeltDescription
 from ..errors import InputDataError
 
-__all__ = ["Run", "TimeSeriesRecord", "SweepRecord"]
+__all__ = ["Run", "TimeSeriesRecord", "SweepRecord", "TIME_JITTER_FRACTION", "TEMPERATURE_LEVEL_C", "level_index",
+           "count_levels"]
+
+#: Largest deviation of a sample time from a uniform grid taken as timestamp jitter, as a
+#: fraction of the step (beyond half the resolution the times were printed to).
+TIME_JITTER_FRACTION = 0.005
+#: Temperatures closer than this (degC) belong to one level (a controlled chamber holds a set
+#: point to about +-0.5 degC).
+TEMPERATURE_LEVEL_C = 1.5
+
+
+def level_index(values, tolerance: float) -> np.ndarray:
+    """Index of each value's level, in increasing order: sorted values more than ``tolerance``
+    apart start a new level."""
+    values = np.asarray(values, dtype=float)
+    order = np.argsort(values, kind="stable")
+    level = np.zeros(values.size, dtype=int)
+    level[order] = np.concatenate([[0], np.cumsum(np.diff(values[order]) > tolerance)])
+    return level
+
+
+def count_levels(values, tolerance: float) -> int:
+    """Number of levels of ``values`` (:func:`level_index`)."""
+    return int(level_index(values, tolerance).max() + 1) if np.size(values) else 0
 
 
 def _vector(values, name: str) -> np.ndarray:
@@ -37,10 +61,14 @@ class Run:
     ----------
     run_id : str
     t_s : array, (n,)
-        Sample times, increasing and uniformly spaced.
+        Sample times, increasing and uniformly spaced up to jitter: each may deviate from the
+        least-squares uniform grid by :data:`TIME_JITTER_FRACTION` of the step plus half of
+        ``time_resolution_s``. They are replaced by that grid, ``t0 + k h``.
     displacement_mm, force_N : array, (n,)
     temperature_C : array (n,) or None
         Belt temperature at each sample, when measured.
+    time_resolution_s : float, init only
+        Resolution the times were written with (0.1 ms for ``12.3456``), when known.
     """
 
     run_id: str
@@ -48,8 +76,10 @@ class Run:
     displacement_mm: np.ndarray
     force_N: np.ndarray
     temperature_C: np.ndarray | None = None
+    time_resolution_s: InitVar[float] = 0.0
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, time_resolution_s: float) -> None:
+        object.__setattr__(self, "run_id", str(self.run_id))
         object.__setattr__(self, "t_s", _vector(self.t_s, "t_s"))
         object.__setattr__(self, "displacement_mm", _vector(self.displacement_mm, "displacement_mm"))
         object.__setattr__(self, "force_N", _vector(self.force_N, "force_N"))
@@ -60,18 +90,32 @@ class Run:
         if self.temperature_C is not None:
             shapes.append(self.temperature_C.size)
         if any(s != n for s in shapes):
-            raise InputDataError(f"run {self.run_id}: time, displacement, force and temperature differ in length")
+            raise InputDataError(f"run {self.run_id!r}: time, displacement, force and temperature differ in length")
         if n < 16:
-            raise InputDataError(f"run {self.run_id}: {n} samples are too few (need at least 16)")
+            raise InputDataError(f"run {self.run_id!r}: {n} samples are too few (need at least 16)")
         arrays = [self.t_s, self.displacement_mm, self.force_N]
         if self.temperature_C is not None:
             arrays.append(self.temperature_C)
         if not all(np.all(np.isfinite(a)) for a in arrays):
-            raise InputDataError(f"run {self.run_id}: samples contain NaN or infinite values")
-        steps = np.diff(self.t_s)
-        h = float(np.mean(steps))
-        if not h > 0 or np.max(np.abs(steps - h)) > 1e-3 * h:
-            raise InputDataError(f"run {self.run_id}: sample times must increase uniformly")
+            raise InputDataError(f"run {self.run_id!r}: samples contain NaN or infinite values")
+        object.__setattr__(self, "t_s", _vector(self._uniform_times(time_resolution_s), "t_s"))
+
+    def _uniform_times(self, time_resolution_s: float) -> np.ndarray:
+        """The least-squares grid ``t0 + k h`` of the sample times, if they lie on it up to jitter."""
+        t = self.t_s
+        if not np.all(np.diff(t) > 0):
+            raise InputDataError(f"run {self.run_id!r}: sample times must increase")
+        k = np.arange(t.size, dtype=float)
+        h, t0 = np.polyfit(k - k.mean(), t, 1)
+        grid = t0 + h * (k - k.mean())
+        deviation = float(np.max(np.abs(t - grid)))
+        allowed = TIME_JITTER_FRACTION * h + 0.5 * time_resolution_s
+        if deviation > allowed:
+            raise InputDataError(
+                f"run {self.run_id!r}: sample times are not uniform: one lies {deviation:.3g} s off the grid of step "
+                f"{h:.6g} s (jitter allowed: {allowed:.2g} s)"
+            )
+        return grid
 
     @property
     def n_samples(self) -> int:
@@ -112,10 +156,6 @@ class TimeSeriesRecord:
     @property
     def has_temperature(self) -> bool:
         return all(r.temperature_C is not None for r in self.runs)
-
-    @property
-    def n_samples(self) -> int:
-        return sum(r.n_samples for r in self.runs)
 
 
 @dataclass(frozen=True)
@@ -160,20 +200,21 @@ class SweepRecord:
     def __len__(self) -> int:
         return int(self.frequency_Hz.size)
 
-    @property
-    def temperatures_C(self) -> np.ndarray:
-        """Distinct temperature levels (points within 1.5 degC are one level)."""
-        return np.array([self.temperature_C[self.temperature_level == k].mean() for k in range(self.n_levels)])
-
-    @property
+    @cached_property
     def temperature_level(self) -> np.ndarray:
-        """Index of each point's temperature level, in increasing temperature."""
-        order = np.argsort(self.temperature_C, kind="stable")
-        level = np.zeros(len(self), dtype=int)
-        sorted_t = self.temperature_C[order]
-        level[order] = np.concatenate([[0], np.cumsum(np.diff(sorted_t) > 1.5)])
+        """Index of each point's temperature level, in increasing temperature (points within
+        :data:`TEMPERATURE_LEVEL_C` of the next are one level)."""
+        level = level_index(self.temperature_C, TEMPERATURE_LEVEL_C)
+        level.setflags(write=False)
         return level
 
-    @property
+    @cached_property
     def n_levels(self) -> int:
         return int(self.temperature_level.max() + 1)
+
+    @cached_property
+    def temperatures_C(self) -> np.ndarray:
+        """Mean temperature of each level."""
+        means = np.array([self.temperature_C[self.temperature_level == k].mean() for k in range(self.n_levels)])
+        means.setflags(write=False)
+        return means

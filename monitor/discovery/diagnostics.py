@@ -38,7 +38,7 @@ def _correlation(x, y) -> float | None:
     return float(np.corrcoef(x, y)[0, 1])
 
 
-def time_diagnostics(problem, residuals: dict, fit, noise: dict) -> dict:
+def time_diagnostics(problem, residuals: dict, noise: dict) -> dict:
     """Residual diagnostics of a recording (see the module notes)."""
     rows, spectra = [], []
     for i, r in sorted(residuals.items()):
@@ -94,7 +94,7 @@ def time_diagnostics(problem, residuals: dict, fit, noise: dict) -> dict:
     }
 
 
-def sweep_diagnostics(problem, residuals: dict, fit) -> dict:
+def sweep_diagnostics(problem, residuals: dict) -> dict:
     """Residual diagnostics of a sweep: per held-out group and per frequency."""
     rec = problem.record
     groups = []
@@ -174,13 +174,9 @@ def time_signature(problem, fit, effect, residuals: dict, noise: dict) -> float:
                 d2 = extended.design(problem, run, dict(theta, **{p.name: theta[p.name] + h}))
                 moved = d2.known + d2.columns[:, old] @ beta
                 cols.append(((moved - base_prediction) / h)[:, None])
-            X = np.hstack(cols)
-            X = X[:, np.any(X != 0, axis=0)] if X.size else X
-            blocks.append((X, r / noise[i], noise[i]))
-        width = max(b[0].shape[1] for b in blocks)
-        if width == 0:
-            continue
-        X = np.vstack([np.pad(b[0], ((0, 0), (0, width - b[0].shape[1]))) / b[2] for b in blocks])
+            blocks.append((np.hstack(cols) / noise[i], r / noise[i]))
+        # every run has the same columns, in the same order (a column may be zero in some runs)
+        X = np.vstack([b[0] for b in blocks])
         y = np.concatenate([b[1] for b in blocks])
         keep = np.linalg.norm(X, axis=0) > 0
         best = max(best, _score(y, X[:, keep], 1.0, None))

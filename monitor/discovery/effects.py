@@ -21,6 +21,7 @@ from typing import ClassVar, Mapping
 import numpy as np
 from numpy.polynomial import legendre
 
+from .data import TEMPERATURE_LEVEL_C, count_levels
 from .fitting import Nonlinear
 from .sweep import pairwise_shifts
 
@@ -45,6 +46,10 @@ MIN_TEMPERATURE_SPREAD_C = 3.0
 MIN_AMPLITUDE_RATIO = 1.15
 #: Smallest ratio of frequencies that separates relaxation times (as ``monitor.joint``).
 MIN_FREQUENCY_RATIO = 1.5
+#: Smallest ratio of frequencies of a sweep for a relaxation spectrum to be tried: one
+#: branch's loss peak spans about a decade at half height, and over much less than that (a
+#: factor 3 is half a decade) a spectrum differs from one branch only by a curvature.
+MIN_SWEEP_FREQUENCY_RATIO = 3.0
 #: Fewest load cycles per run for a softening over the first cycles to be seen.
 MIN_CYCLES_FOR_SOFTENING = 3.0
 
@@ -117,11 +122,6 @@ class Effect:
         return None
 
 
-def _levels(values, tolerance) -> int:
-    values = np.sort(np.asarray(values, dtype=float))
-    return int(1 + np.sum(np.diff(values) > tolerance)) if values.size else 0
-
-
 class TemperatureDependence(Effect):
     """Parameters change with temperature beyond the model's law.
 
@@ -147,7 +147,7 @@ class TemperatureDependence(Effect):
         return None
 
     def _quadratic(self, problem) -> bool:
-        return _levels([r.mean_temperature_C for r in problem.runs], 1.0) >= 3
+        return count_levels([r.mean_temperature_C for r in problem.runs], TEMPERATURE_LEVEL_C) >= 3
 
     def time_parameters(self, problem):
         span = max(abs(np.concatenate([r.temperature_C for r in problem.runs]) - problem.reference_temperature_C).max(), 1.0)
@@ -227,7 +227,7 @@ class AmplitudeDependence(Effect):
     def time_parameters(self, problem):
         span = max(abs(r.amplitude_mm - problem.reference_amplitude_mm) for r in problem.runs)
         params = [Nonlinear("stiffness_per_mm", 0.0, -0.8 / span, 0.8 / span)]
-        if _levels([r.amplitude_mm for r in problem.runs], 0.05 * problem.reference_amplitude_mm) >= 3:
+        if count_levels([r.amplitude_mm for r in problem.runs], 0.05 * problem.reference_amplitude_mm) >= 3:
             params.append(Nonlinear("stiffness_per_mm2", 0.0, -0.8 / span**2, 0.8 / span**2))
         return tuple(params)
 
@@ -285,8 +285,8 @@ class FrequencyDependence(Effect):
 
     def sweep_applicable(self, problem) -> str | None:
         f = problem.record.frequency_Hz
-        if f.max() < 3 * f.min():
-            return "frequencies span less than a factor 3"
+        if f.max() < MIN_SWEEP_FREQUENCY_RATIO * f.min():
+            return f"frequencies span less than a factor {MIN_SWEEP_FREQUENCY_RATIO:g}"
         return None
 
     spectrum = True

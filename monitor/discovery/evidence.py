@@ -5,8 +5,9 @@ Time domain (recordings)
     is split by an orthonormal discrete cosine transform into the band up to ``f_c`` (ten times
     the run's load frequency, at least 0.5 Hz, at most a quarter of the sample rate; the load
     cycle and its harmonics lie there) and the band above (noise only). The noise power per
-    coefficient is estimated from the high band by its median (robust to the few lines a
-    step-like residual puts there: ``median(c^2) = 0.4549 s^2`` for white noise), and
+    coefficient is estimated from the high bands of all runs by a trimmed mean, the largest
+    2 % of the squared coefficients left out (robust to the few lines a step-like residual puts
+    there; for white noise the rest average ``0.8735 s^2``, :data:`_TRIMMED_MEAN`), and
     subtracted from the low band:
 
         gap^2 = (sum_runs [sum_low c^2 - n_low s^2]) / n_samples.
@@ -24,7 +25,7 @@ Frequency domain (sweeps)
     leave no model-free estimate: a smooth curve through them absorbs or inflates the noise.
 
 Significance of an extension (both domains)
-    An extension is added only when **both** hold:
+    An extension is added only when **all three** hold:
 
     1. a test that its held-out improvement is not chance: with held-out residuals ``r0``
        (current model) and ``r1`` (extended) and ``e = r0 - r1``,
@@ -46,7 +47,7 @@ Significance of an extension (both domains)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import numpy as np
 from scipy import stats
@@ -63,9 +64,8 @@ __all__ = [
     "time_gap",
     "compare",
     "sweep_gap",
-
-    "TIME_GAP_METRIC",
-    "SWEEP_GAP_METRIC",
+    "time_gap_metric",
+    "sweep_gap_metric",
 ]
 
 #: One-sided threshold of the held-out z statistic (p about 3e-5 under the current model).
@@ -79,24 +79,32 @@ _TRIM = 0.02
 #: ... and the mean of the others for unit white noise: E[X | X < q] = F_3(q) / F_1(q).
 _TRIMMED_MEAN = float(stats.chi2.cdf(stats.chi2.ppf(1 - _TRIM, 1), 3) / (1 - _TRIM))
 
-TIME_GAP_METRIC = {
-    "name": "systematic held-out force residual",
-    "unit": "N",
-    "definition": (
-        "RMS over held-out runs (leave one run out) of measured minus predicted force, restricted by a "
-        "discrete cosine transform to frequencies up to ten times the load frequency (at least 0.5 Hz), with the "
-        "noise power estimated from the higher frequencies subtracted"
-    ),
-}
 
-SWEEP_GAP_METRIC = {
-    "name": "RMS relative modulus error on held-out temperatures",
-    "unit": "1 (fraction; x100 for %)",
-    "definition": (
-        "square root of the mean over held-out points (leave one temperature level out) of (E'_pred/E'_meas - 1)^2 "
-        "and (E''_pred/E''_meas - 1)^2"
-    ),
-}
+def time_gap_metric(held_out: str) -> dict:
+    """Name, unit and definition of the gap of a recording whose ``held_out`` groups are named
+    (``"runs (leave one run out)"``)."""
+    return {
+        "name": "systematic held-out force residual",
+        "unit": "N",
+        "definition": (
+            f"RMS over held-out {held_out} of measured minus predicted force, restricted by a discrete cosine "
+            "transform to frequencies up to ten times the load frequency (at least 0.5 Hz), with the noise power "
+            "estimated from the higher frequencies subtracted"
+        ),
+    }
+
+
+def sweep_gap_metric(held_out: str, rule: str) -> dict:
+    """Name, unit and definition of the gap of a sweep held out by ``held_out`` groups
+    (``"temperatures"``) chosen by ``rule`` (``"leave one temperature level out"``)."""
+    return {
+        "name": f"RMS relative modulus error on held-out {held_out}",
+        "unit": "1 (fraction; x100 for %)",
+        "definition": (
+            f"square root of the mean over held-out points ({rule}) of (E'_pred/E'_meas - 1)^2 "
+            "and (E''_pred/E''_meas - 1)^2"
+        ),
+    }
 
 
 def band_limit_Hz(frequency_Hz: float, sample_rate_Hz: float) -> float:
@@ -143,32 +151,22 @@ class GapEstimate:
         The metric (N for recordings, a fraction for sweeps).
     mean_square : float
         ``gap^2`` before clipping at zero (may be slightly negative when the model is right).
-    raw_rms : float
-        RMS of the held-out residual, noise included.
-    per_group : dict
-        ``{group id: gap of that held-out run or temperature}``.
     """
 
     gap: float
     mean_square: float
-    raw_rms: float
-    per_group: dict
 
 
 def time_gap(residuals: Mapping[int, np.ndarray], frequency_Hz: Mapping[int, float], sample_rate_Hz: Mapping[int, float],
              noise_N: Mapping[int, float]) -> GapEstimate:
     """Systematic held-out force residual of a set of runs (see the module notes)."""
-    total, n_total, raw = 0.0, 0, 0.0
-    per_run = {}
+    total, n_total = 0.0, 0
     for i, r in residuals.items():
         low, _ = _split(r, frequency_Hz[i], sample_rate_Hz[i])
-        systematic = float(low @ low) - low.size * noise_N[i] ** 2
-        total += systematic
+        total += float(low @ low) - low.size * noise_N[i] ** 2
         n_total += r.size
-        raw += float(r @ r)
-        per_run[i] = float(np.sqrt(max(systematic, 0.0) / r.size))
     ms = total / n_total
-    return GapEstimate(float(np.sqrt(max(ms, 0.0))), float(ms), float(np.sqrt(raw / n_total)), per_run)
+    return GapEstimate(float(np.sqrt(max(ms, 0.0))), float(ms))
 
 
 @dataclass(frozen=True)
@@ -253,5 +251,4 @@ def sweep_gap(relative_residuals: Mapping[int, np.ndarray]) -> GapEstimate:
     """RMS relative modulus error of held-out groups (``{group: residuals}``, storage and loss)."""
     all_r = np.concatenate(list(relative_residuals.values()))
     ms = float(np.mean(all_r**2))
-    per = {g: float(np.sqrt(np.mean(r**2))) for g, r in relative_residuals.items()}
-    return GapEstimate(float(np.sqrt(ms)), ms, float(np.sqrt(ms)), per)
+    return GapEstimate(float(np.sqrt(ms)), ms)

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from scipy.optimize import least_squares, lsq_linear, nnls
 
-__all__ = ["Nonlinear", "solve_linear", "minimise", "LinearSolution"]
+__all__ = ["Nonlinear", "solve_linear", "minimise", "LinearSolution", "standard_error_rows"]
 
 #: Evaluations of the brief polish from each grid start.
 _GRID_POLISH = 4
@@ -171,3 +171,22 @@ def _forward_jacobian(fun, u, steps, upper):
         du[j] = step
         out[:, j] = (fun(u + du) - f0) / step
     return out
+
+
+def standard_error_rows(names: Sequence[str], values: Sequence[float], jacobian: np.ndarray, scale: float) -> list[dict]:
+    """``{"name", "value", "standard_error"}`` rows from ``scale (J'J)^-1``.
+
+    Where the covariance cannot be computed or is not finite, the standard error is ``None``
+    and the row says why (``"reason"``).
+    """
+    try:
+        se = np.sqrt(np.clip(np.diag(scale * np.linalg.pinv(jacobian.T @ jacobian)), 0.0, None))
+    except np.linalg.LinAlgError:
+        se = np.full(len(names), np.nan)
+    rows = []
+    for name, value, error in zip(names, values, se):
+        row = {"name": name, "value": float(value), "standard_error": float(error) if np.isfinite(error) else None}
+        if row["standard_error"] is None:
+            row["reason"] = "the Jacobian is singular or not finite: no covariance"
+        rows.append(row)
+    return rows

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..plotting import figure_svg, html_page, html_table, new_figure
-from .data import SweepRecord, TimeSeriesRecord
+from .data import SweepRecord
 from .effects import EFFECT_NAMES, effect_by_name
 
 __all__ = ["write_discovery", "discovery_json", "report_html"]
@@ -61,7 +61,7 @@ def report_html(result, data) -> str:
     """The report page (see the module notes)."""
     parts = [_summary(result)]
     if result.domain == "time":
-        parts.append(_time_figures(result, data))
+        parts.append(_time_figures(result))
     else:
         parts.append(_sweep_figures(result, data))
     parts.append(_steps(result))
@@ -92,20 +92,19 @@ def _summary(result) -> str:
     )
 
 
-def _time_figures(result, data: TimeSeriesRecord) -> str:
-    from .timedomain import TimeProblem
-
-    problem = TimeProblem(data)
+def _time_figures(result) -> str:
     groups = sorted(result.heldout_before)
+    rows_before = {row["run_id"]: row for row in result.diagnostics_before["runs"]}
+    rows_after = {row["run_id"]: row for row in result.diagnostics_after["runs"]}
     order = sorted(groups, key=lambda g: -float(np.std(result.heldout_before[g])))[:_RUNS_SHOWN]
     fig, axes = new_figure(len(order), 1, size=(8.0, 1.9 * len(order) + 0.6), squeeze=False)
     for ax, g in zip(axes[:, 0], sorted(order)):
-        run = problem.runs[g]
-        ax.plot(run.t_s - run.t_s[0], result.heldout_before[g], lw=0.6, color="#c0504d", label="base model")
-        ax.plot(run.t_s - run.t_s[0], result.heldout_after[g], lw=0.6, color="#1f5fa0", label="final model")
+        row, t = rows_before[result.groups[g]], result.group_times[g]
+        ax.plot(t, result.heldout_before[g], lw=0.6, color="#c0504d", label="base model")
+        ax.plot(t, result.heldout_after[g], lw=0.6, color="#1f5fa0", label="final model")
         ax.set_ylabel("N")
-        ax.set_title(f"{run.run_id}: f {run.frequency_Hz:.3g} Hz, M {run.amplitude_mm:.3g} mm"
-                     + (f", T {run.mean_temperature_C:.3g} degC" if run.temperature_C is not None else ""), fontsize=9)
+        ax.set_title(f"{row['run_id']}: f {row['frequency_Hz']:.3g} Hz, M {row['amplitude_mm']:.3g} mm"
+                     + (f", T {row['temperature_C']:.3g} degC" if row["temperature_C"] is not None else ""), fontsize=9)
     axes[0, 0].legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("time in run, s")
     residual_fig = figure_svg(fig)
@@ -113,9 +112,9 @@ def _time_figures(result, data: TimeSeriesRecord) -> str:
     fig, (ax1, ax2) = new_figure(1, 2, size=(9.0, 3.2))
     labels = [result.groups[g] for g in groups]
     x = np.arange(len(groups))
-    before = [result.diagnostics_before["runs"][k]["rms_N"] for k in range(len(groups))]
-    after = [result.diagnostics_after["runs"][k]["rms_N"] for k in range(len(groups))]
-    noise = [result.noise[result.groups[g]] for g in groups]
+    before = [rows_before[label]["rms_N"] for label in labels]
+    after = [rows_after[label]["rms_N"] for label in labels]
+    noise = [result.noise[label] for label in labels]
     ax1.bar(x - 0.2, before, 0.4, color="#c0504d", label="base model")
     ax1.bar(x + 0.2, after, 0.4, color="#1f5fa0", label="final model")
     ax1.plot(x, noise, "k_", markersize=14, label="noise")
@@ -161,11 +160,12 @@ def _sweep_figures(result, data: SweepRecord) -> str:
 
     fig, (ax1, ax2) = new_figure(1, 2, size=(9.5, 3.2))
     gb, ga = result.diagnostics_before["groups"], result.diagnostics_after["groups"]
-    temps = [g["temperature_C"] for g in gb]
+    axis_label, axis_value = problem.group_axis
+    where = [axis_value[group] for group, _ in problem.folds]
     for rows, colour, label in ((gb, "#c0504d", "base model"), (ga, "#1f5fa0", "final model")):
-        ax1.semilogy(temps, [100 * r["storage_rms"] for r in rows], "o-", color=colour, ms=3, label=f"storage, {label}")
-        ax1.semilogy(temps, [100 * r["loss_rms"] for r in rows], "s--", color=colour, ms=3, label=f"loss, {label}")
-    ax1.set_xlabel("held-out temperature, degC")
+        ax1.semilogy(where, [100 * r["storage_rms"] for r in rows], "o-", color=colour, ms=3, label=f"storage, {label}")
+        ax1.semilogy(where, [100 * r["loss_rms"] for r in rows], "s--", color=colour, ms=3, label=f"loss, {label}")
+    ax1.set_xlabel(axis_label)
     ax1.set_ylabel("RMS relative error, %")
     ax1.legend(fontsize=7)
     fb, fa = result.diagnostics_before["frequencies"], result.diagnostics_after["frequencies"]
@@ -176,8 +176,9 @@ def _sweep_figures(result, data: SweepRecord) -> str:
     ax2.set_ylabel("mean loss-angle error, rad")
     ax2.legend(fontsize=7)
     error_fig = figure_svg(fig)
-    return ("<h2>Disagreement on held-out temperatures</h2><p class='note'>Dots: measured; dotted: base model, "
-            "solid: final model, each level predicted by the model fitted to the other levels.</p>"
+    held = "temperatures" if problem.by_temperature else "frequency groups"
+    return (f"<h2>Disagreement on held-out {held}</h2><p class='note'>Dots: measured; dotted: base model, "
+            f"solid: final model, each group predicted by the model fitted to the others ({html.escape(held)}).</p>"
             + curves_fig + error_fig)
 
 
@@ -202,7 +203,8 @@ def _steps(result) -> str:
 def _candidates(result) -> str:
     parts = ["<h2>Candidates at each step</h2><p class='note'>Signature F: score test of the effect's columns "
              "against the held-out residual (about 1 when absent). Fitted candidates: held-out gap, z and "
-             "reduction; significant = z above the threshold and at least the required reduction.</p>"]
+             "reduction; significant = z above the threshold, at least the required reduction of the squared gap, "
+             "and a removed systematic RMS of at least the required fraction of the noise.</p>"]
     rounds = [(f"step {k}: {s.effect}", s.candidates) for k, s in enumerate(result.steps, 1)]
     rounds.append(("last round (nothing added)", result.rejected))
     for title, cands in rounds:

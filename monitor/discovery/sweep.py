@@ -26,8 +26,9 @@ import numpy as np
 
 from ..laws import CombinedLaw
 from .data import SweepRecord
-from .fitting import Nonlinear, minimise, solve_linear
-from .viscoelastic import maxwell_modulus, sls_from_branches
+from .evidence import sweep_gap_metric
+from .fitting import Nonlinear, minimise, solve_linear, standard_error_rows
+from .viscoelastic import branches_from_sls, maxwell_modulus, sls_rows
 
 __all__ = ["SweepProblem", "FittedSweepBase", "LawSweepBase", "SweepModel", "SweepFit", "fit_sweep_model",
            "sweep_parameter_table", "pairwise_shifts", "linear_system"]
@@ -83,9 +84,14 @@ class SweepProblem:
         return float(max(a.max() - a.min(), 1e-9)) if a is not None else 1.0
 
     @cached_property
+    def by_temperature(self) -> bool:
+        """Whether whole temperature levels are held out (else groups of frequencies)."""
+        return self.record.n_levels >= 3
+
+    @cached_property
     def folds(self) -> tuple[tuple[int, np.ndarray], ...]:
         level = self.record.temperature_level
-        if self.record.n_levels >= 3:
+        if self.by_temperature:
             return tuple((k, np.flatnonzero(level == k)) for k in range(self.record.n_levels))
         order = np.argsort(self.record.frequency_Hz, kind="stable")
         rank = np.empty_like(order)
@@ -94,9 +100,26 @@ class SweepProblem:
 
     @cached_property
     def group_labels(self) -> dict:
-        if self.record.n_levels >= 3:
+        if self.by_temperature:
             return {k: f"{t:.1f} degC" for k, t in enumerate(self.record.temperatures_C)}
         return {k: f"frequency group {k + 1}" for k, _ in self.folds}
+
+    @cached_property
+    def gap_metric(self) -> dict:
+        """Name, unit and definition of the held-out gap, with the groups held out."""
+        if self.by_temperature:
+            return sweep_gap_metric("temperatures", "leave one temperature level out")
+        return sweep_gap_metric(
+            "frequency groups",
+            f"fewer than three temperature levels: {_FREQUENCY_FOLDS} interleaved groups of frequencies held out in turn",
+        )
+
+    @cached_property
+    def group_axis(self) -> tuple[str, dict]:
+        """Label and value of each held-out group for a plot: its temperature, or its number."""
+        if self.by_temperature:
+            return "held-out temperature, degC", dict(enumerate(map(float, self.record.temperatures_C)))
+        return "held-out frequency group", {k: float(k + 1) for k, _ in self.folds}
 
 
 @dataclass(frozen=True)
@@ -119,11 +142,12 @@ class FittedSweepBase:
     def has_relaxed(self) -> bool:
         return True
 
-    def describe(self, theta, coefficients) -> dict:
-        if "relaxation_time_s" not in theta or coefficients.get("branch_MPa", 0) <= 0 or "relaxed_MPa" not in coefficients:
-            return {}
-        rubber = sls_from_branches(coefficients["relaxed_MPa"], coefficients["branch_MPa"], theta["relaxation_time_s"])
-        return {"E_m1_MPa": rubber.E_m1_MPa, "E_m2_MPa": rubber.E_m2_MPa, "eta_m_MPa_s": rubber.eta_m_MPa_s}
+    def describe(self, theta, coefficients) -> list[dict]:
+        """The standard linear solid of the fit (:func:`~monitor.discovery.viscoelastic.sls_rows`),
+        while the model still has its single relaxation time."""
+        if "relaxation_time_s" not in theta or "relaxed_MPa" not in coefficients or "branch_MPa" not in coefficients:
+            return []
+        return sls_rows(coefficients["relaxed_MPa"], coefficients["branch_MPa"], theta["relaxation_time_s"])
 
 
 @dataclass(frozen=True)
@@ -142,16 +166,15 @@ class LawSweepBase:
     def known(self, problem, index, reduced_omega):
         rec = problem.record
         amp = rec.amplitude_mm[index] if rec.amplitude_mm is not None else self.law.reference_point["amplitude_mm"]
-        pred = self.law.predict(amp, rec.frequency_Hz[index], rec.temperature_C[index]).values
-        e1, e2, eta = (np.asarray(pred[k], dtype=float) for k in ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s"))
-        q0 = e1 * e2 / (e1 + e2)
-        return q0 + (e1 - q0) * maxwell_modulus(reduced_omega, eta / (e1 + e2))
+        prediction = self.law.predict(amp, rec.frequency_Hz[index], rec.temperature_C[index])
+        q0, delta, tau = np.array([branches_from_sls(prediction.rubber(k)) for k in range(index.size)]).T
+        return q0 + delta * maxwell_modulus(reduced_omega, tau)
 
     def has_relaxed(self) -> bool:
         return False
 
-    def describe(self, theta, coefficients) -> dict:
-        return {}
+    def describe(self, theta, coefficients) -> list[dict]:
+        return []
 
 
 @dataclass(frozen=True)
@@ -339,12 +362,7 @@ def sweep_parameter_table(problem: SweepProblem, fit: SweepFit) -> list[dict]:
         jac.append(((A2 @ beta - b2 - r0) / step)[:, None])
     J = np.hstack(jac)
     dof = max(r0.size - J.shape[1], 1)
-    cov = float(r0 @ r0) / dof * np.linalg.pinv(J.T @ J)
-    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    names = [label for label, a in zip(labels, active) if a]
-    out = [{"name": n, "value": float(fit.coefficients[n]), "standard_error": float(s)} for n, s in zip(names, se)]
-    out += [{"name": p.name, "value": float(fit.theta[p.name]), "standard_error": float(s)}
-            for p, s in zip(params, se[len(names):])]
-    extra = fit.model.base.describe(fit.theta, fit.coefficients)
-    out += [{"name": k, "value": float(v), "standard_error": None} for k, v in extra.items()]
-    return out
+    names = [label for label, a in zip(labels, active) if a] + [p.name for p in params]
+    values = [fit.coefficients[label] for label, a in zip(labels, active) if a] + [fit.theta[p.name] for p in params]
+    rows = standard_error_rows(names, values, J, float(r0 @ r0) / dof)
+    return rows + fit.model.base.describe(fit.theta, fit.coefficients)

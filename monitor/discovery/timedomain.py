@@ -13,8 +13,10 @@ with the strain ``eps = x(t - skew)/L`` of the measured displacement. For fixed 
 parameters (relaxation times, skew, ...) the force is linear in every other coefficient.
 The initial-state coefficient ``c`` of the base model's branch belongs to each run (or time
 block) and is fitted on every run, held out or not: it is the run's initial condition, not
-a property of the belt (only in runs at least five relaxation times long). Branches added by
-extensions start relaxed at the start of a run.
+a property of the belt (only in runs at least five relaxation times long; which runs is
+settled by the base model's fit, :class:`TimeModel`). Every branch is simulated run by run,
+relaxed at the first sample of its run (the time blocks of a single run continue one
+another); branches added by extensions have no initial-state column.
 
 The base model (CONTRACT.md) is the cords and one standard linear solid with constant
 parameters, fitted (:class:`FittedBase`), or the standard linear solid a baseline's law
@@ -31,12 +33,15 @@ from scipy.interpolate import CubicSpline
 
 from ..errors import InputDataError
 from ..fourier import estimate_frequency, fit_harmonic
+from ..inversion import SIGNIFICANCE
 from ..laws import CombinedLaw
 from .data import Run, TimeSeriesRecord
-from .fitting import Nonlinear, minimise, solve_linear
-from .viscoelastic import branches_from_sls, maxwell_stress, sls_from_branches
+from .evidence import time_gap_metric
+from .fitting import Nonlinear, minimise, solve_linear, standard_error_rows
+from .viscoelastic import branches_from_sls, maxwell_stress, sls_rows
 
-__all__ = ["RunData", "TimeProblem", "FittedBase", "LawBase", "TimeModel", "TimeFit", "fit_time_model"]
+__all__ = ["RunData", "TimeProblem", "FittedBase", "LawBase", "TimeModel", "TimeFit", "fit_time_model",
+           "parameter_table", "cycle_threshold"]
 
 #: A recording of a single run is cut into up to this many time blocks of whole cycles ...
 _BLOCKS_OF_A_SINGLE_RUN = 4
@@ -61,23 +66,27 @@ class RunData:
         Absolute sample times.
     run_start_s : float
         Start of the run it belongs to (cycles of a run are counted from here).
+    sample_rate_Hz : float
+        Of the run it belongs to.
     displacement_mm, velocity_mm_s, force_N : ndarray
     temperature_C : ndarray or None
-    frequency_Hz, amplitude_mm, offset_mm : float
+    frequency_Hz, amplitude_mm : float
         Of the dominant sinusoid of the displacement.
+    spline : CubicSpline
+        Of the displacement of the whole run it belongs to.
     """
 
     index: int
     run_id: str
     t_s: np.ndarray
     run_start_s: float
+    sample_rate_Hz: float
     displacement_mm: np.ndarray
     velocity_mm_s: np.ndarray
     force_N: np.ndarray
     temperature_C: np.ndarray | None
     frequency_Hz: float
     amplitude_mm: float
-    offset_mm: float
     spline: CubicSpline = field(repr=False)
 
     @property
@@ -92,10 +101,6 @@ class RunData:
     def cycles(self) -> np.ndarray:
         """Load cycles since the start of the run."""
         return (self.t_s - self.run_start_s) * self.frequency_Hz
-
-    @property
-    def sample_rate_Hz(self) -> float:
-        return float((self.t_s.size - 1) / (self.t_s[-1] - self.t_s[0]))
 
     @property
     def duration_s(self) -> float:
@@ -113,13 +118,40 @@ class RunData:
         return self.spline(t), self.spline(t, 1)
 
 
-def _prepare_run(index: int, t_s, x, force, temperature, run_start: float, run_id: str) -> RunData:
-    spline = CubicSpline(t_s, x)
-    frequency = estimate_frequency(t_s, x).frequency_Hz
+def cycle_threshold(n_samples: int) -> float:
+    """Amplitudes of a displacement, in standard errors, below which it shows no load cycle.
+
+    The load frequency is searched over the run (about ``n`` trial frequencies: the
+    periodogram's ``n/2``, refined continuously), and noise alone puts the largest of ``N``
+    chi-square(2) amplitudes beyond ``k`` standard errors with probability about
+    ``N exp(-k^2/2)``. The threshold ``k = sqrt(SIGNIFICANCE^2 + 2 ln n)`` keeps that chance at
+    the single-frequency level of :data:`monitor.inversion.SIGNIFICANCE` (1 %); measured on
+    pure noise it keeps 1.5-2.5 % of runs of 100-2000 samples, where ``SIGNIFICANCE`` alone
+    (3 standard errors) would keep 50-90 %.
+    """
+    return float(np.sqrt(SIGNIFICANCE**2 + 2.0 * np.log(max(n_samples, 2))))
+
+
+def _prepare_run(index: int, t_s, x, force, temperature, run: Run, run_id: str, spline: CubicSpline) -> RunData:
+    """A run (or block) for the model; ``InputDataError`` when its displacement shows no load cycle."""
+    frequency = float(estimate_frequency(t_s, x).frequency_Hz)
+    cycles = frequency * float(t_s[-1] - t_s[0])
+    if cycles < 1.0:
+        raise InputDataError(f"{cycles:.2g} load cycles at {frequency:.3g} Hz: fewer than one")
     fit = fit_harmonic(t_s, x, frequency, max_error=False)
+    _, c1, s1 = fit.coefficients[0]
+    amplitude = float(fit.amplitude[0])
+    gradient = np.array([0.0, c1, s1]) / amplitude
+    se = float(np.sqrt(gradient @ fit.covariance[0] @ gradient))
+    threshold = cycle_threshold(t_s.size)
+    if not amplitude > threshold * se:
+        raise InputDataError(
+            f"no load cycle: the displacement's strongest sinusoid, {amplitude:.2g} mm at {frequency:.3g} Hz, "
+            f"is under {threshold:.2g} standard errors ({se:.2g} mm)"
+        )
     return RunData(
-        index, run_id, t_s, run_start, x, spline(t_s, 1), force, temperature,
-        float(frequency), float(fit.amplitude[0]), float(fit.offset[0]), spline,
+        index, run_id, t_s, float(run.t_s[0]), run.sample_rate_Hz, x, spline(t_s, 1), force, temperature,
+        frequency, amplitude, spline,
     )
 
 
@@ -135,8 +167,9 @@ class TimeProblem:
     -----
     Held-out data are whole runs (leave one run out). A recording of one run is cut into up to
     four time blocks of at least three whole cycles, each then treated as a run with its own
-    unknown initial state (cycles still count from the start of the run). A run whose
-    displacement shows no load cycle is left out, its reason in ``rejected``.
+    unknown initial state (cycles still count from the start of the run). A run or block whose
+    displacement shows no load cycle (:func:`cycle_threshold`) or less than one is left out,
+    its reason in ``rejected`` under its id (``run01#4`` for a block).
     """
 
     record: TimeSeriesRecord
@@ -149,10 +182,15 @@ class TimeProblem:
             try:
                 pieces = _split_single_run(run) if len(self.record.runs) == 1 else [
                     (run.t_s, run.displacement_mm, run.force_N, run.temperature_C, run.run_id)]
-                for t, x, force, temp, rid in pieces:
-                    prepared.append(_prepare_run(len(prepared), t, x, force, temp, float(run.t_s[0]), rid))
             except InputDataError as exc:
                 rejected[run.run_id] = str(exc)
+                continue
+            spline = CubicSpline(run.t_s, run.displacement_mm)
+            for t, x, force, temp, rid in pieces:
+                try:
+                    prepared.append(_prepare_run(len(prepared), t, x, force, temp, run, rid, spline))
+                except InputDataError as exc:
+                    rejected[rid] = str(exc)
         object.__setattr__(self, "runs", tuple(prepared))
         object.__setattr__(self, "rejected", rejected)
 
@@ -168,6 +206,13 @@ class TimeProblem:
     def folds(self) -> tuple[tuple[int, ...], ...]:
         """Held-out groups of run indices: one run each."""
         return tuple((r.index,) for r in self.runs)
+
+    @cached_property
+    def gap_metric(self) -> dict:
+        """Name, unit and definition of the held-out gap, with the groups held out."""
+        if len(self.record.runs) == 1:
+            return time_gap_metric("time blocks of the recording's single run (leave one block out)")
+        return time_gap_metric("runs (leave one run out)")
 
     @cached_property
     def reference_temperature_C(self) -> float:
@@ -186,33 +231,35 @@ class TimeProblem:
     def frequencies_Hz(self) -> np.ndarray:
         return np.array([r.frequency_Hz for r in self.runs])
 
-    def maxwell(self, run: RunData, tau_s: float, skew_s: float, relaxed_start: bool = False) -> np.ndarray:
-        """Unit Maxwell-branch stress of a run.
+    def maxwell(self, run: RunData, tau_s: float, skew_s: float) -> np.ndarray:
+        """Unit Maxwell-branch stress of a run (or time block), relaxed at the start of its run.
 
-        The branch is simulated once for all runs of the run's sample rate, strung together
-        on one uniform grid (the simulator's cost is mostly per call, not per sample). The
-        state a run inherits from the one before differs from any other initial state by
-        exactly ``c exp(-(t - t_first)/tau)``: a branch whose initial state is fitted (an
-        initial-state column) may keep it; with ``relaxed_start`` it is removed so that the
-        branch starts unstressed at the start of each run (a later time block of the same run
-        continues from the block before).
+        Each run of the recording is simulated on its own, from a relaxed branch at its first
+        sample; the time blocks of a single run are simulated together, so that a block
+        continues from the one before. Any other initial state differs from this by
+        ``c exp(-(t - t_first)/tau)``, the initial-state column of the terms that have one.
         """
-        key = (run.sample_rate_Hz, float(tau_s), float(skew_s))
+        key = (run.run_start_s, float(tau_s), float(skew_s))
         cache = self._maxwell_cache
         if key not in cache:
-            if len(cache) > 64:
+            if len(cache) > 64 * len(self._blocks):
                 cache.pop(next(iter(cache)))
-            group = [r for r in self.runs if r.sample_rate_Hz == run.sample_rate_Hz]
-            x = np.concatenate([self.kinematics(r, skew_s)[0] for r in group])
-            v = np.concatenate([self.kinematics(r, skew_s)[1] for r in group])
-            t = np.arange(x.size) / run.sample_rate_Hz
+            blocks = self._blocks[run.run_start_s]
+            x = np.concatenate([self.kinematics(b, skew_s)[0] for b in blocks])
+            v = np.concatenate([self.kinematics(b, skew_s)[1] for b in blocks])
+            t = np.concatenate([b.t_s for b in blocks])
             stress = maxwell_stress(t, x, v, tau_s, self.geometry)
-            edges = np.cumsum([0] + [r.n_samples for r in group])
-            cache[key] = {r.index: stress[a:b] for r, a, b in zip(group, edges[:-1], edges[1:])}
-        stress = cache[key][run.index]
-        if relaxed_start and run.t_s[0] == run.run_start_s:
-            stress = stress - stress[0] * np.exp(-(run.t_s - run.t_s[0]) / tau_s)
-        return stress
+            edges = np.cumsum([0] + [b.n_samples for b in blocks])
+            cache[key] = {b.index: stress[lo:hi] for b, lo, hi in zip(blocks, edges[:-1], edges[1:])}
+        return cache[key][run.index]
+
+    @cached_property
+    def _blocks(self) -> dict[float, tuple[RunData, ...]]:
+        """``{run start: its prepared blocks, in time order}`` (one block for most runs)."""
+        out: dict[float, list[RunData]] = {}
+        for r in self.runs:
+            out.setdefault(r.run_start_s, []).append(r)
+        return {start: tuple(blocks) for start, blocks in out.items()}
 
     def kinematics(self, run: RunData, skew_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Displacement and velocity of a run at ``t - skew`` (memoised)."""
@@ -275,8 +322,9 @@ class RubberTerm:
     A term with a ``relaxation_time_s`` has an unknown initial state in every run long enough
     to see it decay (an initial-state column ``exp(-(t - t_first)/tau)``, see
     :data:`INITIAL_STATE_RUN_FRACTION`); the base model's branch is such a term.
-    Branches added by an extension start relaxed at the start of each run instead: a free
-    initial state per run would let a slow branch stand in for a per-run offset.
+    Branches added by an extension start relaxed at the start of each run instead
+    (:meth:`TimeProblem.maxwell`): a free initial state per run would let a slow branch stand
+    in for a per-run offset.
     """
 
     label: str
@@ -291,15 +339,22 @@ class FittedBase:
 
     name: str = "standard linear solid (constant parameters, fitted)"
 
-    def parameters(self, problem: TimeProblem) -> tuple[Nonlinear, ...]:
+    def parameters(self, problem: TimeProblem, initial_states: frozenset | None = None) -> tuple[Nonlinear, ...]:
+        """The relaxation time, around ``1/w`` of the median load frequency.
+
+        With settled initial states (:class:`TimeModel`) it stays below a fifth of every run
+        whose initial state is fitted: slower, the initial-state column would be an offset and
+        a slope per run (:data:`INITIAL_STATE_RUN_FRACTION`); a slower relaxation is an added
+        branch's, which starts relaxed.
+        """
         f = float(np.median(problem.frequencies_Hz))
         centre = 1.0 / (2 * np.pi * f)
-        return (
-            Nonlinear(
-                "relaxation_time_s", centre, 1e-3 * centre, 1e3 * centre, log=True,
-                grid=tuple(centre * 10.0 ** np.arange(-1.5, 1.51, 0.5)),
-            ),
-        )
+        lower, upper = 1e-3 * centre, 1e3 * centre
+        if initial_states:
+            upper = min([upper] + [r.duration_s / INITIAL_STATE_RUN_FRACTION for r in problem.runs
+                                   if (r.index, "branch_MPa") in initial_states])
+        grid = tuple(t for t in centre * 10.0 ** np.arange(-1.5, 1.51, 0.5) if t <= upper) or (upper,)
+        return (Nonlinear("relaxation_time_s", min(centre, upper), lower, upper, log=True, grid=grid),)
 
     def rubber_terms(self, problem: TimeProblem, run: RunData, theta, skew_s: float, tau_factor: float):
         strain = problem.kinematics(run, skew_s)[0] / problem.geometry.gauge_length_mm
@@ -310,11 +365,9 @@ class FittedBase:
             RubberTerm("branch_MPa", area * problem.maxwell(run, tau, skew_s), True, tau),
         ]
 
-    def describe(self, theta: Mapping[str, float], coefficients: Mapping[str, float]) -> dict:
-        if "relaxed_MPa" not in coefficients or coefficients.get("branch_MPa", 0) <= 0:
-            return {}
-        rubber = sls_from_branches(coefficients["relaxed_MPa"], coefficients["branch_MPa"], theta["relaxation_time_s"])
-        return {"E_m1_MPa": rubber.E_m1_MPa, "E_m2_MPa": rubber.E_m2_MPa, "eta_m_MPa_s": rubber.eta_m_MPa_s}
+    def describe(self, theta: Mapping[str, float], coefficients: Mapping[str, float]) -> list[dict]:
+        """The standard linear solid of the fit (:func:`~monitor.discovery.viscoelastic.sls_rows`)."""
+        return sls_rows(coefficients["relaxed_MPa"], coefficients["branch_MPa"], theta["relaxation_time_s"])
 
 
 @dataclass(frozen=True)
@@ -324,7 +377,7 @@ class LawBase:
     law: CombinedLaw
     name: str = "standard linear solid from the baseline law"
 
-    def parameters(self, problem: TimeProblem) -> tuple[Nonlinear, ...]:
+    def parameters(self, problem: TimeProblem, initial_states: frozenset | None = None) -> tuple[Nonlinear, ...]:
         return ()
 
     def rubber_terms(self, problem: TimeProblem, run: RunData, theta, skew_s: float, tau_factor: float):
@@ -341,8 +394,8 @@ class LawBase:
             RubberTerm("law_branch", area * delta * problem.maxwell(run, tau, skew_s), False, tau),
         ]
 
-    def describe(self, theta, coefficients) -> dict:
-        return {}
+    def describe(self, theta, coefficients) -> list[dict]:
+        return []
 
 
 @dataclass(frozen=True)
@@ -358,33 +411,59 @@ class RunDesign:
 
 @dataclass(frozen=True)
 class TimeModel:
-    """A base model and the effects added to it (in the order they were added)."""
+    """A base model and the effects added to it (in the order they were added).
+
+    Attributes
+    ----------
+    base : FittedBase or LawBase
+    effects : tuple of Effect
+    initial_states : frozenset of (int, str), optional
+        ``(run index, term label)`` of the terms with an initial-state column in each run,
+        settled once (:meth:`with_initial_states`). ``None``: decided at every ``theta`` by
+        :data:`INITIAL_STATE_RUN_FRACTION`, which makes the fit's cost jump where a relaxation
+        time crosses a fifth of a run; a settled model has a cost continuous in its parameters
+        (its held-out refits and finite differences do not meet the jump).
+    """
 
     base: FittedBase | LawBase
     effects: tuple = ()
+    initial_states: frozenset | None = None
 
     def with_effect(self, effect) -> "TimeModel":
-        return TimeModel(self.base, self.effects + (effect,))
+        return TimeModel(self.base, self.effects + (effect,), self.initial_states)
+
+    def with_initial_states(self, problem: TimeProblem, theta: Mapping[str, float]) -> "TimeModel":
+        """This model with the initial-state columns it has at ``theta`` settled for every run."""
+        settled = frozenset(
+            (run.index, term.label) for run in problem.runs for term in self._terms(problem, run, theta)[0]
+            if _has_initial_state(term, run, None)
+        )
+        return TimeModel(self.base, self.effects, settled)
 
     def parameters(self, problem: TimeProblem) -> tuple[Nonlinear, ...]:
-        params = list(self.base.parameters(problem))
+        params = list(self.base.parameters(problem, self.initial_states))
         for effect in self.effects:
             params += effect.time_parameters(problem)
         return tuple(params)
 
-    def design(self, problem: TimeProblem, run: RunData, theta: Mapping[str, float]) -> RunDesign:
-        """Columns of one run at nonlinear parameters ``theta``."""
+    def _terms(self, problem: TimeProblem, run: RunData, theta: Mapping[str, float]):
+        """The run's rubber terms and its delay."""
         skew = float(sum(e.time_shift_s(theta) for e in self.effects))
         tau_factor = float(np.prod([e.relaxation_factor(problem, run, theta) for e in self.effects]))
+        terms = list(self.base.rubber_terms(problem, run, theta, skew, tau_factor))
+        for effect in self.effects:
+            for label, tau in effect.extra_branches(theta):
+                column = problem.geometry.matrix_area_mm2 * problem.maxwell(run, tau * tau_factor, skew)
+                terms.append(RubberTerm(label, column, True))
+        return terms, skew
+
+    def design(self, problem: TimeProblem, run: RunData, theta: Mapping[str, float]) -> RunDesign:
+        """Columns of one run at nonlinear parameters ``theta``."""
+        terms, skew = self._terms(problem, run, theta)
         x, v = problem.kinematics(run, skew)
         g, cords = problem.geometry, problem.cords
         strain, rate = x / g.gauge_length_mm, v / g.gauge_length_mm
         known = g.total_cord_area_mm2 * (cords.modulus_MPa * strain + cords.damping_MPa_s * rate)
-        terms = list(self.base.rubber_terms(problem, run, theta, skew, tau_factor))
-        for effect in self.effects:
-            for label, tau in effect.extra_branches(theta):
-                column = g.matrix_area_mm2 * problem.maxwell(run, tau * tau_factor, skew, relaxed_start=True)
-                terms.append(RubberTerm(label, column, True))
         factor = np.ones(run.n_samples)
         for effect in self.effects:
             factor = factor * effect.stiffness_factor(problem, run, theta)
@@ -401,11 +480,18 @@ class TimeModel:
                 labels.append(label)
                 columns.append(column)
                 lower.append(-np.inf)
-        limit = run.duration_s / INITIAL_STATE_RUN_FRACTION
-        taus = tuple(t.relaxation_time_s for t in terms if t.relaxation_time_s is not None and t.relaxation_time_s <= limit)
+        taus = tuple(t.relaxation_time_s for t in terms if _has_initial_state(t, run, self.initial_states))
         nuisance = problem.initial_state_basis(run, taus)
         cols = np.column_stack(columns) if columns else np.zeros((run.n_samples, 0))
         return RunDesign(known, tuple(labels), cols, np.array(lower), nuisance)
+
+
+def _has_initial_state(term: RubberTerm, run: RunData, settled: frozenset | None) -> bool:
+    if term.relaxation_time_s is None:
+        return False
+    if settled is not None:
+        return (run.index, term.label) in settled
+    return term.relaxation_time_s <= run.duration_s / INITIAL_STATE_RUN_FRACTION
 
 
 @dataclass(frozen=True)
@@ -443,11 +529,15 @@ def _project_out(basis: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 
 def _stacked(problem: TimeProblem, model: TimeModel, theta, runs: Sequence[int]):
-    """Shared columns and target of ``runs``, with each run's initial-state columns profiled out."""
+    """Shared columns and target of ``runs``, with each run's initial-state columns profiled out.
+
+    Returns the labels, the columns, the target, the lower bounds and the number of
+    initial-state columns profiled out.
+    """
     designs = [model.design(problem, problem.runs[i], theta) for i in runs]
     X = np.vstack([_project_out(d.nuisance, d.columns) for d in designs])
     y = np.concatenate([_project_out(d.nuisance, problem.runs[i].force_N - d.known) for i, d in zip(runs, designs)])
-    return designs[0].labels, X, y, designs[0].lower
+    return designs[0].labels, X, y, designs[0].lower, sum(d.nuisance.shape[1] for d in designs)
 
 
 def fit_time_model(
@@ -477,11 +567,11 @@ def fit_time_model(
     runs = tuple(runs)
 
     def residual(theta):
-        _, X, y, lower = _stacked(problem, model, theta, runs)
+        _, X, y, lower, _ = _stacked(problem, model, theta, runs)
         return solve_linear(X, y, lower).residual
 
     theta = minimise(residual, model.parameters(problem), start, max_nfev)
-    labels, X, y, lower = _stacked(problem, model, theta, runs)
+    labels, X, y, lower, _ = _stacked(problem, model, theta, runs)
     coef = solve_linear(X, y, lower).coefficients
     return TimeFit(model, theta, dict(zip(labels, map(float, coef))), runs)
 
@@ -491,27 +581,27 @@ def parameter_table(problem: TimeProblem, fit: TimeFit, noise_N: Mapping[int, fl
 
     The Jacobian is taken with respect to the nonlinear parameters (forward differences) and
     the shared linear coefficients, the runs' initial-state coefficients profiled out (exact
-    for coefficients that enter linearly).
+    for coefficients that enter linearly). ``s^2 = max(1, RSS_w / (n - p))``, ``RSS_w`` the
+    whitened residual sum of squares and ``p`` every fitted coefficient with the initial
+    states: a model that leaves more than the noise widens its errors by its lack of fit. A
+    singular Jacobian leaves no standard error (``None``, with the reason).
     """
     model, runs = fit.model, fit.runs
     params = model.parameters(problem)
-    labels, X, y, lower = _stacked(problem, model, fit.theta, runs)
+    labels, X, y, lower, n_initial = _stacked(problem, model, fit.theta, runs)
     sol = solve_linear(X, y, lower)
     weights = np.concatenate([np.full(problem.runs[i].n_samples, 1.0 / noise_N[i]) for i in runs])
     jac = [-(X * weights[:, None])]
     for p in params:
         step = 1e-5 * (abs(fit.theta[p.name]) if p.log else max(abs(p.upper - p.lower), 1e-9))
         shifted = dict(fit.theta, **{p.name: fit.theta[p.name] + step})
-        _, X2, y2, _ = _stacked(problem, model, shifted, runs)
+        _, X2, y2, _, _ = _stacked(problem, model, shifted, runs)
         r2 = y2 - X2 @ sol.coefficients
         jac.append(((r2 - sol.residual) / step * weights)[:, None])
     J = np.hstack(jac)
-    try:
-        cov = np.linalg.pinv(J.T @ J)
-    except np.linalg.LinAlgError:
-        cov = np.full((J.shape[1], J.shape[1]), np.nan)
-    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    n_lin = X.shape[1]
-    out = [{"name": label, "value": float(sol.coefficients[i]), "standard_error": float(se[i])} for i, label in enumerate(labels)]
-    out += [{"name": p.name, "value": float(fit.theta[p.name]), "standard_error": float(se[n_lin + j])} for j, p in enumerate(params)]
-    return out
+    whitened = sol.residual * weights
+    dof = max(J.shape[0] - J.shape[1] - n_initial, 1)
+    scale = max(1.0, float(whitened @ whitened) / dof)
+    values = [float(c) for c in sol.coefficients] + [float(fit.theta[p.name]) for p in params]
+    names = list(labels) + [p.name for p in params]
+    return standard_error_rows(names, values, J, scale)

@@ -16,10 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..inversion import rubber_from_observables
 from ..model import Belt, BeltGeometry, StandardLinearSolid
 from ..simulate import SimulationState, simulate_force
 
-__all__ = ["maxwell_stress", "maxwell_modulus", "sls_from_branches", "branches_from_sls"]
+__all__ = ["maxwell_stress", "maxwell_modulus", "sls_from_branches", "branches_from_sls", "sls_rows"]
+
+#: Names of the standard linear solid's parameters in a parameter table.
+SLS_NAMES = ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s")
 
 
 def maxwell_stress(t_s, displacement_mm, velocity_mm_s, relaxation_time_s: float, geometry: BeltGeometry) -> np.ndarray:
@@ -55,10 +59,32 @@ def maxwell_modulus(omega, relaxation_time_s) -> np.ndarray:
 
 
 def sls_from_branches(relaxed_MPa: float, branch_MPa: float, relaxation_time_s: float) -> StandardLinearSolid:
-    """``E_m1 = q0 + Delta``, ``E_m2 = q0 E_m1 / Delta``, ``eta_m = tau (E_m1 + E_m2)`` (PHYSICS.md section 2)."""
-    e1 = relaxed_MPa + branch_MPa
-    e2 = relaxed_MPa * e1 / branch_MPa
-    return StandardLinearSolid(e1, e2, relaxation_time_s * (e1 + e2))
+    """The standard linear solid ``q0 + Delta m_tau``: ``E_m1 = q0 + Delta``, ``E_m2 = q0 E_m1 / Delta``,
+    ``eta_m = tau (E_m1 + E_m2)`` (PHYSICS.md section 2).
+
+    Computed by the core's inversion at ``w tau = 1``, where ``E' = q0 + Delta/2`` and
+    ``E'' = Delta/2``. Raises ``ValueError`` unless both moduli are positive.
+    """
+    half = 0.5 * branch_MPa
+    moduli = rubber_from_observables(relaxed_MPa, relaxed_MPa + half, half, 1.0 / relaxation_time_s)
+    return StandardLinearSolid(*map(float, moduli))
+
+
+def sls_rows(relaxed_MPa: float, branch_MPa: float, relaxation_time_s: float) -> list[dict]:
+    """Rows ``E_m1_MPa, E_m2_MPa, eta_m_MPa_s`` of a parameter table (no standard error).
+
+    A modulus at its bound of zero leaves no standard linear solid: the rows then hold no value
+    and the reason.
+    """
+    if not branch_MPa > 0:
+        reason = "the branch modulus is zero: no relaxation, so no standard linear solid"
+    elif not relaxed_MPa > 0:
+        reason = "the relaxed modulus is zero (E_m2 = 0): no standard linear solid"
+    else:
+        rubber = sls_from_branches(relaxed_MPa, branch_MPa, relaxation_time_s)
+        values = (rubber.E_m1_MPa, rubber.E_m2_MPa, rubber.eta_m_MPa_s)
+        return [{"name": n, "value": float(v), "standard_error": None} for n, v in zip(SLS_NAMES, values)]
+    return [{"name": n, "value": None, "standard_error": None, "reason": reason} for n in SLS_NAMES]
 
 
 def branches_from_sls(rubber: StandardLinearSolid) -> tuple[float, float, float]:

@@ -33,10 +33,7 @@ from ..laws import CombinedLaw
 from .data import SweepRecord, TimeSeriesRecord
 from .diagnostics import sweep_diagnostics, sweep_signature, time_diagnostics, time_signature
 from .effects import LIBRARY, Effect
-from .evidence import (
-    SWEEP_GAP_METRIC, TIME_GAP_METRIC, Comparison, GapEstimate, compare, noise_level, sweep_gap,
-    time_gap,
-)
+from .evidence import Comparison, GapEstimate, compare, noise_level, sweep_gap, time_gap
 from .sweep import SweepFit, SweepModel, SweepProblem, fit_sweep_model, sweep_parameter_table
 from .sweep import FittedSweepBase, LawSweepBase
 from .timedomain import FittedBase, LawBase, TimeFit, TimeModel, TimeProblem, fit_time_model, parameter_table
@@ -49,8 +46,9 @@ NOISE_FLOOR = 1e-4
 #: Evaluations allowed to re-fit the nonlinear parameters in a cross-validation fold: from the
 #: fit to all data, about one Gauss-Newton step (the linear coefficients are refitted exactly).
 _FOLD_BUDGET = 3
-#: Signature score below which a candidate is not fitted: the score test's ``F`` has mean 1
-#: when the residual carries none of the effect (P(F > 3) < 0.03 for up to 8 columns).
+#: Signature score below which a candidate is not fitted: the score test's ``F`` (chi-square
+#: over its ``p`` columns, divided by ``p``) has mean 1 when the residual carries none of the
+#: effect; P(F > 3) is 0.083, 0.050, 0.029 and 0.002 for 1, 2, 3 and 8 columns.
 SIGNATURE_SCREEN = 3.0
 #: At most this many candidates (the strongest signatures) are fitted at each step.
 MAX_FITTED = 5
@@ -127,8 +125,11 @@ class DiscoveryResult:
         Effects added, in order; empty when the base model explains the data.
     gap_before, gap_after : float
         Held-out gap of the base and of the final model.
+    mean_square_before, mean_square_after : float
+        Their squares before clipping at zero (for a recording, slightly negative when a model
+        explains everything but the noise).
     gap_metric : dict
-        Name, unit and definition of the gap.
+        Name, unit and definition of the gap, with the groups held out.
     steps : tuple of Step
     rejected : tuple of CandidateScore
         Candidates of the last round, none significant.
@@ -146,6 +147,9 @@ class DiscoveryResult:
         of the final model, for the report's plots.
     groups : dict
         ``{group index: label}`` (run id or temperature).
+    group_times : dict
+        ``{group index: sample times from the start of the run or block, s}`` (recordings;
+        empty for sweeps), for the report's plots.
     diagnostics_before, diagnostics_after : dict
         Residual diagnostics (:mod:`monitor.discovery.diagnostics`).
     source : str
@@ -155,6 +159,8 @@ class DiscoveryResult:
     effects: tuple[str, ...]
     gap_before: float
     gap_after: float
+    mean_square_before: float
+    mean_square_after: float
     gap_metric: dict
     steps: tuple[Step, ...]
     rejected: tuple[CandidateScore, ...]
@@ -166,6 +172,7 @@ class DiscoveryResult:
     heldout_before: dict = field(repr=False)
     heldout_after: dict = field(repr=False)
     groups: dict = field(repr=False)
+    group_times: dict = field(repr=False)
     diagnostics_before: dict = field(repr=False)
     diagnostics_after: dict = field(repr=False)
     source: str = ""
@@ -198,7 +205,6 @@ class _TimeDomain:
     """Recordings: whole runs held out, force residuals in N."""
 
     kind = "time"
-    metric = TIME_GAP_METRIC
 
     def __init__(self, record: TimeSeriesRecord, law: CombinedLaw | None):
         self.problem = TimeProblem(record)
@@ -210,8 +216,15 @@ class _TimeDomain:
                                  "cycles)" + (f"; left out: {reasons}" if reasons else ""))
         self.noise: dict[int, float] = {}
 
+    @property
+    def metric(self) -> dict:
+        return self.problem.gap_metric
+
     def groups(self) -> dict:
         return {r.index: r.run_id for r in self.problem.runs}
+
+    def group_times(self) -> dict:
+        return {r.index: r.t_s - r.t_s[0] for r in self.problem.runs}
 
     def base_model(self) -> TimeModel:
         return TimeModel(self.base)
@@ -220,7 +233,11 @@ class _TimeDomain:
         return effect.time_applicable(self.problem)
 
     def fit(self, model, start=None) -> TimeFit:
-        return fit_time_model(self.problem, model, self.all, start=start)
+        """Fit to all runs; the initial-state columns settled where the fit ends (:class:`TimeModel`)."""
+        fit = fit_time_model(self.problem, model, self.all, start=start)
+        if model.initial_states is None:
+            fit = TimeFit(model.with_initial_states(self.problem, fit.theta), fit.theta, fit.coefficients, fit.runs)
+        return fit
 
     def heldout(self, model, full: TimeFit) -> dict:
         out = {}
@@ -232,7 +249,8 @@ class _TimeDomain:
         return out
 
     def noise_summary(self, final: TimeFit) -> dict:
-        return {self.problem.runs[i].run_id: level for i, level in self.noise.items()}
+        """Noise of the force channel in the runs of the final fit (one level), by run id."""
+        return {self.problem.runs[i].run_id: self.noise[i] for i in final.runs}
 
     def rejected(self) -> dict:
         return dict(self.problem.rejected)
@@ -256,13 +274,10 @@ class _TimeDomain:
         return compare(before, after, self.noise, gap_before, gap_after)
 
     def parameters(self, fit: TimeFit) -> tuple[dict, ...]:
-        table = parameter_table(self.problem, fit, self.noise)
-        extra = fit.model.base.describe(fit.theta, fit.coefficients)
-        table += [{"name": k, "value": v, "standard_error": None} for k, v in extra.items()]
-        return tuple(table)
+        return tuple(parameter_table(self.problem, fit, self.noise) + fit.model.base.describe(fit.theta, fit.coefficients))
 
-    def diagnostics(self, residuals, fit: TimeFit) -> dict:
-        return time_diagnostics(self.problem, residuals, fit, self.noise)
+    def diagnostics(self, residuals) -> dict:
+        return time_diagnostics(self.problem, residuals, self.noise)
 
     def signature(self, fit: TimeFit, effect: Effect, residuals) -> float:
         return time_signature(self.problem, fit, effect, residuals, self.noise)
@@ -272,14 +287,20 @@ class _SweepDomain:
     """Sweeps: whole temperature levels held out, relative modulus residuals."""
 
     kind = "sweep"
-    metric = SWEEP_GAP_METRIC
 
     def __init__(self, record: SweepRecord, law: CombinedLaw | None):
         self.problem = SweepProblem(record)
         self.base = LawSweepBase(law) if law is not None else FittedSweepBase()
 
+    @property
+    def metric(self) -> dict:
+        return self.problem.gap_metric
+
     def groups(self) -> dict:
         return dict(self.problem.group_labels)
+
+    def group_times(self) -> dict:
+        return {}
 
     def base_model(self) -> SweepModel:
         return SweepModel(self.base)
@@ -322,8 +343,8 @@ class _SweepDomain:
     def parameters(self, fit: SweepFit) -> tuple[dict, ...]:
         return tuple(sweep_parameter_table(self.problem, fit))
 
-    def diagnostics(self, residuals, fit: SweepFit) -> dict:
-        return sweep_diagnostics(self.problem, residuals, fit)
+    def diagnostics(self, residuals) -> dict:
+        return sweep_diagnostics(self.problem, residuals)
 
     def signature(self, fit: SweepFit, effect: Effect, residuals) -> float:
         return sweep_signature(self.problem, fit, effect, residuals)
@@ -377,8 +398,8 @@ class Discovery:
             domain = _SweepDomain(data, self.law)
         else:
             raise TypeError(f"cannot discover effects in a {type(data).__name__}")
-        model = domain.base_model()
-        full = domain.fit(model)
+        full = domain.fit(domain.base_model())
+        model = full.model
         domain.set_noise(full)
         residuals = domain.heldout(model, full)
         gap = domain.gap(residuals)
@@ -422,6 +443,8 @@ class Discovery:
             effects=tuple(s.effect for s in steps),
             gap_before=base_gap.gap,
             gap_after=gap.gap,
+            mean_square_before=base_gap.mean_square,
+            mean_square_after=gap.mean_square,
             gap_metric=dict(domain.metric),
             steps=tuple(steps),
             rejected=rejected,
@@ -433,7 +456,8 @@ class Discovery:
             heldout_before=base_residuals,
             heldout_after=residuals,
             groups=domain.groups(),
-            diagnostics_before=domain.diagnostics(base_residuals, base_fit),
-            diagnostics_after=domain.diagnostics(residuals, full),
+            group_times=domain.group_times(),
+            diagnostics_before=domain.diagnostics(base_residuals),
+            diagnostics_after=domain.diagnostics(residuals),
             source=getattr(data, "source", ""),
         )
