@@ -13,7 +13,8 @@ import pandas as pd
 from .errors import InputDataError
 from .lab import MIN_SAMPLES_PER_PERIOD, LabRecord
 
-__all__ = ["read_lab_csv", "read_csv_strings", "REQUIRED", "OPTIONAL"]
+__all__ = ["read_lab_csv", "read_csv_strings", "require_columns", "split_units_row", "numeric_column", "REQUIRED",
+           "OPTIONAL"]
 
 REQUIRED = ("time_s", "displacement_mm", "tension_N")
 OPTIONAL = ("temperature_C",)
@@ -39,6 +40,34 @@ def read_csv_strings(path: Path) -> pd.DataFrame:
     return frame
 
 
+def require_columns(frame: pd.DataFrame, path: Path, columns=REQUIRED) -> None:
+    """Raise the one-line :class:`InputDataError` naming the columns of ``columns`` the frame lacks."""
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise InputDataError(
+            f"{path}: missing column(s) {', '.join(missing)}; found {', '.join(frame.columns) or 'none'}"
+        )
+
+
+def split_units_row(frame: pd.DataFrame, columns=REQUIRED) -> tuple[pd.DataFrame, dict[str, str] | None]:
+    """The frame without a leading row of units, and the units.
+
+    The first row is a units row when it is non-numeric in every one of ``columns``.
+
+    Returns
+    -------
+    frame : DataFrame
+        The data rows.
+    units : dict or None
+        ``{column: unit text}`` (``""`` where blank) of every column, ``None`` without a units row.
+    """
+    if len(frame) and all(pd.to_numeric(pd.Series([frame[c].iloc[0]]), errors="coerce").isna().all() for c in columns):
+        first = frame.iloc[0]
+        units = {c: ("" if pd.isna(first[c]) else str(first[c]).strip()) for c in frame.columns}
+        return frame.iloc[1:].reset_index(drop=True), units
+    return frame, None
+
+
 def read_lab_csv(path: str | Path) -> LabRecord:
     """Read and check a lab CSV.
 
@@ -49,15 +78,12 @@ def read_lab_csv(path: str | Path) -> LabRecord:
     """
     path = Path(path)
     frame = read_csv_strings(path)
-    missing = [c for c in REQUIRED if c not in frame.columns]
-    if missing:
-        raise InputDataError(
-            f"{path}: missing column(s) {', '.join(missing)}; found {', '.join(frame.columns) or 'none'}"
-        )
-    frame = _drop_units_row(frame)
+    require_columns(frame, path)
+    frame, units = split_units_row(frame)
+    header_rows = 1 if units is None else 2
     values = {}
     for col in REQUIRED + tuple(c for c in OPTIONAL if c in frame.columns):
-        values[col] = _numeric_column(frame[col], col, path, header_rows=1 + frame.attrs.get("units_rows", 0))
+        values[col] = numeric_column(frame[col], col, path, header_rows)
     if values["time_s"].size < 2 * MIN_SAMPLES_PER_PERIOD:
         raise InputDataError(f"{path}: too short ({values['time_s'].size} rows) to identify anything")
     return LabRecord(
@@ -65,15 +91,18 @@ def read_lab_csv(path: str | Path) -> LabRecord:
     )
 
 
-def _drop_units_row(frame: pd.DataFrame) -> pd.DataFrame:
-    """Drop a leading row of units (non-numeric in every required column)."""
-    if len(frame) and all(pd.to_numeric(pd.Series([frame[c].iloc[0]]), errors="coerce").isna().all() for c in REQUIRED):
-        frame = frame.iloc[1:].reset_index(drop=True)
-        frame.attrs["units_rows"] = 1
-    return frame
+def numeric_column(column: pd.Series, name: str, path: Path, header_rows: int) -> np.ndarray:
+    """A column of strings as finite floats; the first bad value's line in a one-line error.
 
-
-def _numeric_column(column: pd.Series, name: str, path: Path, header_rows: int) -> np.ndarray:
+    Parameters
+    ----------
+    column : Series of str
+    name : str
+        The column's name in the file (for the message).
+    path : Path
+    header_rows : int
+        Rows above the data (header, units), to count lines from 1.
+    """
     numbers = pd.to_numeric(column.str.strip(), errors="coerce")
     bad = numbers.isna() & column.notna() & (column.str.strip().str.lower() != "nan")
     if bad.any():

@@ -21,8 +21,9 @@ def _write_lab_csv(path, record):
     path.write_text("\n".join(lines) + "\n")
 
 
-def _write_mcap(path, record, belt_id="b1", start_ns=1_700_000_000_000_000_000):
-    """The contract's shapes: 1-s blocks of tension and displacement, temperature at 1 Hz."""
+def _write_mcap(path, record, belt_id="b1", start_ns=1_700_000_000_000_000_000, described=True):
+    """The contract's shapes: 1-s blocks of tension and displacement, temperature at 1 Hz; the
+    ``belt`` metadata record when ``described``."""
     schema_text = json.dumps({"type": "object"}).encode()
     with open(path, "wb") as handle:
         writer = Writer(handle)
@@ -30,7 +31,8 @@ def _write_mcap(path, record, belt_id="b1", start_ns=1_700_000_000_000_000_000):
         schema = writer.register_schema("belt.Any", "jsonschema", schema_text)
         channels = {c: writer.register_channel(f"/belt/{belt_id}/{c}", "json", schema)
                     for c in ("tension", "displacement", "temperature")}
-        writer.add_metadata("belt", {"belt_id": belt_id, "belt_type": "ST1600"})
+        if described:
+            writer.add_metadata("belt", {"belt_id": belt_id, "belt_type": "ST1600"})
         for run in record.runs:
             fs = run.sample_rate_Hz
             block = int(round(fs))
@@ -78,14 +80,18 @@ def test_discover_sweep_csv(tmp_path):
     assert "held-out temperatures" in data["gap_metric"]["name"]
 
 
-def test_discover_mcap_recording_end_to_end(tmp_path):
+def test_discover_mcap_recording_end_to_end_with_the_given_belt(tmp_path, capsys):
+    """A recording without belt metadata takes the belt of --belt (as replay does)."""
     case = simulate_recording({"channel_time_skew": 0.04}, noise_N=15.0, seed=13)
     path = tmp_path / "rec.mcap"
-    _write_mcap(path, case.record)
+    _write_mcap(path, case.record, described=False)
+    belt = tmp_path / "belt.toml"
+    belt.write_text('[belt]\nbelt_type = "lab specimen"\ncord_count = 6\n')  # the simulated belt, named
     out = tmp_path / "out"
-    assert main(["discover", str(path), "--out", str(out)]) == 0
+    assert main(["discover", str(path), "--out", str(out), "--belt", str(belt)]) == 0
     data = json.loads((out / "discovery.json").read_text())
     assert data["effects"] == ["channel_time_skew"]
+    assert "belt given on the command line" in data["source"] and "belt given on the command line" in capsys.readouterr().out
     # one run per gap-free segment of the recording
     assert len(data["noise"]) == len(case.record.runs)
 
@@ -122,14 +128,19 @@ def test_too_few_runs_is_rejected_with_its_reason(tmp_path, capsys):
     assert "at least three runs" in capsys.readouterr().err
 
 
-def test_a_run_without_load_cycles_is_left_out_with_its_reason(tmp_path):
+def test_runs_without_load_cycles_are_left_out_with_their_reason(tmp_path):
+    """Held runs: one perfectly still, one with the ordinary noise of the sensors (1 um, 15 N)."""
     case = simulate_recording({"coulomb_friction": 20.0}, noise_N=15.0, seed=12)
     csv = tmp_path / "lab.csv"
     _write_lab_csv(csv, case.record)
-    held = "\n".join(f"{1e5 + k / 10:.4f},1.900000,{2000.0 + k % 3:.4f},20.00,hold" for k in range(200))
-    csv.write_text(csv.read_text() + held + "\n")
+    rng = np.random.default_rng(4)
+    flat = [f"{1e5 + k / 10:.4f},1.900000,{2000.0 + k % 3:.4f},20.00,flat" for k in range(200)]
+    noisy = [f"{2e5 + k / 10:.4f},{1.9 + rng.normal(0, 0.001):.6f},{3300 + rng.normal(0, 15):.4f},20.00,noisy"
+             for k in range(400)]
+    csv.write_text(csv.read_text() + "\n".join(flat + noisy) + "\n")
     out = tmp_path / "out"
     assert main(["discover", str(csv), "--out", str(out)]) == 0
     data = json.loads((out / "discovery.json").read_text())
-    assert list(data["rejected_runs"]) == ["hold"]
+    assert sorted(data["rejected_runs"]) == ["flat", "noisy"]
+    assert "no load cycle" in data["rejected_runs"]["noisy"]
     assert data["effects"] == ["coulomb_friction"]

@@ -1,4 +1,5 @@
-"""Readers of the discovery workflow: lab CSV runs, sweep CSV (mapping, units, known export), model files."""
+"""Readers of the discovery workflow: lab CSV runs (rounded times), sweep CSV (mapping, units, known export),
+recordings (which belt), model files."""
 from __future__ import annotations
 
 import json
@@ -6,11 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.writer import Writer
 
+from monitor.config import BeltDescription
 from monitor.discovery import SweepRecord, TimeSeriesRecord
 from monitor.discovery.io import load_input, load_lab_csv, load_model, load_sweep_csv, parse_column_mapping
 from monitor.errors import ConfigError, InputDataError
+from monitor.lab_io import read_lab_csv
 from monitor.laws import CombinedLaw
+from monitor.model import BeltGeometry
 
 DMA = Path(__file__).resolve().parents[2] / "shared" / "data" / "dma-sweep" / "freq_user_raw.csv"
 
@@ -123,3 +128,77 @@ def test_model_files(tmp_path):
         load_model(str(path))
     with pytest.raises(ConfigError, match="not found"):
         load_model(str(tmp_path / "missing.json"))
+
+
+def _write_times(path, t, decimals):
+    x = 1.9 + np.sin(2 * np.pi * 0.1 * t)
+    rows = [f"{a:.{decimals}f},{b:.5f},{2000 * b:.2f}" for a, b in zip(t, x)]
+    path.write_text("\n".join(["time_s,displacement_mm,tension_N"] + rows) + "\n")
+
+
+@pytest.mark.parametrize("rate_Hz, decimals", [(30.0, 4), (300.0, 4)])
+def test_rounded_times_that_identify_reads_are_read_on_their_uniform_grid(tmp_path, rate_Hz, decimals):
+    """Times printed to 0.1 ms at 30 Hz (up to 0.15 % of a step off) and at 300 Hz (1.5 %): jitter, not gaps."""
+    t = 3.0 + np.arange(600) / rate_Hz
+    path = tmp_path / "lab.csv"
+    _write_times(path, t, decimals)
+    assert read_lab_csv(path).time_s.size == 600  # identify's reader takes it
+    run, = load_lab_csv(path).runs
+    # replaced by the least-squares grid: uniform to rounding, the truth within half the
+    # printed resolution r, the step within 4 sd of a slope fitted to times rounded to r:
+    # (r / sqrt(12)) sqrt(12 / n^3) = r / n^1.5
+    steps = np.diff(run.t_s)
+    assert np.ptp(steps) < 1e-9 * steps.mean()
+    assert np.max(np.abs(run.t_s - t)) <= 0.5 * 10.0**-decimals
+    assert steps.mean() == pytest.approx(1 / rate_Hz, abs=4 * 10.0**-decimals / 600**1.5)
+
+
+def test_times_off_their_grid_are_refused_with_the_file_name(tmp_path):
+    t = np.arange(600) / 30.0
+    t[300:] += 0.25 / 30.0  # a quarter-step jump: no timestamp rounding does that
+    path = tmp_path / "jumpy.csv"
+    _write_times(path, t, 6)
+    with pytest.raises(InputDataError, match=r"jumpy\.csv: run 'run': sample times are not uniform"):
+        load_lab_csv(path)
+
+
+def test_a_model_path_that_cannot_be_read_is_a_configuration_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read the model file"):
+        load_model(str(tmp_path))  # a directory
+
+
+def _write_recording(path, described: bool, belt_id: str = "b1", fs: float = 10.0):
+    """A short recording of one belt: 1-s blocks of tension and displacement, with or without ``belt`` metadata."""
+    schema_text = json.dumps({"type": "object"}).encode()
+    with open(path, "wb") as handle:
+        writer = Writer(handle)
+        writer.start()
+        schema = writer.register_schema("belt.Any", "jsonschema", schema_text)
+        channels = {c: writer.register_channel(f"/belt/{belt_id}/{c}", "json", schema) for c in ("tension", "displacement")}
+        if described:
+            writer.add_metadata("belt", {"belt_id": belt_id, "cord_count": "7"})
+        for second in range(60):
+            t_ns = 1_700_000_000_000_000_000 + second * 1_000_000_000
+            stamp = {"sec": t_ns // 1_000_000_000, "nsec": 0}
+            t = second + np.arange(int(fs)) / fs
+            x = 1.9 + np.sin(2 * np.pi * 0.1 * t)
+            for name, values in (("tension", 2000 * x), ("displacement", x)):
+                payload = {"timestamp": stamp, "sample_rate_hz": fs, "values": [float(v) for v in values]}
+                writer.add_message(channels[name], t_ns, json.dumps(payload).encode(), t_ns)
+        writer.finish()
+
+
+def test_a_recording_takes_the_given_belt_only_when_it_does_not_describe_its_own(tmp_path):
+    """As replay: recorded metadata first, then the given default; [belts.<id>] overrides both."""
+    given = BeltDescription(belt_type="lab", geometry=BeltGeometry(cord_count=5))
+    bare, described = tmp_path / "bare.mcap", tmp_path / "described.mcap"
+    _write_recording(bare, described=False)
+    _write_recording(described, described=True)
+    record = load_input(bare, belt=given)
+    assert record.belt.geometry.cord_count == 5 and record.belt.belt_id == "b1"
+    assert "belt given on the command line" in record.source
+    assert load_input(bare).belt.geometry.cord_count == BeltGeometry().cord_count
+    record = load_input(described, belt=given)
+    assert record.belt.geometry.cord_count == 7 and "recording's belt metadata" in record.source
+    record = load_input(described, belt=given, belt_overrides={"b1": {"cord_count": 4}})
+    assert record.belt.geometry.cord_count == 4

@@ -1,10 +1,13 @@
 """Readers for the discovery workflow: lab CSV, sweep CSV, MCAP recordings, model files.
 
 Lab CSV (CONTRACT.md)
-    Header ``time_s, displacement_mm, tension_N``, optional ``temperature_C`` and ``run``.
-    Rows of one ``run`` value form one run (in time order); without a ``run`` column the file
-    is one run. A gap longer than two sample intervals ends a run (CONTRACT.md's segment
-    rule), so each part becomes a run of its own.
+    Header ``time_s, displacement_mm, tension_N``, optional ``temperature_C`` and ``run``, read
+    with the helpers of :mod:`monitor.lab_io` (the ``identify`` reader). Rows of one ``run``
+    value form one run (in time order); without a ``run`` column the file is one run. A gap
+    longer than two sample intervals ends a run (CONTRACT.md's segment rule), so each part
+    becomes a run of its own. Times may jitter about a uniform grid by half the resolution
+    they are printed with and :data:`~monitor.discovery.data.TIME_JITTER_FRACTION` of the step
+    (:class:`~monitor.discovery.data.Run`).
 
 Sweep CSV (CONTRACT.md)
     Header ``frequency_Hz, temperature_C, storage_MPa, loss_MPa``, optional ``amplitude_mm``;
@@ -16,7 +19,9 @@ Sweep CSV (CONTRACT.md)
 
 MCAP
     Through :func:`monitor.recording.load_time_series` (imported when needed): each gap-free
-    segment becomes a run.
+    segment becomes a run. The belt is described as in ``replay``: by the recording's ``belt``
+    metadata; for a recording without one, by the default of ``belt_config``; the overrides of
+    ``belt_config`` (``[belts.<id>]`` of a belt file) win over both.
 
 Model file (``--model``)
     JSON holding a :class:`monitor.laws.CombinedLaw` (its ``to_dict()``), at the top level or
@@ -34,7 +39,7 @@ import pandas as pd
 
 from ..config import BeltDescription
 from ..errors import ConfigError, InputDataError
-from ..lab_io import read_csv_strings
+from ..lab_io import REQUIRED, numeric_column, read_csv_strings, require_columns, split_units_row
 from ..laws import CombinedLaw
 from .data import Run, SweepRecord, TimeSeriesRecord
 
@@ -47,10 +52,8 @@ __all__ = [
     "parse_column_mapping",
     "KNOWN_EXPORTS",
     "SWEEP_COLUMNS",
-    "LAB_COLUMNS",
 ]
 
-LAB_COLUMNS = ("time_s", "displacement_mm", "tension_N")
 SWEEP_COLUMNS = ("frequency_Hz", "temperature_C", "storage_MPa", "loss_MPa")
 _SWEEP_OPTIONAL = ("amplitude_mm",)
 
@@ -71,31 +74,15 @@ _UNITS = {
     "displacement_mm": {"mm": 1.0},
     "tension_N": {"n": 1.0},
 }
-_TEMPERATURE_UNITS = {"c": 0.0, "°c": 0.0, "degc": 0.0, "deg c": 0.0, "k": -273.15}
-
-
-def _units_row(frame: pd.DataFrame, columns) -> dict | None:
-    """The first row's units, if it is a units row (not a number in any of ``columns``)."""
-    if not len(frame):
-        return None
-    first = frame.iloc[0]
-    if all(pd.isna(pd.to_numeric(first[c], errors="coerce")) for c in columns):
-        return {c: ("" if pd.isna(first[c]) else str(first[c]).strip()) for c in frame.columns}
-    return None
-
-
-def _numbers(frame: pd.DataFrame, source: str, name: str, path: Path, header_rows: int) -> np.ndarray:
-    column = frame[source]
-    numbers = pd.to_numeric(column.str.strip(), errors="coerce")
-    bad = numbers.isna().to_numpy()
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise InputDataError(f"{path}: non-numeric or empty value {column.iloc[i]!r} in {source} at line {i + 1 + header_rows}")
-    values = numbers.to_numpy(dtype=float)
-    if not np.all(np.isfinite(values)):
-        i = int(np.flatnonzero(~np.isfinite(values))[0])
-        raise InputDataError(f"{path}: non-finite value in {source} at line {i + 1 + header_rows}")
-    return values
+#: Offsets to degC, by the temperature unit (spaces removed, lower case).
+_TEMPERATURE_UNITS = {"c": 0.0, "°c": 0.0, "degc": 0.0, "k": -273.15}
+#: Where a recording's belt description came from (:meth:`RecordingReader.description`).
+_BELT_ORIGINS = {
+    "recording": "the recording's belt metadata",
+    "config": "the belt given on the command line",
+    "default": "the ST1600 specimen (default)",
+    "recording+config": "the recording's belt metadata with the belt file's overrides",
+}
 
 
 def _convert(values: np.ndarray, name: str, unit: str, path: Path, source: str) -> np.ndarray:
@@ -103,14 +90,21 @@ def _convert(values: np.ndarray, name: str, unit: str, path: Path, source: str) 
     if unit in ("", "-"):
         return values
     if name == "temperature_C":
-        if unit.replace(" ", "") not in {u.replace(" ", "") for u in _TEMPERATURE_UNITS}:
+        if unit not in _TEMPERATURE_UNITS:
             raise InputDataError(f"{path}: unknown unit {unit!r} for {source} (temperature: C or K)")
-        offset = {u.replace(" ", ""): o for u, o in _TEMPERATURE_UNITS.items()}[unit]
-        return values + offset
+        return values + _TEMPERATURE_UNITS[unit]
     table = _UNITS.get(name, {})
     if unit not in table:
         raise InputDataError(f"{path}: unknown unit {unit!r} for {source} (known: {', '.join(table)})")
     return values * table[unit]
+
+
+def _printed_resolution(column: pd.Series) -> float:
+    """The finest step the numbers of a column are written with (``12.3456`` -> 1e-4, ``1.5e-3`` -> 1e-4)."""
+    text = column.str.strip().str.lower().str.split("e")
+    exponent = pd.to_numeric(text.str[1], errors="coerce").fillna(0.0)
+    decimals = text.str[0].str.split(".").str[1].str.len().fillna(0.0)
+    return float(np.min(10.0 ** (exponent - decimals).to_numpy(dtype=float)))
 
 
 def parse_column_mapping(text: str | None) -> dict[str, str] | None:
@@ -156,7 +150,10 @@ def load_sweep_csv(path: str | Path, mapping: Mapping[str, str] | None = None) -
         Missing file or columns, non-numeric values, unknown units, unusable moduli.
     """
     path = Path(path)
-    frame = read_csv_strings(path)
+    return _sweep_record(read_csv_strings(path), path, mapping)
+
+
+def _sweep_record(frame: pd.DataFrame, path: Path, mapping: Mapping[str, str] | None) -> SweepRecord:
     columns, how = _sweep_mapping(frame.columns, mapping)
     missing = [c for c in SWEEP_COLUMNS if c not in columns or columns[c] not in frame.columns]
     if missing:
@@ -164,14 +161,11 @@ def load_sweep_csv(path: str | Path, mapping: Mapping[str, str] | None = None) -
             f"{path}: missing sweep column(s) {', '.join(missing)} (found {', '.join(frame.columns)}); "
             "give a column mapping, e.g. --columns frequency_Hz=f,storage_MPa=E_stor,loss_MPa=E_loss,temperature_C=T"
         )
-    units = _units_row(frame, [columns[c] for c in SWEEP_COLUMNS])
-    header_rows = 1
-    if units is not None:
-        frame = frame.iloc[1:].reset_index(drop=True)
-        header_rows = 2
+    frame, units = split_units_row(frame, [columns[c] for c in SWEEP_COLUMNS])
+    header_rows = 1 if units is None else 2
     values = {}
     for name, source in columns.items():
-        raw = _numbers(frame, source, name, path, header_rows)
+        raw = numeric_column(frame[source], source, path, header_rows)
         values[name] = _convert(raw, name, units.get(source, "") if units else "", path, source)
     ignored = [c for c in frame.columns if c not in columns.values()]
     note = f"{path.name} ({how}" + (f"; ignored {', '.join(ignored)})" if ignored else ")")
@@ -191,18 +185,17 @@ def load_lab_csv(path: str | Path, belt: BeltDescription | None = None) -> TimeS
         Missing file or columns, non-numeric values, runs that are too short or not uniform.
     """
     path = Path(path)
-    frame = read_csv_strings(path)
-    missing = [c for c in LAB_COLUMNS if c not in frame.columns]
-    if missing:
-        raise InputDataError(f"{path}: missing column(s) {', '.join(missing)}; found {', '.join(frame.columns) or 'none'}")
-    units = _units_row(frame, LAB_COLUMNS)
-    header_rows = 1
-    if units is not None:
-        frame = frame.iloc[1:].reset_index(drop=True)
-        header_rows = 2
-    names = list(LAB_COLUMNS) + (["temperature_C"] if "temperature_C" in frame.columns else [])
-    values = {n: _convert(_numbers(frame, n, n, path, header_rows), n, units.get(n, "") if units else "", path, n)
+    return _lab_record(read_csv_strings(path), path, belt)
+
+
+def _lab_record(frame: pd.DataFrame, path: Path, belt: BeltDescription | None) -> TimeSeriesRecord:
+    require_columns(frame, path)
+    frame, units = split_units_row(frame)
+    header_rows = 1 if units is None else 2
+    names = list(REQUIRED) + (["temperature_C"] if "temperature_C" in frame.columns else [])
+    values = {n: _convert(numeric_column(frame[n], n, path, header_rows), n, units.get(n, "") if units else "", path, n)
               for n in names}
+    resolution = _printed_resolution(frame["time_s"])  # in s, the only time unit read
     run_ids = frame["run"].fillna("").astype(str).str.strip().to_numpy() if "run" in frame.columns else np.full(len(frame), "run")
     runs = []
     for run_id in dict.fromkeys(run_ids):
@@ -218,21 +211,37 @@ def load_lab_csv(path: str | Path, belt: BeltDescription | None = None) -> TimeS
             label = run_id if len(pieces) == 1 else f"{run_id}/{k + 1}"
             sel = rows[piece]
             temp = values["temperature_C"][sel] if "temperature_C" in values else None
-            runs.append(Run(label, values["time_s"][sel], values["displacement_mm"][sel], values["tension_N"][sel], temp))
+            try:
+                runs.append(Run(label, values["time_s"][sel], values["displacement_mm"][sel], values["tension_N"][sel],
+                                temp, time_resolution_s=resolution))
+            except InputDataError as exc:
+                raise InputDataError(f"{path}: {exc}") from None
     return TimeSeriesRecord(tuple(runs), belt or BeltDescription(), source=path.name)
 
 
-def load_mcap(path: str | Path, belt_id: str | None = None) -> TimeSeriesRecord:
+def load_mcap(path: str | Path, belt_id: str | None = None,
+              belt_config: tuple[BeltDescription | None, dict] | None = None) -> TimeSeriesRecord:
     """A recording's gap-free segments of one belt as runs (via :mod:`monitor.recording`).
 
     Temperature gaps inside a segment are filled from the nearest measured value; a segment
     with no temperature at all has none.
-    """
-    from ..recording import load_time_series  # the MCAP reader is optional for sweeps and CSV
 
+    Parameters
+    ----------
+    path : path
+    belt_id : str, optional
+        Needed when the recording holds several belts.
+    belt_config : (BeltDescription or None, dict), optional
+        ``(default, {belt_id: values})`` as for :func:`monitor.recording.read_recordings`
+        (module notes); the record's ``source`` says which description was used.
+    """
+    from ..recording import load_time_series, read_recordings  # the MCAP reader is optional for sweeps and CSV
+
+    path = Path(path)
     segments = load_time_series(path, belt_id=belt_id)
     if not segments:
         raise InputDataError(f"{path}: no belt segment in the recording")
+    description, origin = read_recordings(path, belt_config=belt_config).description(segments[0].belt_id)
     t0 = min(s.start_ns for s in segments)
     runs = []
     for seg in segments:
@@ -243,20 +252,38 @@ def load_mcap(path: str | Path, belt_id: str | None = None) -> TimeSeriesRecord:
             temp = None
         elif not known.all():
             temp = np.interp(t, t[known], temp[known])
-        runs.append(Run(f"{seg.belt_id}:segment{seg.segment}", t, seg.displacement_mm, seg.tension_N, temp))
-    return TimeSeriesRecord(tuple(runs), segments[0].description, source=Path(path).name)
+        try:
+            runs.append(Run(f"{seg.belt_id}:segment{seg.segment}", t, seg.displacement_mm, seg.tension_N, temp))
+        except InputDataError as exc:
+            raise InputDataError(f"{path}: {exc}") from None
+    source = f"{path.name} (belt {description.belt_id} described by {_BELT_ORIGINS.get(origin, origin)})"
+    return TimeSeriesRecord(tuple(runs), description, source=source)
 
 
 def load_input(path: str | Path, mapping: Mapping[str, str] | None = None, belt: BeltDescription | None = None,
-               belt_id: str | None = None) -> TimeSeriesRecord | SweepRecord:
-    """A recording (``.mcap``), a lab CSV (``time_s`` column) or a sweep CSV."""
+               belt_id: str | None = None, belt_overrides: Mapping[str, dict] | None = None
+               ) -> TimeSeriesRecord | SweepRecord:
+    """A recording (``.mcap``), a lab CSV (``time_s`` column) or a sweep CSV.
+
+    Parameters
+    ----------
+    path : path
+    mapping : mapping, optional
+        Column mapping of a sweep export.
+    belt : BeltDescription, optional
+        The belt of a lab CSV; of a recording, only if the recording does not describe it.
+    belt_id : str, optional
+        The belt of a recording that holds several.
+    belt_overrides : mapping, optional
+        ``{belt_id: values}`` overriding what a recording says (``[belts.<id>]`` of a belt file).
+    """
     path = Path(path)
     if path.suffix.lower() == ".mcap":
-        return load_mcap(path, belt_id)
-    frame_columns = read_csv_strings(path).columns
-    if "time_s" in frame_columns and mapping is None:
-        return load_lab_csv(path, belt)
-    return load_sweep_csv(path, mapping)
+        return load_mcap(path, belt_id, (belt, dict(belt_overrides or {})))
+    frame = read_csv_strings(path)
+    if "time_s" in frame.columns and mapping is None:
+        return _lab_record(frame, path, belt)
+    return _sweep_record(frame, path, mapping)
 
 
 def load_model(spec: str) -> CombinedLaw:
@@ -276,6 +303,8 @@ def load_model(spec: str) -> CombinedLaw:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"model file not found: {path}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the model file ({exc.strerror or exc})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid JSON ({exc})") from None
     if isinstance(data, dict) and data.get("kind") == "belt-monitor baseline":

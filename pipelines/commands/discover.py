@@ -1,6 +1,7 @@
 """``belt-monitor discover INPUT --out DIR [--model FILE]``: find where the model and the data disagree."""
 from __future__ import annotations
 
+from monitor.config import BeltDescription, load_belt_file
 from monitor.discovery import Discovery, TimeSeriesRecord
 from monitor.discovery.io import load_input, load_model, parse_column_mapping
 from monitor.discovery.report import write_discovery
@@ -16,6 +17,10 @@ def register(subparsers) -> None:
             "or a law given with --model) to a recording or a sweep of moduli, measure its disagreement "
             "on held-out runs or temperatures, and add effects of the library one at a time while they "
             "reduce the held-out gap significantly. Writes DIR/discovery.json and DIR/report.html."
+        ),
+        epilog=(
+            "The belt options describe the belt of a lab CSV, and of a recording that does not describe its own "
+            "(as in replay: a recording's 'belt' metadata wins; [belts.<id>] tables of --belt FILE override it)."
         ),
     )
     p.add_argument("input", metavar="INPUT",
@@ -37,14 +42,16 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     belt = belt_from_args(args)
+    overrides = load_belt_file(args.belt)[1] if args.belt else {}
     law = load_model(args.model) if args.model else None
-    data = load_input(args.input, parse_column_mapping(args.columns), belt=belt, belt_id=args.belt_id)
+    data = load_input(args.input, parse_column_mapping(args.columns), belt=belt if belt != BeltDescription() else None,
+                      belt_id=args.belt_id, belt_overrides=overrides)
     result = Discovery(law=law, max_effects=args.max_effects).fit(data)
     paths = write_discovery(result, data, args.out)
     kind = "runs" if isinstance(data, TimeSeriesRecord) else "points"
     size = len(data.runs) if isinstance(data, TimeSeriesRecord) else len(data)
     unit = result.gap_metric["unit"]
-    print(f"{size} {kind}; effects found: {', '.join(result.effects) or 'none'}")
+    print(f"{data.source}: {size} {kind}; effects found: {', '.join(result.effects) or 'none'}")
     print(f"held-out gap {result.gap_before:.4g} -> {result.gap_after:.4g} ({unit}: {result.gap_metric['name']})")
     print(f"wrote {paths['json']} and {paths['report']}")
     return 0
