@@ -13,7 +13,7 @@ import json
 import numpy as np
 import pytest
 
-from monitor.discovery import EFFECT_NAMES, Discovery
+from monitor.discovery import EFFECT_NAMES, Discovery, Run, TimeSeriesRecord
 from monitor.discovery.report import discovery_json
 from monitor.discovery.synthetic import TYPICAL_MAGNITUDES, simulate_recording
 from monitor.laws import CombinedLaw
@@ -97,3 +97,16 @@ def test_a_single_long_run_is_cut_into_held_out_time_blocks():
     assert result.effects == ("coulomb_friction",)
     assert "temperature_dependence" in result.not_applicable and "frequency_dependence" in result.not_applicable
     assert np.isfinite(result.gap_after)
+    assert "time blocks of the recording's single run" in result.gap_metric["definition"]
+
+
+def test_temperature_varying_within_runs_is_found():
+    """A measured temperature is never constant: +-0.5 degC ramps in every run (three runs'
+    means then sit exactly at the reference temperature)."""
+    case = simulate_recording({"temperature_dependence": TYPICAL_MAGNITUDES["temperature_dependence"][0]},
+                              noise_N=15.0, seed=3)
+    runs = tuple(Run(r.run_id, r.t_s, r.displacement_mm, r.force_N, r.temperature_C + np.linspace(-0.5, 0.5, r.n_samples))
+                 for r in case.record.runs)
+    result = Discovery().fit(TimeSeriesRecord(runs, case.record.belt))
+    assert result.effects == ("temperature_dependence",)
+    assert result.gap_after <= 0.5 * result.gap_before
