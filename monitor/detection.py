@@ -53,8 +53,11 @@ Per belt, in time order, each evidence bin (:mod:`monitor.drift`) goes through:
    move by different multiples of the gain (q0 by ~1.6x, E'' by ~2.8x at table level) and
    would mimic a change of material. A softening is called ``calibration`` only when the
    loss-factor change is significantly below what any degumming would produce and
-   consistent with zero; when the data cannot tell, it is called ``degumming`` (flagged
-   ambiguous), because missing a degumming costs more than an inspection.
+   consistent with zero, and that degumming minimum itself lies significantly above zero
+   (early in a change, when the stiffness has fallen by a few hundredths of a percent, the
+   two signatures differ by less than the loss factor's noise); when the data cannot tell, it
+   is called ``degumming`` (flagged ambiguous), because missing a degumming costs more than an
+   inspection.
 
 Two more channels have their own hysteresis: data quality (score from the excess reject
 fraction, the force-noise ratio to commissioning and the fraction of missing bins; up to
@@ -320,7 +323,8 @@ class CauseRule:
         uncertainty rather than equally (they fall by up to 3 % differently): 0.9 covers both.
     significance : float
         Standard errors by which the loss-factor change must fall short of the degumming
-        minimum for degumming to be ruled out.
+        minimum for degumming to be ruled out; and by which that minimum must lie above zero
+        (the gain error's loss-factor change) for the two to be told apart at all.
     consistency : float
         Standard errors within which a loss-factor change counts as zero (large, because the
         test is repeated at every bin of an alert and ``unexplained`` should need clear
@@ -391,7 +395,11 @@ def classify_cause(change, covariance, direction: str, mean_data_quality: float,
     zero_like = abs(t) <= rule.consistency * t_se
     if direction == "softening":
         expected = rule.degumming_ratio_margin * degumming_ratio * abs(s)
-        degumming_possible = t >= expected - rule.significance * t_se
+        # a gain error predicts t = 0, degumming t >= expected: they can be told apart only when
+        # expected lies `significance` standard errors above zero; a t below both is no evidence
+        # for either while they cannot
+        distinguishable = expected >= rule.significance * t_se
+        degumming_possible = t >= expected - rule.significance * t_se or (zero_like and not distinguishable)
         if degumming_possible:
             return Diagnosis("degumming", zero_like, *numbers,
                              f"{pct}; softening with the loss factor up by at least {100 * expected:.3f} %, as a degumming "

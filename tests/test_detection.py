@@ -185,6 +185,19 @@ def test_a_falling_loss_factor_fits_no_signature_and_bad_data_takes_precedence()
     assert classify_cause(signature(d=0.02), SMALL, "softening", 0.6, rule, degumming_ratio=ratio).cause == "data_quality"
 
 
+def test_a_softening_too_small_to_tell_the_signatures_apart_is_degumming_flagged():
+    # the benchmark's first alarm: stiffness -0.027 % (se 0.0045), loss factor -0.68 % (se
+    # 0.27): 2.5 se below zero and 2.6 se below the degumming minimum (0.024 %), which itself
+    # lies only 0.09 se above the gain error's zero: no evidence for either signature
+    cov = np.diag([0.000045**2, 0.0027**2])
+    diag = classify_cause(np.array([-0.00027, -0.0068]), cov, "softening", 0.0, CauseRule(), degumming_ratio=0.94)
+    assert diag.cause == "degumming" and diag.ambiguous
+    # once the stiffness loss makes the degumming minimum stand 2 se clear of zero, the same
+    # loss factor (consistent with zero, far below degumming) is a gain error
+    later = classify_cause(np.array([-0.0075, -0.0068]), cov, "softening", 0.0, CauseRule(), degumming_ratio=0.94)
+    assert later.cause == "calibration"
+
+
 def test_an_undecided_softening_is_called_degumming_and_flagged():
     # loss factor se 1 %: both 0 and the degumming minimum (0.9 x 0.99 x 1 %) are within reach
     diag = classify_cause(np.array([-0.01, 0.0]), np.diag([1e-8, 1e-4]), "softening", 0.0, CauseRule(),
