@@ -4,12 +4,19 @@ Recordings (the main suite): every effect of the contract at three magnitudes
 (:data:`monitor.discovery.synthetic.TYPICAL_MAGNITUDES`) and three force-noise levels, clean
 recordings at every noise level, and pairs of effects at once. Sweeps (a second, smaller
 suite): the four effects a sweep can show, at three magnitudes and two noise levels, and
-clean sweeps.
+clean sweeps; every sweep has an amplitude column (three amplitudes), so that
+``amplitude_dependence`` can be falsely named in any of them.
+
+The effects are generated in their physical forms (:data:`~monitor.discovery.synthetic.RECORDING_FORMS`),
+which differ from the candidate extensions' except where noted in :data:`IN_FAMILY`; the rate
+of correct naming is printed for the two groups apart.
 
 Prints, per suite: the confusion table of named against hidden effects, the rate of correct
 naming (the named set equals the hidden set), false discoveries (cases naming an effect that
-was not hidden; on clean data separately), and the median held-out gap shrink
-``1 - gap_after / gap_before`` of the cases with a hidden effect. Targets (issue 5): at least
+was not hidden; on clean data separately), and for the cases with a hidden effect the median
+held-out gap shrink ``1 - gap_after / gap_before`` (``gap_after`` is clipped at zero when the
+noise-corrected mean square is negative), the same shrink unclipped (``gap_after`` taken as
+``sign(ms) sqrt(|ms|)``) and the median ``gap_after / noise``. Targets (issue 5): at least
 95 % correct, no false discovery on clean data, median shrink at least 80 %.
 
 Run: ``python -m benchmarks.bench_discovery [--quick] [--jobs N]``.
@@ -31,6 +38,15 @@ from monitor.discovery.synthetic import (
 
 NOISE_N = (5.0, 15.0, 30.0)
 SWEEP_NOISE = (0.005, 0.02)
+SWEEP_AMPLITUDES_MM = (0.75, 1.1, 1.5)
+#: Effects generated in a form the candidate extension contains exactly, by suite.
+IN_FAMILY = {
+    # the effect is a delay; three amplitude levels: the extension's quadratic factor passes
+    # through any three values of the Kraus-type factor
+    "time": ("channel_time_skew", "amplitude_dependence"),
+    # the effect is a delay
+    "sweep": ("channel_time_skew",),
+}
 PAIRS = (
     ("temperature_dependence", "coulomb_friction"),
     ("amplitude_dependence", "channel_time_skew"),
@@ -80,16 +96,21 @@ def sweep_cases(quick: bool) -> list[dict]:
 
 
 def run_case(case: dict) -> dict:
-    """Generate one case, run the workflow, return what it named and the gaps."""
+    """Generate one case, run the workflow, return what it named, the gaps and the noise level.
+
+    The noise level is the workflow's estimate for a recording (N) and the generated relative
+    noise for a sweep (whose gap includes the noise).
+    """
     start = time.perf_counter()
     if case["domain"] == "time":
         data = simulate_recording(case["hidden"], noise_N=case["noise"], seed=case["seed"]).record
     else:
-        amplitudes = (0.75, 1.1, 1.5) if "amplitude_dependence" in case["hidden"] else None
         data = simulate_sweep(case["hidden"], relative_noise=case["noise"], seed=case["seed"],
-                              amplitudes_mm=amplitudes).record
+                              amplitudes_mm=SWEEP_AMPLITUDES_MM).record
     result = Discovery().fit(data)
+    noise = float(np.median(list(result.noise.values()))) if case["domain"] == "time" else case["noise"]
     return {**case, "found": list(result.effects), "gap_before": result.gap_before, "gap_after": result.gap_after,
+            "mean_square_after": result.mean_square_after, "noise_level": noise,
             "seconds": time.perf_counter() - start}
 
 
@@ -121,27 +142,48 @@ def confusion_table(results: list[dict], names) -> str:
     return "\n".join(lines)
 
 
-def summarise(title: str, results: list[dict], names) -> None:
-    """Print the confusion table and the figures of one suite."""
+def _rate(results) -> str:
+    ok = [set(r["found"]) == set(r["hidden"]) for r in results]
+    return f"{sum(ok)}/{len(ok)} = {100 * np.mean(ok):.1f} %" if ok else "-"
+
+
+def summarise(title: str, results: list[dict], names, unit: str | None) -> None:
+    """Print the confusion table and the figures of one suite (``unit`` of its noise levels,
+    ``None`` for a summary over suites, which prints no per-noise table)."""
     print(f"\n== {title}: {len(results)} cases ==")
     print(confusion_table(results, names))
     correct = [set(r["found"]) == set(r["hidden"]) for r in results]
     false = [bool(set(r["found"]) - set(r["hidden"])) for r in results]
     clean = [r for r in results if not r["hidden"]]
     clean_false = sum(bool(r["found"]) for r in clean)
-    shrink = [1 - r["gap_after"] / r["gap_before"] for r in results if r["hidden"] and r["gap_before"] > 0]
     print(f"correct naming        : {sum(correct)}/{len(results)} = {100 * np.mean(correct):.1f} %  (target >= 95 %)")
+    singles = [r for r in results if len(r["hidden"]) == 1]
+    in_family = [r for r in singles if next(iter(r["hidden"])) in IN_FAMILY[r["domain"]]]
+    out_family = [r for r in singles if next(iter(r["hidden"])) not in IN_FAMILY[r["domain"]]]
+    print(f"  single effects in the extension's own form : {_rate(in_family)}")
+    print(f"  single effects in a form of their own      : {_rate(out_family)}")
+    print(f"  pairs                                      : {_rate([r for r in results if len(r['hidden']) == 2])}")
+    print(f"  clean                                      : {_rate(clean)}")
     print(f"false discoveries     : {sum(false)} case(s) name an effect that was not hidden")
     print(f"false on clean data   : {clean_false}/{len(clean)}  (target 0)")
-    if shrink:
+    hidden = [r for r in results if r["hidden"] and r["gap_before"] > 0]
+    if hidden:
+        shrink = [1 - r["gap_after"] / r["gap_before"] for r in hidden]
+        signed = [1 - np.sign(r["mean_square_after"]) * np.sqrt(abs(r["mean_square_after"])) / r["gap_before"]
+                  for r in hidden]
+        clipped = sum(r["mean_square_after"] < 0 for r in hidden)
         print(f"held-out gap shrink   : median {100 * np.median(shrink):.1f} %, minimum {100 * np.min(shrink):.1f} %  "
-              "(target median >= 80 %)")
+              f"(target median >= 80 %; {clipped}/{len(hidden)} gaps after clipped at 0)")
+        print(f"  unclipped           : median {100 * np.median(signed):.1f} %, minimum {100 * np.min(signed):.1f} %")
+        if unit is not None:
+            ratio = [r["gap_after"] / r["noise_level"] for r in hidden]
+            print(f"  gap after / noise   : median {np.median(ratio):.3f}, maximum {np.max(ratio):.3f}")
     print(f"time per case         : median {np.median([r['seconds'] for r in results]):.1f} s, "
           f"max {np.max([r['seconds'] for r in results]):.1f} s")
-    singles = [r for r in results if len(r["hidden"]) == 1]
-    if singles:
+    if singles and unit is not None:
         noises = sorted({r["noise"] for r in singles})
-        print("correct, single effects, by magnitude (small, medium, large) and noise " + ", ".join(f"{n:g}" for n in noises))
+        print(f"correct, single effects, by magnitude (small, medium, large) and noise ({unit}) "
+              + ", ".join(f"{n:g}" for n in noises))
         for name in names:
             cells = []
             for noise in noises:
@@ -175,11 +217,11 @@ def main(argv=None) -> int:
     time_results = [r for r in results if r["domain"] == "time"]
     sweep_results = [r for r in results if r["domain"] == "sweep"]
     if time_results:
-        summarise("recordings", time_results, EFFECT_NAMES)
+        summarise("recordings", time_results, EFFECT_NAMES, "force noise, N")
     if sweep_results:
-        summarise("sweeps", sweep_results, SWEEP_TYPICAL_MAGNITUDES)
+        summarise("sweeps", sweep_results, SWEEP_TYPICAL_MAGNITUDES, "relative noise")
     if time_results and sweep_results:
-        summarise("all cases", results, EFFECT_NAMES)
+        summarise("all cases", results, EFFECT_NAMES, None)
     print(f"\nwall time {wall:.0f} s with {args.jobs} process(es), {len(results)} cases")
     return 0
 

@@ -81,8 +81,9 @@ def test_base_fit_on_clean_data_recovers_the_rubber_with_its_standard_errors():
     (TemperatureDependence(), 0.01), (StiffeningNonlinearity(), 0.03),
 ])
 def test_each_extension_explains_noise_free_data_of_its_effect(effect, magnitude):
-    """Fitted on noise-free data with the effect, the extended model leaves almost nothing."""
-    case = simulate_recording({effect.name: magnitude}, noise_N=0.0, seed=4, displacement_noise_mm=0.0)
+    """Fitted on noise-free data with the effect in the extension's own form, the extended model
+    leaves almost nothing."""
+    case = simulate_recording({effect.name: magnitude}, noise_N=0.0, seed=4, displacement_noise_mm=0.0, forms="extension")
     problem = TimeProblem(case.record)
     runs = range(len(problem.runs))
     base = fit_time_model(problem, TimeModel(FittedBase()), runs)

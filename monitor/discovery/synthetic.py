@@ -2,8 +2,14 @@
 
 The data are generated here, apart from the candidate library, from the physics of each
 effect: the exact simulator (:func:`monitor.simulate.simulate_force`) with rubber parameters
-changed per run, a second Maxwell branch, a delayed force channel, added forces and a drifting
+changed per run, extra Maxwell branches, a delayed force channel, added forces and a drifting
 sensor zero. Magnitudes are in each effect's own unit (:data:`MAGNITUDE_UNITS`).
+
+Forms (:data:`RECORDING_FORMS`): by default (``forms="physical"``) an effect is generated in a
+form of its own, not the candidate extension's, wherever the physics offers one (a spread of
+relaxation times, a power-law softening, an exponential stiffening, a Kraus-type amplitude
+dependence); ``forms="extension"`` generates the extensions' own forms, to check that an
+extension explains its effect exactly. A channel delay is a delay in both.
 
 A recording follows a lab programme: runs on a Latin square of frequency, amplitude and
 temperature (each pair of levels once), each run starting relaxed at its first displacement
@@ -26,13 +32,42 @@ from .viscoelastic import maxwell_modulus, maxwell_stress
 
 __all__ = ["RunPlan", "latin_square_programme", "SyntheticRecording", "simulate_recording",
            "SyntheticSweep", "simulate_sweep", "MAGNITUDE_UNITS", "TYPICAL_MAGNITUDES",
-           "SWEEP_MAGNITUDE_UNITS", "SWEEP_TYPICAL_MAGNITUDES"]
+           "SWEEP_MAGNITUDE_UNITS", "SWEEP_TYPICAL_MAGNITUDES", "RECORDING_FORMS", "SWEEP_FORMS"]
+
+#: How each effect is generated in a recording with ``forms="physical"``, against the
+#: candidate extension's form (:mod:`monitor.discovery.effects`).
+RECORDING_FORMS = {
+    "temperature_dependence": "moduli x exp(-a (T - 20 degC)), eta_m x exp(-2 a (T - 20 degC)) "
+                              "(extension: a quadratic factor and an Arrhenius-like time shift)",
+    "amplitude_dependence": "Kraus-type factor 1 + a (K(M) - K(1.1 mm)) / S, K = 1/(1 + (M/1 mm)^1.2), S its mean "
+                            "fall per mm over 0.75-1.5 mm (extension: quadratic in M, exact through three levels)",
+    "frequency_dependence": "five Maxwell branches spread over +-0.3 decade around tau_2 (extension: one branch)",
+    "stiffening_nonlinearity": "force ~ x (cosh(x / 2 mm) - 1) (extension: strain^2 and strain^3)",
+    "coulomb_friction": "F_c tanh(v / 1 um/s) (extension: F_c sign(v))",
+    "channel_time_skew": "force sampled skew late (the extension's own form: the effect is a delay)",
+    "cyclic_softening": "1 + s (1 + N/2)^-2 over the cycles N of a run (extension: 1 + s exp(-N/N_s))",
+    "sensor_offset_drift": "a sine of period 2-4 times the recording (extension: Legendre polynomials, degree 3)",
+}
+#: The same for sweeps.
+SWEEP_FORMS = {
+    "temperature_dependence": "WLF shift (extension: a polynomial shift)",
+    "frequency_dependence": "two extra Maxwell branches (extension: a Prony spectrum, four branches per decade)",
+    "channel_time_skew": "E* exp(-i w skew) (the extension's own form)",
+    "amplitude_dependence": "the Kraus-type factor of RECORDING_FORMS (extension: linear in M)",
+}
+_FORMS = ("physical", "extension")
+#: Kraus-type amplitude dependence: critical amplitude (mm) and exponent 2m.
+_KRAUS_AMPLITUDE_MM, _KRAUS_EXPONENT = 1.0, 1.2
+#: Spread of the relaxation times of the physical frequency dependence (decades either side).
+_SPECTRUM_SPREAD = 0.3
+#: Cycles of the physical (power-law) softening, and the scale of the physical stiffening (mm).
+_POWER_LAW_CYCLES, _STIFFENING_SCALE_MM = 2.0, 2.0
 
 #: Unit of the magnitude of each hidden effect in a recording.
 MAGNITUDE_UNITS = {
     "temperature_dependence": "relative change of the rubber moduli per degC (eta_m changes twice as fast)",
-    "amplitude_dependence": "relative fall of the rubber stiffness per mm of amplitude",
-    "frequency_dependence": "modulus of a second Maxwell branch relative to the first",
+    "amplitude_dependence": "relative fall of the rubber stiffness per mm of amplitude (mean over 0.75-1.5 mm)",
+    "frequency_dependence": "modulus of the extra Maxwell branches (together) relative to the first",
     "stiffening_nonlinearity": "extra force at 3 mm relative to the linear elastic force",
     "coulomb_friction": "friction force, N",
     "channel_time_skew": "delay of the force channel, s",
@@ -112,6 +147,7 @@ def simulate_recording(
     displacement_noise_mm: float = 0.001,
     rest_s: float = 60.0,
     law: CombinedLaw | None = None,
+    forms: str = "physical",
 ) -> SyntheticRecording:
     """A lab recording of ``belt`` with hidden ``effects`` and white force noise.
 
@@ -131,6 +167,8 @@ def simulate_recording(
     law : CombinedLaw, optional
         Take each run's rubber from this law at the run's amplitude, frequency and temperature
         (the effects then act on top of it) instead of ``belt.rubber``.
+    forms : {"physical", "extension"}
+        Forms of the effects (module notes, :data:`RECORDING_FORMS`).
 
     Returns
     -------
@@ -138,6 +176,9 @@ def simulate_recording(
     """
     effects = dict(effects or {})
     _check_names(effects, EFFECT_NAMES)
+    if forms not in _FORMS:
+        raise ValueError(f"forms must be one of {', '.join(_FORMS)}")
+    physical = forms == "physical"
     rng = np.random.default_rng(seed)
     programme = programme or latin_square_programme()
     belt = belt or Belt()
@@ -150,10 +191,12 @@ def simulate_recording(
     if "channel_time_skew" in effects:
         skew = effects["channel_time_skew"] * rng.choice([-1.0, 1.0])
         truth["skew_s"] = skew
-    tau2 = None
+    extra_taus = ()
     if "frequency_dependence" in effects:
         tau2 = float(rubber0.relaxation_time_s * 10 ** rng.uniform(0.6, 1.1))
         truth["second_relaxation_time_s"] = tau2
+        spread = np.linspace(-_SPECTRUM_SPREAD, _SPECTRUM_SPREAD, 5) if physical else np.zeros(1)
+        extra_taus = tuple(tau2 * 10.0**spread)
     softening_cycles = 1.5
     k_linear = (g.total_cord_area_mm2 * belt.cords.modulus_MPa + g.matrix_area_mm2 * rubber0.q0) / L
 
@@ -180,22 +223,25 @@ def simulate_recording(
         # force at the instants the force channel really sampled: t - skew
         xs, vs = motion(t_s - skew)
         nominal = rubber0 if law is None else law.predict(plan.amplitude_mm, plan.frequency_Hz, plan.temperature_C).rubber()
-        rubber = _rubber_of_run(nominal, plan, effects)
+        rubber = _rubber_of_run(nominal, plan, effects, physical)
         run_belt = replace(belt, rubber=rubber)
         sim = simulate_force(run_belt, t_s, xs, vs, initial_state=SimulationState.relaxed(run_belt, float(xs[0])))
         eps, deps = xs / L, vs / L
         cord_force = g.total_cord_area_mm2 * (belt.cords.modulus_MPa * eps + belt.cords.damping_MPa_s * deps)
         rubber_force = g.matrix_area_mm2 * sim.rubber_stress_MPa
-        if tau2 is not None:
-            delta1 = rubber.E_m1_MPa - rubber.q0
-            rubber_force = rubber_force + g.matrix_area_mm2 * effects["frequency_dependence"] * delta1 * maxwell_stress(
-                t_s, xs, vs, tau2, g)
+        if extra_taus:
+            delta = effects["frequency_dependence"] * (rubber.E_m1_MPa - rubber.q0) / len(extra_taus)
+            for tau_k in extra_taus:
+                rubber_force = rubber_force + g.matrix_area_mm2 * delta * maxwell_stress(t_s, xs, vs, tau_k, g)
         if "cyclic_softening" in effects:
             cycles = np.maximum(t_s - skew - t_start, 0.0) * plan.frequency_Hz
-            rubber_force = rubber_force * (1 + effects["cyclic_softening"] * np.exp(-cycles / softening_cycles))
+            decay = (1 + cycles / _POWER_LAW_CYCLES) ** -2.0 if physical else np.exp(-cycles / softening_cycles)
+            rubber_force = rubber_force * (1 + effects["cyclic_softening"] * decay)
         force = cord_force + rubber_force
         if "stiffening_nonlinearity" in effects:
-            force = force + effects["stiffening_nonlinearity"] * k_linear * xs * (xs / 3.0) ** 2
+            # extra force at 3 mm: magnitude x the linear elastic force there
+            shape = (lambda x: x * (np.cosh(x / _STIFFENING_SCALE_MM) - 1)) if physical else (lambda x: x**3)
+            force = force + effects["stiffening_nonlinearity"] * k_linear * 3.0 * shape(xs) / shape(3.0)
         if "coulomb_friction" in effects:
             force = force + effects["coulomb_friction"] * np.tanh(vs / 1e-3)
         if "sensor_offset_drift" in effects:
@@ -204,7 +250,7 @@ def simulate_recording(
         x_meas = x_true + rng.normal(0.0, displacement_noise_mm, n)
         temperature = np.full(n, plan.temperature_C)
         runs.append(Run(f"run{k + 1:02d}", t_s, x_meas, force, temperature))
-    if "cyclic_softening" in effects:
+    if "cyclic_softening" in effects and not physical:
         truth["softening_cycles"] = softening_cycles
     if "sensor_offset_drift" in effects:
         truth["drift_period_s"] = drift_period
@@ -212,17 +258,31 @@ def simulate_recording(
     return SyntheticRecording(record, effects, truth)
 
 
-def _rubber_of_run(rubber: StandardLinearSolid, plan: RunPlan, effects: Mapping[str, float]) -> StandardLinearSolid:
+def _rubber_of_run(rubber: StandardLinearSolid, plan: RunPlan, effects: Mapping[str, float],
+                   physical: bool) -> StandardLinearSolid:
     stiffness, damping = 1.0, 1.0
     if "temperature_dependence" in effects:
         alpha = effects["temperature_dependence"]
         stiffness *= np.exp(-alpha * (plan.temperature_C - 20.0))
         damping *= np.exp(-2 * alpha * (plan.temperature_C - 20.0))
     if "amplitude_dependence" in effects:
-        factor = 1.0 - effects["amplitude_dependence"] * (plan.amplitude_mm - 1.1)
+        factor = _amplitude_factor(effects["amplitude_dependence"], plan.amplitude_mm, 1.1, physical)
         stiffness *= factor
         damping *= factor
     return rubber.scaled(stiffness=float(stiffness), damping=float(damping))
+
+
+def _amplitude_factor(fall_per_mm: float, amplitude_mm, reference_mm: float, physical: bool):
+    """Stiffness factor falling with amplitude by ``fall_per_mm`` on average over 0.75-1.5 mm:
+    Kraus-type (``physical``) or linear."""
+    if not physical:
+        return 1.0 - fall_per_mm * (np.asarray(amplitude_mm) - reference_mm)
+
+    def kraus(m):
+        return 1.0 / (1.0 + (np.asarray(m) / _KRAUS_AMPLITUDE_MM) ** _KRAUS_EXPONENT)
+
+    mean_fall = (kraus(0.75) - kraus(1.5)) / 0.75
+    return 1.0 + fall_per_mm * (kraus(amplitude_mm) - kraus(reference_mm)) / mean_fall
 
 
 # -- sweeps -------------------------------------------------------------------------------
@@ -259,6 +319,7 @@ def simulate_sweep(
     frequencies_Hz=tuple(np.round(np.geomspace(0.01, 1.0, 9), 5)),
     temperatures_C=(0.0, 10.0, 20.0, 30.0, 40.0),
     amplitudes_mm=None,
+    forms: str = "physical",
 ) -> SyntheticSweep:
     """A frequency-temperature sweep of ``rubber`` with hidden effects and relative noise.
 
@@ -274,6 +335,8 @@ def simulate_sweep(
     frequencies_Hz, temperatures_C : sequences
     amplitudes_mm : sequence, optional
         Repeat the grid at each amplitude (an amplitude column is then written).
+    forms : {"physical", "extension"}
+        Forms of the effects (:data:`SWEEP_FORMS`; only the amplitude dependence has two).
 
     Returns
     -------
@@ -281,6 +344,8 @@ def simulate_sweep(
     """
     effects = dict(effects or {})
     _check_names(effects, SWEEP_MAGNITUDE_UNITS)
+    if forms not in _FORMS:
+        raise ValueError(f"forms must be one of {', '.join(_FORMS)}")
     rng = np.random.default_rng(seed)
     rubber = rubber or Belt().rubber
     q0, delta, tau = rubber.q0, rubber.E_m1_MPa - rubber.q0, rubber.relaxation_time_s
@@ -305,7 +370,7 @@ def simulate_sweep(
     if "amplitude_dependence" in effects:
         if M is None:
             raise ValueError("amplitude_dependence needs amplitudes_mm")
-        modulus = modulus * (1.0 - effects["amplitude_dependence"] * (M - float(np.median(M))))
+        modulus = modulus * _amplitude_factor(effects["amplitude_dependence"], M, float(np.median(M)), forms == "physical")
     if "channel_time_skew" in effects:
         skew = effects["channel_time_skew"] * rng.choice([-1.0, 1.0])
         truth["skew_s"] = skew
