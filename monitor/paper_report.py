@@ -5,11 +5,11 @@ Only formats what :func:`monitor.reproduction.reproduce` computed.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from .fileio import atomic_write_text
 from .plotting import figure_svg, html_page, html_table, new_figure
 
 __all__ = ["write_paper_report"]
@@ -17,12 +17,6 @@ __all__ = ["write_paper_report"]
 _PAR_LABEL = {"eta_m_MPa_s": r"$\eta_m$ [MPa·s]", "E_m1_MPa": r"$E_{m1}$ [MPa]", "E_m2_MPa": r"$E_{m2}$ [MPa]"}
 _VAR_LABEL = {"amplitude_mm": "amplitude M [mm]", "frequency_Hz": "frequency f [Hz]", "temperature_C": "temperature T [°C]"}
 _TABLE_OF = {"amplitude_mm": "Table 1 / eq. 5.1", "frequency_Hz": "Table 3 / eq. 5.2", "temperature_C": "Table 4 / eq. 5.3"}
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def _without_curves(results: dict) -> dict:
@@ -45,8 +39,8 @@ def write_paper_report(results: dict, out_dir: str | Path) -> dict[str, Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     json_path, html_path = out / "paper.json", out / "report.html"
-    _atomic_write(json_path, json.dumps(_without_curves(results), indent=2) + "\n")
-    _atomic_write(html_path, html_page("Reproduction of the paper's checkable numbers", _body(results)))
+    atomic_write_text(json_path, json.dumps(_without_curves(results), indent=2) + "\n")
+    atomic_write_text(html_path, html_page("Reproduction of the paper's checkable numbers", _body(results)))
     return {"json": json_path, "report": html_path}
 
 

@@ -43,6 +43,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import InputDataError, JobLockedError
+from .fileio import PARTIAL_MARK, atomic_write_text
 
 __all__ = ["ResultsStore", "StagedRun", "KINDS", "MANIFEST_VERSION", "CRASH_ENV"]
 
@@ -55,15 +56,6 @@ CRASH_ENV = "BELT_MONITOR_CRASH_AT"
 KINDS = ("windows", "rejects")
 MANIFEST_VERSION = 1
 _EMPTY_MANIFEST = {"manifest_version": MANIFEST_VERSION, "runs": 0, "files": {}, "belts": {}, "alerts": []}
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _checkpoint(name: str) -> None:
@@ -270,7 +262,7 @@ class StagedRun:
             raise ValueError(f"not a side-file path: {relative_path}")
         target = self.directory / rel
         target.parent.mkdir(parents=True, exist_ok=True)
-        _atomic_write_text(target, text)
+        atomic_write_text(target, text)
 
     def retire(self, relative_paths) -> None:
         """Delete these committed parts at commit (a reprocessed input's old parts)."""
@@ -284,12 +276,12 @@ class StagedRun:
         if count_as_run:
             self.manifest["runs"] = int(self.manifest.get("runs", 0)) + 1
         self.manifest["retired"] = sorted(self.retired)
-        _atomic_write_text(self.directory / "_manifest.json", json.dumps(self.manifest, indent=1, sort_keys=True))
+        atomic_write_text(self.directory / "_manifest.json", json.dumps(self.manifest, indent=1, sort_keys=True))
         if alerts_jsonl is not None:
-            _atomic_write_text(self.directory / "alerts.jsonl", alerts_jsonl)
+            atomic_write_text(self.directory / "alerts.jsonl", alerts_jsonl)
         _fsync_dir(self.directory)
         _checkpoint("staged")
-        _atomic_write_text(self.directory / "_COMPLETE", "")
+        atomic_write_text(self.directory / "_COMPLETE", "")
         _checkpoint("complete")
         _publish(self.store, self.directory)
 
@@ -314,7 +306,7 @@ def _publish(store: ResultsStore, run_dir: Path) -> None:
     bookkeeping = {"_manifest.json", "_COMPLETE", "alerts.jsonl"}
     for staged in sorted(p for p in run_dir.rglob("*") if p.is_file()):
         rel = staged.relative_to(run_dir)
-        if str(rel) in bookkeeping:
+        if str(rel) in bookkeeping or PARTIAL_MARK in staged.name:  # not a temporary left by a kill
             continue
         target = root / rel
         target.parent.mkdir(parents=True, exist_ok=True)

@@ -17,7 +17,9 @@ The optional stage (``window_sink``) is any object with
 one belt in time order; batches of several belts interleave; the returned frame is written),
 optionally ``describe(belt_id: str, description: BeltDescription)``, called once per belt
 before its first batch with the description the windows were identified with (geometry and
-cords, from the recording or the belt file), and optionally ``finish(out_dir: Path)`` or
+cords, from the recording or the belt file), optionally ``take_rejects() -> DataFrame``,
+called after each ``update`` for the windows the stage dropped (rows of ``rejects.parquet``,
+written there), and optionally ``finish(out_dir: Path)`` or
 ``finish()``, called once at the end (before the outputs are renamed into place, so a stage
 may write its own files in ``out_dir``). What it returns is kept in
 :attr:`ReplayResult.stage`; plain JSON data goes into ``summary.json`` under ``"stage"``; the
@@ -227,6 +229,7 @@ def replay(
     settings = settings or WindowSettings()
     update, finish = _sink_calls(window_sink)
     describe = getattr(window_sink, "describe", None)  # a stage may want each belt's description
+    take_rejects = getattr(window_sink, "take_rejects", None)  # windows the stage could not use
     reader = read_recordings(paths, topic_map=topic_map, belt_file=belt_file, belt_config=belt_config,
                              chunk_samples=chunk_samples,
                              temperature_lookahead_s=settings.temperature_max_age_s)
@@ -247,9 +250,13 @@ def replay(
     try:
         def emit(belt_id: str, batch) -> None:
             tally = counts.setdefault(belt_id, _new_tally())
-            windows = batch.windows
-            if update is not None and not (windows.empty and batch.rejects.empty):
-                windows = update(windows, batch.rejects)
+            windows, rejects = batch.windows, batch.rejects
+            if update is not None and not (windows.empty and rejects.empty):
+                windows = update(windows, rejects)
+                if take_rejects is not None:
+                    dropped = take_rejects()
+                    if len(dropped):
+                        rejects = pd.concat([rejects, dropped], ignore_index=True)
             if not windows.empty:
                 tally["windows"] += len(windows)
                 tally["temperature_flags"].update(windows["temperature_flag"].astype(str))
@@ -259,10 +266,10 @@ def replay(
                 windows_out.add(windows)
                 if results_out is not None:
                     results_out.write(windows)
-            if not batch.rejects.empty:
-                tally["rejects"] += len(batch.rejects)
-                tally["reasons"].update(batch.rejects["reason"].astype(str))
-                rejects_out.add(batch.rejects)
+            if not rejects.empty:
+                tally["rejects"] += len(rejects)
+                tally["reasons"].update(rejects["reason"].astype(str))
+                rejects_out.add(rejects)
 
         for chunk in reader:
             windower = windowers.get(chunk.belt_id)

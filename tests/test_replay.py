@@ -326,3 +326,33 @@ def test_operating_point_steps_inside_a_continuous_recording(tmp_path):
     merged = _with_truth(windows, pd.read_parquet(truth_path))
     z = (merged["storage_MPa"] - merged["storage_MPa_true"]) / merged["storage_MPa_se"]
     assert np.max(np.abs(z)) < 5
+
+
+def test_windows_a_stage_drops_are_written_as_rejects(tmp_path):
+    """A stage's take_rejects() rows go to rejects.parquet and the counts still add up."""
+    from monitor.windows import empty_rejects_frame
+
+    class DropFirst:
+        def __init__(self):
+            self.dropped = empty_rejects_frame()
+
+        def update(self, windows, rejects):
+            if windows.empty:
+                return windows
+            row = windows.iloc[:1]
+            self.dropped = empty_rejects_frame().reindex(range(1))
+            for column in ("belt_id", "segment", "t_start", "t_end", "frequency_Hz"):
+                self.dropped[column] = row[column].to_numpy()
+            self.dropped["reason"], self.dropped["detail"] = "stage_drop", "dropped by the test stage"
+            return windows.iloc[1:].reset_index(drop=True)
+
+        def take_rejects(self):
+            out, self.dropped = self.dropped, empty_rejects_frame()
+            return out
+
+    plain = replay(FIXTURES / "healthy.mcap", tmp_path / "plain", results_mcap=False)
+    staged = replay(FIXTURES / "healthy.mcap", tmp_path / "staged", results_mcap=False, window_sink=DropFirst())
+    rejects = pd.read_parquet(staged.outputs["rejects"])
+    n_drop = int((rejects["reason"] == "stage_drop").sum())
+    assert n_drop > 0 and staged.windows == plain.windows - n_drop and staged.rejects == plain.rejects + n_drop
+    assert staged.summary["belts"]["b1"]["counts"]["reject_reasons"]["stage_drop"] == n_drop
