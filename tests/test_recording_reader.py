@@ -386,7 +386,9 @@ def test_load_time_series(tmp_path, packed64):
     # 20 degC sampled with 0.05 degC noise; joined values interpolate between samples, so none is
     # farther from 20 than the farthest of the few samples: within 5 standard deviations
     assert np.all(np.abs(first.temperature_C - 20.0) < 5 * 0.05)
-    assert first.description.belt_id == "b1"
+    assert first.description.belt_id == "b1" and first.description_source == "recording"
+    widened = load_time_series(packed64, belt_config=(None, {"b1": {"width_mm": 80}}))
+    assert widened[0].description.geometry.width_mm == 80 and widened[0].description_source == "recording+config"
     sc = scenario({"belts": [{"belt_id": "a"}, {"belt_id": "b"}]})
     two, _ = write_scenario(sc, tmp_path / "two.mcap")
     with pytest.raises(InputDataError, match="several belts"):

@@ -235,13 +235,13 @@ def load_mcap(path: str | Path, belt_id: str | None = None,
         ``(default, {belt_id: values})`` as for :func:`monitor.recording.read_recordings`
         (module notes); the record's ``source`` says which description was used.
     """
-    from ..recording import load_time_series, read_recordings  # the MCAP reader is optional for sweeps and CSV
+    from ..recording import load_time_series  # the MCAP reader is optional for sweeps and CSV
 
     path = Path(path)
-    segments = load_time_series(path, belt_id=belt_id)
+    segments = load_time_series(path, belt_id=belt_id, belt_config=belt_config)
     if not segments:
         raise InputDataError(f"{path}: no belt segment in the recording")
-    description, origin = read_recordings(path, belt_config=belt_config).description(segments[0].belt_id)
+    description, origin = segments[0].description, segments[0].description_source
     t0 = min(s.start_ns for s in segments)
     runs = []
     for seg in segments:

@@ -130,6 +130,9 @@ class TimeSeriesSegment:
         Joined by :func:`join_temperature` (``NaN`` where absent; the last known value where
         stale).
     description : BeltDescription
+    description_source : str
+        Where the description came from (``recording``, ``config``, ``recording+config``,
+        ``default``), as :meth:`RecordingReader.description` says.
     """
 
     belt_id: str
@@ -141,6 +144,7 @@ class TimeSeriesSegment:
     tension_N: np.ndarray
     temperature_C: np.ndarray
     description: BeltDescription
+    description_source: str = "default"
 
     def __len__(self) -> int:
         return int(self.t_s.size)
@@ -151,6 +155,7 @@ def load_time_series(
     belt_id: str | None = None,
     topic_map: TopicMap | Mapping | None = None,
     max_samples: int = 20_000_000,
+    belt_config: tuple[BeltDescription | None, dict] | None = None,
 ) -> list[TimeSeriesSegment]:
     """Whole segments of one belt of a (short) recording.
 
@@ -163,13 +168,15 @@ def load_time_series(
         As for :func:`read_recordings`.
     max_samples : int
         Refuse recordings with more aligned samples (use :func:`read_recordings` to stream).
+    belt_config : (BeltDescription or None, dict), optional
+        As for :func:`read_recordings`: a default description and per-belt overrides.
 
     Returns
     -------
     list of TimeSeriesSegment
         In time order.
     """
-    reader = read_recordings(path, topic_map=topic_map)
+    reader = read_recordings(path, topic_map=topic_map, belt_config=belt_config)
     parts: dict[int, list[AlignedChunk]] = {}
     temperature: dict[int, list[TemperatureSamples]] = {}
     total = 0
@@ -190,7 +197,7 @@ def load_time_series(
     if belt_id is None or belt_id not in belts:
         known = ", ".join(sorted(belts)) or "none"
         raise InputDataError(f"no data for belt {belt_id!r} in the recording (belts: {known})")
-    description = belts[belt_id].description
+    description, description_source = reader.description(belt_id)
     lookahead_ns = int(round(reader.temperature_lookahead_s * 1e9))
     out = []
     for number in sorted(parts):
@@ -205,7 +212,7 @@ def load_time_series(
             TimeSeriesSegment(
                 belt_id, number, int(times[0]), first.sample_rate_Hz, (times - times[0]) / 1e9,
                 np.concatenate([c.displacement_mm for c in chunks]), np.concatenate([c.tension_N for c in chunks]),
-                temp, description,
+                temp, description, description_source,
             )
         )
     return out
