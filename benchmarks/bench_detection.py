@@ -6,10 +6,10 @@ f drawn across the laws' domain, temperature cycling daily within 0-40 degC, 15 
 Two sources of data (``--source``):
 
 * ``scenario`` (default): the replay issue's scenarios - MCAP recordings written by
-  :func:`monitor.scenario.write_scenario`, replayed by :func:`pipelines.replay.replay` with the
+  :func:`monitor.datasets.scenario.write_scenario`, replayed by :func:`pipelines.replay.replay` with the
   detection stage (:class:`pipelines.detect.DetectionStage`), exactly as ``belt-monitor replay
   --baseline`` runs;
-* ``synthetic``: the window-level generator :mod:`monitor.evaluation` (same physics core, no
+* ``synthetic``: the window-level generator :mod:`monitor.datasets.evaluation` (same physics core, no
   MCAP), faster.
 
 Figures:
@@ -50,14 +50,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from monitor.alerts import alerts_from_jsonl
-from monitor.baseline import fit_baseline
-from monitor.config import BeltDescription
-from monitor.deviation import OBSERVABLES, StandardLinearSolidArray, times_ns, whole_belt_log
-from monitor.detection import DETECTION_COLUMNS, DetectionParameters, Detector
-from monitor.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
-from monitor.laws import CombinedLaw
-from monitor.scenario import Degumming
+from monitor.detection.alerts import alerts_from_jsonl
+from monitor.detection.baseline import fit_baseline
+from monitor.physics.description import BeltDescription
+from monitor.detection.deviations import OBSERVABLES, StandardLinearSolidArray, times_ns, whole_belt_log
+from monitor.detection.detector import DETECTION_COLUMNS, DetectionParameters, Detector
+from monitor.datasets.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
+from monitor.physics.laws import CombinedLaw
+from monitor.datasets.scenario import Degumming
 
 START = pd.Timestamp("2024-03-01T00:00:00+00:00")
 BAD_NOISE_N = 150.0
@@ -151,7 +151,7 @@ def true_change_from_truth(truth: pd.DataFrame, bin_s: float) -> pd.Series:
 
 
 def scenario_case(belt_id, seed, days, conditions, params) -> Case:
-    from monitor.scenario import Scenario, write_scenario
+    from monitor.datasets.scenario import Scenario, write_scenario
     from pipelines.detect import DetectionStage, fit_baselines_from_recordings
     from pipelines.replay import replay
 

@@ -1,13 +1,13 @@
 """Benchmark of the discovery workflow on seeded synthetic data with hidden effects.
 
 Recordings (the main suite): every effect of the contract at three magnitudes
-(:data:`monitor.discovery.synthetic.TYPICAL_MAGNITUDES`) and three force-noise levels, clean
+(:data:`monitor.datasets.discovery.TYPICAL_MAGNITUDES`) and three force-noise levels, clean
 recordings at every noise level, and pairs of effects at once. Sweeps (a second, smaller
 suite): the four effects a sweep can show, at three magnitudes and two noise levels, and
 clean sweeps; every sweep has an amplitude column (three amplitudes), so that
 ``amplitude_dependence`` can be falsely named in any of them.
 
-The effects are generated in their physical forms (:data:`~monitor.discovery.synthetic.RECORDING_FORMS`),
+The effects are generated in their physical forms (:data:`~monitor.datasets.discovery.RECORDING_FORMS`),
 which differ from the candidate extensions' except where noted in :data:`IN_FAMILY`; the rate
 of correct naming is printed for the two groups apart.
 
@@ -32,7 +32,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from monitor.discovery import EFFECT_NAMES, Discovery
-from monitor.discovery.synthetic import (
+from monitor.datasets.discovery import (
     SWEEP_TYPICAL_MAGNITUDES, TYPICAL_MAGNITUDES, simulate_recording, simulate_sweep,
 )
 

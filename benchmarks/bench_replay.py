@@ -1,12 +1,12 @@
 """Replay throughput and memory: bare MCAP read + decode against the full replay.
 
 For each message shape (packed blocks, JSON blocks, scalars) a continuous recording of one belt
-is simulated (``monitor.scenario``, 20 Hz, 1 s blocks, zstd), then measured in fresh processes:
+is simulated (``monitor.datasets.scenario``, 20 Hz, 1 s blocks, zstd), then measured in fresh processes:
 
 * **bare**: ``mcap.reader.make_reader(...).iter_messages(log_time_order=False)``, ``json.loads``
   of each payload and, for packed blocks, ``base64`` decoding into ``np.frombuffer`` - the least a
   reader must do, nothing else;
-* **read**: :func:`monitor.recording.read_recordings` alone (aligned chunks), for context;
+* **read**: :func:`monitor.iotools.recording.read_recordings` alone (aligned chunks), for context;
 * **replay**: :func:`pipelines.replay.replay` - reading, alignment, windows, quality gates,
   identification, ``windows.parquet``, ``rejects.parquet``, ``results.mcap``, ``summary.json``;
 * **+detect**: the same with the detection stage, as ``belt-monitor replay`` runs by default
@@ -37,7 +37,7 @@ FS = 20.0
 
 
 def _scenario(samples: int, message: str):
-    from monitor.scenario import Scenario
+    from monitor.datasets.scenario import Scenario
 
     return Scenario.from_mapping({
         "name": f"bench-{message}-{samples}",
@@ -58,7 +58,7 @@ def _scenario(samples: int, message: str):
 
 def _bursty(days: float) -> str:
     """Generation and replay time of the bursty scenario issue 4 evaluates on (one belt)."""
-    from monitor.scenario import Scenario, write_scenario
+    from monitor.datasets.scenario import Scenario, write_scenario
     from pipelines.replay import replay
 
     scenario = Scenario.from_mapping({
@@ -82,7 +82,7 @@ def _bursty(days: float) -> str:
 
 
 def _generate(directory: Path, samples: int, message: str) -> Path:
-    from monitor.scenario import write_scenario
+    from monitor.datasets.scenario import write_scenario
 
     path = directory / f"bench-{message}-{samples}.mcap"
     if not path.exists():
@@ -116,7 +116,7 @@ def _child_bare(path: str) -> dict:
 
 
 def _child_read(path: str) -> dict:
-    from monitor.recording import read_recordings
+    from monitor.iotools.recording import read_recordings
 
     start = time.perf_counter()
     reader = read_recordings(path)
@@ -219,7 +219,7 @@ def main(argv: list[str]) -> int:
             results.append((shape, _measure(path, Path(tmp) / f"out-{message}-{samples}", max(args.repeat, 1))))
         print()
         print("samples per channel; rates in samples per channel per second; MB: peak resident memory")
-        print("bare: mcap reader + json + base64; read: monitor.recording alone (aligned chunks); replay: everything;")
+        print("bare: mcap reader + json + base64; read: monitor.iotools.recording alone (aligned chunks); replay: everything;")
         print("+det: replay with detection (the CLI's default); ratios against bare")
         print(f"{'shape':<7} {'samples':>11} {'bare s':>7} {'bare/s':>10} {'read/s':>10} {'replay s':>7} {'replay/s':>10} "
               f"{'ratio':>6} {'+det/s':>10} {'ratio':>6} {'bare MB':>7} {'rep. MB':>7} {'det. MB':>7} {'windows':>8}")

@@ -5,11 +5,11 @@ identified window by window from a first-order Fourier fit of force and displace
 
 Modules, from the physics outwards:
 
-- :mod:`monitor.model` - belt geometry, cords, rubber, steady-state coefficients;
-- :mod:`monitor.simulate` - exact time-domain simulation for any displacement history;
-- :mod:`monitor.fourier` - batched Fourier fits with covariance, frequency estimation;
-- :mod:`monitor.inversion` - coefficients to moduli and damping, with covariance;
-- :mod:`monitor.joint` - joint identification across frequencies;
-- :mod:`monitor.laws`, :mod:`monitor.paper` - the paper's M/f/T laws and tables.
+- :mod:`monitor.physics.model` - belt geometry, cords, rubber, steady-state coefficients;
+- :mod:`monitor.physics.simulate` - exact time-domain simulation for any displacement history;
+- :mod:`monitor.physics.fourier` - batched Fourier fits with covariance, frequency estimation;
+- :mod:`monitor.physics.inversion` - coefficients to moduli and damping, with covariance;
+- :mod:`monitor.physics.joint` - joint identification across frequencies;
+- :mod:`monitor.physics.laws`, :mod:`monitor.physics.paper` - the paper's M/f/T laws and tables.
 """
 __version__ = "0.1.0"

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from monitor.config import BeltDescription, load_belt_file
+from monitor.physics.description import BeltDescription, load_belt_file
 from monitor.errors import ConfigError
 
 _OPTIONS = (

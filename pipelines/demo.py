@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from monitor.cli import main as belt_monitor
+from pipelines.cli import main as belt_monitor
 from pipelines.detect import DEMO, OUTPUT_NAMES
 
 

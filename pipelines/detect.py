@@ -10,8 +10,8 @@ order, and writes what it returns (the windows with ``risk``, ``alert_level``, `
 the deviation columns) and, with the batch's rejects, the windows detection could not use
 (``stage.take_rejects()``); then ``stage.finish(out_dir)``, which writes
 
-* ``alerts.jsonl`` - one record per alert episode (:mod:`monitor.alerts`);
-* ``report.html`` - the maintenance report (:mod:`monitor.report.maintenance`);
+* ``alerts.jsonl`` - one record per alert episode (:mod:`monitor.detection.alerts`);
+* ``report.html`` - the maintenance report (:mod:`monitor.reports.maintenance`);
 * ``detection_state.json`` - the detector's state, to resume a later run from
   (``DetectionStage.from_files(baseline, state_path=...)``);
 * ``bins.parquet`` - the hourly evidence the report is drawn from;
@@ -34,13 +34,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from monitor.alerts import alerts_to_jsonl
-from monitor.baseline import PaperBaseline, baselines_from_json, baselines_to_json, fit_baseline
-from monitor.config import BeltDescription
-from monitor.detection import DetectionParameters, Detector, DetectorState
+from monitor.detection.alerts import alerts_to_jsonl
+from monitor.detection.baseline import PaperBaseline, baselines_from_json, baselines_to_json, fit_baseline
+from monitor.physics.description import BeltDescription
+from monitor.detection.detector import DetectionParameters, Detector, DetectorState
 from monitor.errors import InputDataError
-from monitor.fileio import atomic_output, atomic_write_text
-from monitor.report import write_maintenance_report
+from monitor.iotools.files import atomic_output, atomic_write_text
+from monitor.reports import write_maintenance_report
 
 __all__ = ["OUTPUT_NAMES", "DetectionStage", "read_baselines", "write_baselines", "read_state", "fit_baselines",
            "fit_baselines_from_recordings", "DEMO"]
@@ -99,7 +99,7 @@ def fit_baselines(windows: pd.DataFrame, rejects: pd.DataFrame | None = None, de
     belt_ids : sequence of str, optional
         Only these belts (default every belt in ``windows``).
     bin_s : float, optional
-        Width of the time bins, s; default the detector's (:class:`monitor.drift.DriftParameters`).
+        Width of the time bins, s; default the detector's (:class:`monitor.detection.drift.DriftParameters`).
     created_utc : str, optional
         Creation time to record (default now).
 
@@ -250,7 +250,7 @@ class DetectionStage:
 
         :meth:`update` returns only the windows detection can use; those it drops (reason
         ``non_positive_stiffness``) are handed out here once, with the columns and types of the
-        replay's rejects (:meth:`monitor.detection.Detector.take_rejects`). The replay calls it
+        replay's rejects (:meth:`monitor.detection.detector.Detector.take_rejects`). The replay calls it
         after each :meth:`update` and writes what it returns with the batch's rejects.
         """
         return self.detector.take_rejects()

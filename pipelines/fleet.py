@@ -83,11 +83,11 @@ def belt_report(root, belt_id: str, since: str | None = None, out: str | Path = 
     the runs that wrote it (late data, which those runs stored without detection, is included
     in its place). ``since`` limits what the report shows.
     """
-    from monitor.baseline import PaperBaseline
-    from monitor.config import BeltDescription
-    from monitor.detection import Detector
-    from monitor.report import write_maintenance_report
-    from monitor.windows import empty_windows_frame
+    from monitor.detection.baseline import PaperBaseline
+    from monitor.physics.description import BeltDescription
+    from monitor.detection.detector import Detector
+    from monitor.reports import write_maintenance_report
+    from monitor.identification.windower import empty_windows_frame
     from pipelines.detect import read_baselines
 
     store = _open_store(root)

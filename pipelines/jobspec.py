@@ -30,7 +30,7 @@ import glob
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from monitor.config import BELT_KEYS, BeltDescription, read_toml
+from monitor.physics.description import BELT_KEYS, BeltDescription, read_toml
 from monitor.errors import ConfigError
 
 __all__ = ["JobSpec", "BeltJobConfig", "load_job_spec"]

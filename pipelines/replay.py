@@ -1,7 +1,7 @@
 """Replay recorded MCAP logs: stream, window, identify, write (``belt-monitor replay``).
 
-Wiring only (the parts live in :mod:`monitor.recording`, :mod:`monitor.windows`,
-:mod:`monitor.mcap_out`):
+Wiring only (the parts live in :mod:`monitor.iotools.recording`, :mod:`monitor.identification.windower`,
+:mod:`monitor.iotools.results_mcap`):
 
     files -> read_recordings -> AlignedChunk (per belt, segment) -> BeltWindower
           -> WindowBatch (windows, rejects, per belt in time order)
@@ -45,9 +45,9 @@ import pyarrow.parquet as pq
 
 from monitor import __version__
 from monitor.errors import ConfigError
-from monitor.mcap_out import ResultsWriter
-from monitor.recording import RecordingReport, TopicMap, iso_utc, read_recordings
-from monitor.windows import BeltWindower, WindowSettings, empty_rejects_frame, empty_windows_frame
+from monitor.iotools.results_mcap import ResultsWriter
+from monitor.iotools.recording import RecordingReport, TopicMap, iso_utc, read_recordings
+from monitor.identification.windower import BeltWindower, WindowSettings, empty_rejects_frame, empty_windows_frame
 
 __all__ = ["ReplayResult", "replay", "OUTPUT_NAMES", "format_summary", "SUMMARY_SCHEMA_VERSION"]
 
@@ -203,7 +203,7 @@ def replay(
     topic_map : TopicMap or dict, optional
         Topics not named ``/belt/<id>/<channel>``.
     belt_file : path, optional
-        Belt descriptions overriding the recording's (:func:`monitor.config.load_belt_file`).
+        Belt descriptions overriding the recording's (:func:`monitor.physics.description.load_belt_file`).
     belt_config : (BeltDescription or None, dict), optional
         The same, already loaded: a default description and ``{belt_id: overrides}``.
     settings : WindowSettings, optional

@@ -1,6 +1,6 @@
 """Baselines: paper laws as whole-belt observables, learned baselines, JSON round trip, bad input.
 
-Synthetic commissioning data come from :mod:`monitor.evaluation` (bursts simulated through the
+Synthetic commissioning data come from :mod:`monitor.datasets.evaluation` (bursts simulated through the
 physics core, 15 N force noise). Tolerances are derived in comments from that noise level or
 from the laws themselves.
 """
@@ -13,16 +13,16 @@ import pandas as pd
 import pytest
 
 from monitor import __version__
-from monitor.baseline import (
+from monitor.detection.baseline import (
     SCHEMA_VERSION, PaperBaseline, PolynomialModel, baselines_from_json, baselines_to_json, fit_baseline,
 )
-from monitor.config import BeltDescription
-from monitor.deviation import compute_deviations, observe, pool_bins, times_ns, whole_belt_log
-from monitor.detection import IsolationScorer
+from monitor.physics.description import BeltDescription
+from monitor.detection.deviations import compute_deviations, observe, pool_bins, times_ns, whole_belt_log
+from monitor.detection.detector import IsolationScorer
 from monitor.errors import InputDataError
-from monitor.evaluation import EvaluationScenario, generate
-from monitor.laws import CombinedLaw
-from monitor.model import ST1600_CORDS, ST1600_GEOMETRY
+from monitor.datasets.evaluation import EvaluationScenario, generate
+from monitor.physics.laws import CombinedLaw
+from monitor.physics.model import ST1600_CORDS, ST1600_GEOMETRY
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +75,8 @@ def test_paper_spread_is_the_laws_misfit_on_the_tables():
     # whole-belt observables with the table's rubber minus those with the law's prediction at
     # that row; recomputed here by hand ((n S_f E_f + S_m E)/L for the stiffnesses,
     # (n S_f eta_f + S_m E''/w)/L for the damping), it must agree to rounding
-    from monitor import paper
-    from monitor.model import StandardLinearSolid
+    from monitor.physics import paper
+    from monitor.physics.model import StandardLinearSolid
 
     for source in ("refit", "printed"):
         law = CombinedLaw.from_paper(source)
@@ -176,7 +176,7 @@ def test_isolation_training_is_standardised_as_detection_scores(commissioning, l
     # covariance at each window's own operating point (LearnedBaseline.predict, as detection's
     # Deviations.standardized); a baseline 100 times wider there changes each row by exactly
     # sqrt((w + S) / (w + 100 S)), the out-of-fold residuals being the same
-    from monitor.baseline import LearnedBaseline
+    from monitor.detection.baseline import LearnedBaseline
 
     spread_at = LearnedBaseline.spread_at
     monkeypatch.setattr(LearnedBaseline, "spread_at", lambda self, *args: 100 * spread_at(self, *args))
@@ -210,7 +210,7 @@ def test_a_baseline_file_with_a_leverage_gain_reads_as_the_same_spread():
 def test_a_spread_dominated_by_the_fits_own_noise_grows_with_the_leverage_uncapped():
     # squared out-of-fold residuals proportional to the leverage (no constant part): the share
     # is 1, so the spread scales as h / h_mean (a free fit of (1 + g h) put g at infinity)
-    from monitor.baseline import _leverage_share
+    from monitor.detection.baseline import _leverage_share
 
     h = np.random.default_rng(4).uniform(0.05, 2.0, 400)
     assert _leverage_share(h, 3e-8 * h) == pytest.approx(1.0)

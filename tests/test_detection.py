@@ -2,7 +2,7 @@
 the evaluation (a) healthy, (b) degumming, (e) gain error and bad data, with the same thresholds
 as the benchmark; exact resumption from a saved state.
 
-Evaluation data: :mod:`monitor.evaluation` (hourly 5-minute bursts across the laws' domain,
+Evaluation data: :mod:`monitor.datasets.evaluation` (hourly 5-minute bursts across the laws' domain,
 temperature cycling 0-40 degC, 15 N force noise), the belt commissioned on its own healthy week.
 """
 import json
@@ -12,18 +12,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from monitor.alerts import alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
-from monitor.baseline import PaperBaseline, fit_baseline
-from monitor.config import BeltDescription
-from monitor.deviation import degumming_loss_factor_ratio, times_ns, whole_belt_log
-from monitor.detection import (
+from monitor.detection.alerts import alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
+from monitor.detection.baseline import PaperBaseline, fit_baseline
+from monitor.physics.description import BeltDescription
+from monitor.detection.deviations import degumming_loss_factor_ratio, times_ns, whole_belt_log
+from monitor.detection.detector import (
     CauseRule, Detector, DetectorState, Hysteresis, IsolationScorer, LevelState, ThresholdDetector,
     classify_cause, fuse_risk, step_level,
 )
 from monitor.errors import ConfigError, InputDataError
-from monitor.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
-from monitor.laws import CombinedLaw
-from monitor.scenario import Degumming
+from monitor.datasets.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
+from monitor.physics.laws import CombinedLaw
+from monitor.datasets.scenario import Degumming
 
 START = "2024-03-01T00:00:00+00:00"
 ONSET_DAY = 3.0
@@ -358,7 +358,7 @@ def test_a_batch_in_any_order_gives_the_results_of_one_in_time_order(baseline, d
 
 
 def test_resuming_needs_the_same_parameters_and_newer_data(baseline, degumming):
-    from monitor.detection import DetectionParameters
+    from monitor.detection.detector import DetectionParameters
 
     _, data, whole = degumming
     with pytest.raises(ConfigError):
@@ -370,8 +370,8 @@ def test_resuming_needs_the_same_parameters_and_newer_data(baseline, degumming):
 def test_a_baseline_learned_with_other_bins_is_refused(baseline):
     # a baseline's spread is that of its own bins (600 s bins: ~2x smaller per bin than hourly
     # ones), so using it with hourly evidence bins would understate the uncertainty
-    from monitor.detection import DetectionParameters
-    from monitor.drift import DriftParameters
+    from monitor.detection.detector import DetectionParameters
+    from monitor.detection.drift import DriftParameters
 
     ten_minutes = replace(baseline, commissioning=replace(baseline.commissioning, bin_s=600.0))
     with pytest.raises(ConfigError, match="600 s bins"):
@@ -380,7 +380,7 @@ def test_a_baseline_learned_with_other_bins_is_refused(baseline):
 
 
 def test_detection_adds_exactly_its_columns(degumming):
-    from monitor.detection import DETECTION_COLUMNS
+    from monitor.detection.detector import DETECTION_COLUMNS
 
     _, data, whole = degumming
     assert list(whole.windows.columns) == list(data.windows.columns) + list(DETECTION_COLUMNS)

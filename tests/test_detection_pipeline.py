@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from monitor.cli import main
+from pipelines.cli import main
 from pipelines.detect import DEMO, DetectionStage, read_baselines
 from pipelines.replay import replay
 
@@ -34,8 +34,8 @@ def test_healthy_recording_raises_no_warning(healthy_run):
 
 
 def test_a_described_belt_without_baseline_gets_the_paper_laws_for_its_own_geometry():
-    from monitor.config import BeltDescription
-    from monitor.model import BeltGeometry
+    from monitor.physics.description import BeltDescription
+    from monitor.physics.model import BeltGeometry
 
     stage = DetectionStage.from_files(DEMO["baseline"], stream=None)
     stage.describe("b1", BeltDescription(belt_id="b1"))  # has a learned baseline: kept
@@ -46,7 +46,7 @@ def test_a_described_belt_without_baseline_gets_the_paper_laws_for_its_own_geome
 
 
 def test_windows_detection_cannot_use_are_handed_out_as_rejects(tmp_path, healthy_run):
-    from monitor.windows import empty_rejects_frame, empty_windows_frame
+    from monitor.identification.windower import empty_rejects_frame, empty_windows_frame
 
     windows = pd.read_parquet(healthy_run / "windows.parquet")
     windows = windows[[c for c in empty_windows_frame().columns if c in windows.columns]]  # as the replay hands them

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from monitor.config import BeltDescription
+from monitor.physics.description import BeltDescription
 from monitor.discovery import SweepRecord, TimeSeriesRecord
-from monitor.discovery.io import load_input, load_lab_csv, load_model, load_sweep_csv, parse_column_mapping
+from monitor.iotools.discovery import load_input, load_lab_csv, load_model, load_sweep_csv, parse_column_mapping
 from monitor.errors import ConfigError, InputDataError
-from monitor.lab_io import read_lab_csv
-from monitor.laws import CombinedLaw
-from monitor.model import BeltGeometry
+from monitor.iotools.lab_csv import read_lab_csv
+from monitor.physics.laws import CombinedLaw
+from monitor.physics.model import BeltGeometry
 
 DMA = Path(__file__).resolve().parents[2] / "shared" / "data" / "dma-sweep" / "freq_user_raw.csv"
 

@@ -22,13 +22,13 @@ from monitor.discovery.effects import (
 from monitor.discovery.evidence import MIN_RELATIVE_REDUCTION, compare, noise_level, time_gap
 from monitor.discovery.fitting import Nonlinear, minimise, solve_linear, standard_error_rows
 from monitor.discovery.sweep import FittedSweepBase, SweepModel, SweepProblem, fit_sweep_model, pairwise_shifts
-from monitor.discovery.synthetic import simulate_recording, simulate_sweep
+from monitor.datasets.discovery import simulate_recording, simulate_sweep
 from monitor.discovery.timedomain import FittedBase, TimeModel, TimeProblem, fit_time_model, parameter_table
 from monitor.discovery.viscoelastic import (
     branches_from_sls, maxwell_modulus, maxwell_stress, sls_from_branches, sls_rows,
 )
-from monitor.model import ST1600_GEOMETRY, SECTION4_RUBBER, Belt
-from monitor.simulate import SimulationState, simulate_force
+from monitor.physics.model import ST1600_GEOMETRY, SECTION4_RUBBER, Belt
+from monitor.physics.simulate import SimulationState, simulate_force
 
 
 def test_maxwell_branch_matches_its_complex_modulus_and_rebuilds_the_sls():
@@ -188,7 +188,7 @@ def test_every_run_starts_relaxed_whatever_the_runs_before_and_its_sample_rate()
 
 
 def test_time_blocks_of_a_single_run_continue_one_another():
-    from monitor.discovery.synthetic import RunPlan
+    from monitor.datasets.discovery import RunPlan
 
     case = simulate_recording(noise_N=10.0, seed=5, programme=(RunPlan(0.08, 1.2, 20.0, cycles=16),))
     problem = TimeProblem(case.record)

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from monitor.discovery import Discovery, SweepRecord
-from monitor.discovery.io import load_sweep_csv
-from monitor.discovery.report import report_html
+from monitor.iotools.discovery import load_sweep_csv
+from monitor.reports.discovery import report_html
 from monitor.discovery.sweep import LawSweepBase, SweepProblem
-from monitor.discovery.synthetic import SWEEP_TYPICAL_MAGNITUDES, simulate_sweep
-from monitor.laws import CombinedLaw
+from monitor.datasets.discovery import SWEEP_TYPICAL_MAGNITUDES, simulate_sweep
+from monitor.physics.laws import CombinedLaw
 
 DMA = Path(__file__).resolve().parents[2] / "shared" / "data" / "dma-sweep" / "freq_user_raw.csv"
 

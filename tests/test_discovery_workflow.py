@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from monitor.discovery import EFFECT_NAMES, Discovery, Run, TimeSeriesRecord
-from monitor.discovery.report import discovery_json
-from monitor.discovery.synthetic import TYPICAL_MAGNITUDES, simulate_recording
-from monitor.laws import CombinedLaw
+from monitor.reports.discovery import discovery_json
+from monitor.datasets.discovery import TYPICAL_MAGNITUDES, simulate_recording
+from monitor.physics.laws import CombinedLaw
 
 CONTRACT_KEYS = {"effects", "gap_before", "gap_after", "gap_metric", "steps"}
 
@@ -91,7 +91,7 @@ def test_starting_from_a_law_explains_data_of_that_law_and_finds_what_is_added()
 
 
 def test_a_single_long_run_is_cut_into_held_out_time_blocks():
-    from monitor.discovery.synthetic import RunPlan
+    from monitor.datasets.discovery import RunPlan
 
     programme = (RunPlan(0.08, 1.2, 20.0, cycles=16),)
     case = simulate_recording({"coulomb_friction": 20.0}, noise_N=10.0, seed=5, programme=programme)

@@ -4,8 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from monitor.deviation import signature_contrasts
-from monitor.drift import ChangeEvidence, DriftParameters, DriftState, update_drift
+from monitor.detection.deviations import signature_contrasts
+from monitor.detection.drift import ChangeEvidence, DriftParameters, DriftState, update_drift
 
 # a bin whose stiffness deviations are independent with sd 0.1 % each and damping sd 1 %:
 # the GLS stiffness change then has se 0.1 %/sqrt(2)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from monitor.errors import InputDataError
-from monitor.fourier import HarmonicBasis, estimate_frequency, fit_harmonic, fit_rolling
+from monitor.physics.fourier import HarmonicBasis, estimate_frequency, fit_harmonic, fit_rolling
 
 
 def _lstsq_reference(t, y, f):

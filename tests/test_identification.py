@@ -8,11 +8,11 @@ must match the Monte Carlo scatter and 95 % intervals must cover the truth 95 % 
 import numpy as np
 import pytest
 
-from monitor.fourier import HarmonicBasis
-from monitor.inversion import REASONS, identify
-from monitor.laws import CombinedLaw
-from monitor.model import SECTION4_RUBBER, Belt, StandardLinearSolid
-from monitor.simulate import SimulationState, simulate_force
+from monitor.physics.fourier import HarmonicBasis
+from monitor.physics.inversion import REASONS, identify
+from monitor.physics.laws import CombinedLaw
+from monitor.physics.model import SECTION4_RUBBER, Belt, StandardLinearSolid
+from monitor.physics.simulate import SimulationState, simulate_force
 
 FORCE_NOISE_N = 15.0
 DISPLACEMENT_NOISE_MM = 1e-3
@@ -191,7 +191,7 @@ def test_cord_uncertainty_moves_rubber_as_physics_notes_say():
     """A 1 % error in E_f moves E_m1 by -0.6 % and E_m2 by -1.2 % at table-level values, and
     by -1.4 % and -3.4 % at the section-4 values (PHYSICS.md section 5): the linear
     sensitivity, taken here as the central difference of +1 % and -1 % errors."""
-    from monitor.model import KelvinCords
+    from monitor.physics.model import KelvinCords
 
     for rubber, M, x0, expected in [
         (StandardLinearSolid(1741, 19332, 5727), 1.25, 1.75, (-0.6, -1.2)),
@@ -215,7 +215,7 @@ def test_cord_uncertainty_moves_rubber_as_physics_notes_say():
 def test_cord_uncertainty_is_propagated_into_the_rubber():
     """With a 1 % standard deviation on E_f, the variance of E_m1 grows by exactly the square of
     its sensitivity to E_f times that sd (first order; the sensitivity taken by central difference)."""
-    from monitor.model import KelvinCords
+    from monitor.physics.model import KelvinCords
 
     belt = Belt(rubber=SECTION4_RUBBER)
     m = int(3 * FS / 0.1)

@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from monitor.cli import main
-from monitor.model import SECTION4_RUBBER, Belt
-from monitor.simulate import SimulationState, simulate_force
+from pipelines.cli import main
+from monitor.physics.model import SECTION4_RUBBER, Belt
+from monitor.physics.simulate import SimulationState, simulate_force
 
 FS, F, M, X0 = 20.0, 0.1, 1.4, 1.9
 
@@ -60,7 +60,7 @@ def test_identify_table_is_readable(tmp_path, capsys):
 
 def test_identify_cord_specimen_uses_eq_4_5(tmp_path, capsys):
     """A single cord of the paper (E_f 9735.3, eta_f 683.9): eq. 4.5 returns them."""
-    from monitor.model import KelvinCords
+    from monitor.physics.model import KelvinCords
 
     t = np.arange(0, 90, 1 / FS)
     w = 2 * np.pi * F

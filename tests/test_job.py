@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from monitor.cli import main
+from pipelines.cli import main
 from monitor.errors import JobLockedError
 from monitor.store import CRASH_ENV, ResultsStore
 from pipelines.job import DaskEngine, run_job

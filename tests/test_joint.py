@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 
 from monitor.errors import InputDataError
-from monitor.fourier import HarmonicBasis
-from monitor.inversion import Identification, identify
-from monitor.joint import identify_jointly
-from monitor.model import Belt, StandardLinearSolid
+from monitor.physics.fourier import HarmonicBasis
+from monitor.physics.inversion import Identification, identify
+from monitor.physics.joint import identify_jointly
+from monitor.physics.model import Belt, StandardLinearSolid
 
 FS, M, X0 = 20.0, 1.25, 1.75
 RUBBER = StandardLinearSolid(1741.0, 19332.0, 5727.0)  # table level, tau ~ 0.27 s

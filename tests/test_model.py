@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from monitor.inversion import paper_eq_4_8, rubber_from_observables
-from monitor.model import (
+from monitor.physics.inversion import paper_eq_4_8, rubber_from_observables
+from monitor.physics.model import (
     SECTION4_RUBBER, ST1600_GEOMETRY, Belt, BeltGeometry, KelvinCords, StandardLinearSolid,
 )
 

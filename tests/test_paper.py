@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from monitor import paper
-from monitor.laws import CombinedLaw, printed_laws, refit_laws
+from monitor.physics import paper
+from monitor.physics.laws import CombinedLaw, printed_laws, refit_laws
 
 # PHYSICS.md section 4: refits of the tables (units 1e3, highest power first) and R^2
 REFITS = {

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from monitor.recording.payload import (
+from monitor.iotools.recording.payload import (
     PAYLOAD_REASONS, PayloadError, decode_payload, encode_block, encode_packed, encode_scalar,
 )
 

@@ -8,10 +8,10 @@ import pytest
 
 from conftest import read_messages, read_metadata, scenario, write_messages
 from monitor.errors import ConfigError, InputDataError
-from monitor.recording import TemperatureSamples, join_temperature, load_time_series, read_recordings
-from monitor.recording.assemble import cubic_at
-from monitor.recording.payload import encode_block, encode_scalar
-from monitor.scenario import write_scenario
+from monitor.iotools.recording import TemperatureSamples, join_temperature, load_time_series, read_recordings
+from monitor.iotools.recording.assemble import cubic_at
+from monitor.iotools.recording.payload import encode_block, encode_scalar
+from monitor.datasets.scenario import write_scenario
 
 T0 = 1_709_251_200_000_000_000  # 2024-03-01T00:00:00Z
 H = 50_000_000  # 20 Hz
@@ -410,7 +410,7 @@ def test_log_times_far_from_the_timestamps_are_reported(packed64, tmp_path):
 
 
 def test_chunks_claiming_wrong_time_ranges_do_not_hold_everything(packed64, tmp_path, monkeypatch):
-    import monitor.recording.reader as reader_module
+    import monitor.iotools.recording.reader as reader_module
 
     monkeypatch.setattr(reader_module, "MAX_HELD_MESSAGES", 50)
     messages = read_messages(packed64)

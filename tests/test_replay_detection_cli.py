@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from monitor.cli import main
+from pipelines.cli import main
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 DEGUMMING = FIXTURES / "recordings" / "degumming.mcap"

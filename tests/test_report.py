@@ -2,12 +2,12 @@
 import pandas as pd
 import pytest
 
-from monitor.baseline import fit_baseline
-from monitor.detection import Detector
-from monitor.evaluation import DAY_S, EvaluationScenario, GainError, generate
-from monitor.report import render_maintenance_report, write_maintenance_report
-from monitor.report.maintenance import recommendation
-from monitor.scenario import Degumming
+from monitor.detection.baseline import fit_baseline
+from monitor.detection.detector import Detector
+from monitor.datasets.evaluation import DAY_S, EvaluationScenario, GainError, generate
+from monitor.reports import render_maintenance_report, write_maintenance_report
+from monitor.reports.maintenance import recommendation
+from monitor.datasets.scenario import Degumming
 
 EXTERNAL = ("<script src", "<link", 'src="http', "src='http", "url(http", "@import", 'href="http')
 
@@ -65,10 +65,10 @@ def test_recommendations_cover_every_level_and_cause():
     assert "Recommission" in recommendation("watch", "out_of_domain")
 
 
-# --- atomic writes (monitor.fileio, used by the report and the detection outputs) -------------
+# --- atomic writes (monitor.iotools.files, used by the report and the detection outputs) -------------
 
 def test_atomic_write_replaces_the_file_whole(tmp_path):
-    from monitor.fileio import atomic_write_bytes, atomic_write_text
+    from monitor.iotools.files import atomic_write_bytes, atomic_write_text
 
     target = tmp_path / "out.txt"
     target.write_text("old")
@@ -79,7 +79,7 @@ def test_atomic_write_replaces_the_file_whole(tmp_path):
 
 
 def test_a_failed_atomic_write_leaves_the_old_file_and_no_temporary(tmp_path):
-    from monitor.fileio import atomic_output
+    from monitor.iotools.files import atomic_output
 
     target = tmp_path / "bins.parquet"
     target.write_bytes(b"old")

@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from monitor.cli import main
+from pipelines.cli import main
 
 
 @pytest.fixture(scope="module")

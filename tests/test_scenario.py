@@ -7,9 +7,9 @@ import pytest
 
 from conftest import read_messages, scenario
 from monitor.errors import ConfigError
-from monitor.laws import CombinedLaw
-from monitor.recording import read_recordings
-from monitor.scenario import Scenario, parse_duration, truth_path_for, write_scenario
+from monitor.physics.laws import CombinedLaw
+from monitor.iotools.recording import read_recordings
+from monitor.datasets.scenario import Scenario, parse_duration, truth_path_for, write_scenario
 
 T0 = pd.Timestamp("2024-03-01T00:00:00Z")
 
@@ -217,7 +217,7 @@ def test_a_stuck_fault_keeps_its_value_through_every_burst(tmp_path):
 
 
 def test_random_streams_have_distinct_seed_sequences():
-    from monitor.scenario import _measurement_key, _schedule_key
+    from monitor.datasets.scenario import _measurement_key, _schedule_key
 
     schedules = {(*_schedule_key(5, belt, var), slot) for belt in range(3)
                  for var in ("amplitude_mm", "frequency_Hz", "offset_mm", "temperature_C") for slot in range(8)}

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from monitor.model import SECTION4_RUBBER, TABLE_RUBBER, Belt, StandardLinearSolid
-from monitor.simulate import SimulationState, exponential_moments, simulate_force
+from monitor.physics.model import SECTION4_RUBBER, TABLE_RUBBER, Belt, StandardLinearSolid
+from monitor.physics.simulate import SimulationState, exponential_moments, simulate_force
 
 
 @pytest.mark.parametrize("a", [0.0, 1e-6, 0.01, 0.3, 1.0, 3.999, 4.0, 4.001, 12.0, 200.0])

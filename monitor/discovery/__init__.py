@@ -13,9 +13,9 @@ Modules: ``data`` (input values), ``io`` (readers), ``viscoelastic`` (relaxation
 signatures), ``workflow`` (forward selection), ``synthetic`` (data with hidden effects and
 their truth), ``report`` (JSON, Markdown and plots).
 """
-from .data import Run, SweepRecord, TimeSeriesRecord
-from .effects import EFFECT_NAMES, LIBRARY, Effect, effect_by_name
-from .workflow import CandidateScore, Discovery, DiscoveryResult, Step
+from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
+from monitor.discovery.effects import EFFECT_NAMES, LIBRARY, Effect, effect_by_name
+from monitor.discovery.workflow import CandidateScore, Discovery, DiscoveryResult, Step
 
 __all__ = [
     "Run", "TimeSeriesRecord", "SweepRecord", "Effect", "LIBRARY", "EFFECT_NAMES", "effect_by_name",

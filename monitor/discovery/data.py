@@ -15,8 +15,8 @@ from functools import cached_property
 
 import numpy as np
 
-from ..config import BeltDescription
-from ..errors import InputDataError
+from monitor.physics.description import BeltDescription
+from monitor.errors import InputDataError
 
 __all__ = ["Run", "TimeSeriesRecord", "SweepRecord", "TIME_JITTER_FRACTION", "TEMPERATURE_LEVEL_C", "level_index",
            "count_levels"]

@@ -22,8 +22,8 @@ import itertools
 
 import numpy as np
 
-from ..fourier import fit_harmonic
-from .sweep import linear_system
+from monitor.physics.fourier import fit_harmonic
+from monitor.discovery.sweep import linear_system
 
 __all__ = ["time_diagnostics", "sweep_diagnostics", "time_signature", "sweep_signature"]
 

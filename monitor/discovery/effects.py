@@ -21,9 +21,9 @@ from typing import ClassVar, Mapping
 import numpy as np
 from numpy.polynomial import legendre
 
-from .data import TEMPERATURE_LEVEL_C, count_levels
-from .fitting import Nonlinear
-from .sweep import pairwise_shifts
+from monitor.discovery.data import TEMPERATURE_LEVEL_C, count_levels
+from monitor.discovery.fitting import Nonlinear
+from monitor.discovery.sweep import pairwise_shifts
 
 __all__ = [
     "Effect",
@@ -44,7 +44,7 @@ __all__ = [
 MIN_TEMPERATURE_SPREAD_C = 3.0
 #: Smallest ratio of largest to smallest run amplitude that can reveal an amplitude dependence.
 MIN_AMPLITUDE_RATIO = 1.15
-#: Smallest ratio of frequencies that separates relaxation times (as ``monitor.joint``).
+#: Smallest ratio of frequencies that separates relaxation times (as ``monitor.physics.joint``).
 MIN_FREQUENCY_RATIO = 1.5
 #: Smallest ratio of frequencies of a sweep for a relaxation spectrum to be tried: one
 #: branch's loss peak spans about a decade at half height, and over much less than that (a

@@ -24,11 +24,11 @@ from typing import Mapping
 
 import numpy as np
 
-from ..laws import CombinedLaw
-from .data import SweepRecord
-from .evidence import sweep_gap_metric
-from .fitting import Nonlinear, minimise, solve_linear, standard_error_rows
-from .viscoelastic import branches_from_sls, maxwell_modulus, sls_rows
+from monitor.physics.laws import CombinedLaw
+from monitor.discovery.data import SweepRecord
+from monitor.discovery.evidence import sweep_gap_metric
+from monitor.discovery.fitting import Nonlinear, minimise, solve_linear, standard_error_rows
+from monitor.discovery.viscoelastic import branches_from_sls, maxwell_modulus, sls_rows
 
 __all__ = ["SweepProblem", "FittedSweepBase", "LawSweepBase", "SweepModel", "SweepFit", "fit_sweep_model",
            "sweep_parameter_table", "pairwise_shifts", "linear_system"]

@@ -31,14 +31,14 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..errors import InputDataError
-from ..fourier import estimate_frequency, fit_harmonic
-from ..inversion import SIGNIFICANCE
-from ..laws import CombinedLaw
-from .data import Run, TimeSeriesRecord
-from .evidence import time_gap_metric
-from .fitting import Nonlinear, minimise, solve_linear, standard_error_rows
-from .viscoelastic import branches_from_sls, maxwell_stress, sls_rows
+from monitor.errors import InputDataError
+from monitor.physics.fourier import estimate_frequency, fit_harmonic
+from monitor.physics.inversion import SIGNIFICANCE
+from monitor.physics.laws import CombinedLaw
+from monitor.discovery.data import Run, TimeSeriesRecord
+from monitor.discovery.evidence import time_gap_metric
+from monitor.discovery.fitting import Nonlinear, minimise, solve_linear, standard_error_rows
+from monitor.discovery.viscoelastic import branches_from_sls, maxwell_stress, sls_rows
 
 __all__ = ["RunData", "TimeProblem", "FittedBase", "LawBase", "TimeModel", "TimeFit", "fit_time_model",
            "parameter_table", "cycle_threshold"]
@@ -125,7 +125,7 @@ def cycle_threshold(n_samples: int) -> float:
     periodogram's ``n/2``, refined continuously), and noise alone puts the largest of ``N``
     chi-square(2) amplitudes beyond ``k`` standard errors with probability about
     ``N exp(-k^2/2)``. The threshold ``k = sqrt(SIGNIFICANCE^2 + 2 ln n)`` keeps that chance at
-    the single-frequency level of :data:`monitor.inversion.SIGNIFICANCE` (1 %); measured on
+    the single-frequency level of :data:`monitor.physics.inversion.SIGNIFICANCE` (1 %); measured on
     pure noise it keeps 1.5-2.5 % of runs of 100-2000 samples, where ``SIGNIFICANCE`` alone
     (3 standard errors) would keep 50-90 %.
     """

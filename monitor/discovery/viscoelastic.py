@@ -8,7 +8,7 @@ A standard linear solid is a spring ``q0`` in parallel with one Maxwell branch (
 ``m_tau`` is the stress of a Maxwell branch of unit modulus. It is linear in the strain
 history, so a model with several branches (a Prony series) is linear in its moduli for given
 relaxation times. The branch is computed with the core's exact simulator
-(:func:`monitor.simulate.simulate_force`) on the unit standard linear solid
+(:func:`monitor.physics.simulate.simulate_force`) on the unit standard linear solid
 ``E_m1 = 2, E_m2 = 2, eta_m = 4 tau`` (``q0 = 1``, ``Delta = 1``): its rubber stress is
 ``eps + m_tau(eps)``.
 """
@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..inversion import rubber_from_observables
-from ..model import Belt, BeltGeometry, StandardLinearSolid
-from ..simulate import SimulationState, simulate_force
+from monitor.physics.inversion import rubber_from_observables
+from monitor.physics.model import Belt, BeltGeometry, StandardLinearSolid
+from monitor.physics.simulate import SimulationState, simulate_force
 
 __all__ = ["maxwell_stress", "maxwell_modulus", "sls_from_branches", "branches_from_sls", "sls_rows"]
 

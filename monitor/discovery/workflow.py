@@ -17,7 +17,7 @@ data on held-out runs or temperatures, and then repeatedly
    same z test with the simpler candidate as the reference);
 4. refits and repeats, until no candidate is significant or the library is exhausted.
 
-The result is a small immutable :class:`DiscoveryResult`; :mod:`monitor.discovery.report`
+The result is a small immutable :class:`DiscoveryResult`; :mod:`monitor.reports.discovery`
 formats it.
 """
 from __future__ import annotations
@@ -28,15 +28,15 @@ from typing import Sequence
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..errors import InputDataError
-from ..laws import CombinedLaw
-from .data import SweepRecord, TimeSeriesRecord
-from .diagnostics import sweep_diagnostics, sweep_signature, time_diagnostics, time_signature
-from .effects import LIBRARY, Effect
-from .evidence import Comparison, GapEstimate, compare, noise_level, sweep_gap, time_gap
-from .sweep import SweepFit, SweepModel, SweepProblem, fit_sweep_model, sweep_parameter_table
-from .sweep import FittedSweepBase, LawSweepBase
-from .timedomain import FittedBase, LawBase, TimeFit, TimeModel, TimeProblem, fit_time_model, parameter_table
+from monitor.errors import InputDataError
+from monitor.physics.laws import CombinedLaw
+from monitor.discovery.data import SweepRecord, TimeSeriesRecord
+from monitor.discovery.diagnostics import sweep_diagnostics, sweep_signature, time_diagnostics, time_signature
+from monitor.discovery.effects import LIBRARY, Effect
+from monitor.discovery.evidence import Comparison, GapEstimate, compare, noise_level, sweep_gap, time_gap
+from monitor.discovery.sweep import SweepFit, SweepModel, SweepProblem, fit_sweep_model, sweep_parameter_table
+from monitor.discovery.sweep import FittedSweepBase, LawSweepBase
+from monitor.discovery.timedomain import FittedBase, LawBase, TimeFit, TimeModel, TimeProblem, fit_time_model, parameter_table
 
 __all__ = ["Discovery", "DiscoveryResult", "Step", "CandidateScore"]
 

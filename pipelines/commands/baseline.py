@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from monitor.config import BeltDescription, load_belt_file
-from monitor.deviation import OBSERVABLES
+from monitor.physics.description import BeltDescription, load_belt_file
+from monitor.detection.deviations import OBSERVABLES
 from monitor.errors import ConfigError, InputDataError
 from pipelines.detect import fit_baselines, fit_baselines_from_recordings, write_baselines
 

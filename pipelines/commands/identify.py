@@ -8,8 +8,8 @@ import sys
 
 import pandas as pd
 
-from monitor.lab import identify_cord_record, identify_record
-from monitor.lab_io import read_lab_csv
+from monitor.identification.lab import identify_cord_record, identify_record
+from monitor.iotools.lab_csv import read_lab_csv
 from pipelines.belt_options import add_belt_options, belt_from_args
 
 _TABLE = [

@@ -5,10 +5,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from monitor.config import read_toml
+from monitor.physics.description import read_toml
 from monitor.errors import ConfigError
-from monitor.recording import load_topic_map
-from monitor.windows import WindowSettings
+from monitor.iotools.recording import load_topic_map
+from monitor.identification.windower import WindowSettings
 
 
 def register(subparsers) -> None:
@@ -30,7 +30,7 @@ def register(subparsers) -> None:
     parser.add_argument("--belt", type=Path, metavar="FILE.toml",
                         help="belt descriptions ([belt], [belts.<id>]) overriding the recording's")
     parser.add_argument("--windows", type=Path, metavar="TOML",
-                        help="[windows] table of window and quality-gate settings (see monitor.windows.WindowSettings)")
+                        help="[windows] table of window and quality-gate settings (see monitor.identification.windower.WindowSettings)")
     parser.add_argument("--periods", type=int, metavar="K", help="periods per window (default 3)")
     parser.add_argument("--baseline", type=Path, metavar="BASELINE.json",
                         help="the belts' own baselines (belt-monitor baseline fit); default: the paper's laws, with a caution")

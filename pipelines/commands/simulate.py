@@ -12,7 +12,7 @@ def register(subparsers) -> None:
         "simulate",
         help="simulate a scenario: an MCAP recording and its truth (<stem>.truth.parquet)",
         description=(
-            "Simulate the belts of a scenario (TOML; format in monitor.scenario) with the exact "
+            "Simulate the belts of a scenario (TOML; format in monitor.datasets.scenario) with the exact "
             "time-domain model and write them as an MCAP recording in the contract's format, with "
             "the true parameters beside it in <stem>.truth.parquet."
         ),
@@ -26,7 +26,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the recording and its truth; print both paths."""
-    from monitor.scenario import Scenario, write_scenario
+    from monitor.datasets.scenario import Scenario, write_scenario
 
     scenario = Scenario.from_toml(args.scenario)
     overrides = {}

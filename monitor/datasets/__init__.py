@@ -1,0 +1,1 @@
+"""Synthetic data with its truth: scenarios and recordings, window-level belts, discovery cases."""

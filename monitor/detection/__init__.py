@@ -1,0 +1,1 @@
+"""Detection: whole-belt observables, baselines, drift, isolation, causes, alerts."""

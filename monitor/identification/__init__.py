@@ -1,0 +1,1 @@
+"""Identification: windows of whole periods, quality gates, per-window identification, lab tests."""

@@ -1,0 +1,319 @@
+"""Readers for the discovery workflow: lab CSV, sweep CSV, MCAP recordings, model files.
+
+Lab CSV (CONTRACT.md)
+    Header ``time_s, displacement_mm, tension_N``, optional ``temperature_C`` and ``run``, read
+    with the helpers of :mod:`monitor.iotools.lab_csv` (the ``identify`` reader). Rows of one ``run``
+    value form one run (in time order); without a ``run`` column the file is one run. A gap
+    longer than two sample intervals ends a run (CONTRACT.md's segment rule), so each part
+    becomes a run of its own. Times may jitter about a uniform grid by half the resolution
+    they are printed with and :data:`~monitor.discovery.data.TIME_JITTER_FRACTION` of the step
+    (:class:`~monitor.discovery.data.Run`).
+
+Sweep CSV (CONTRACT.md)
+    Header ``frequency_Hz, temperature_C, storage_MPa, loss_MPa``, optional ``amplitude_mm``;
+    a second header row of units is tolerated, and converted when it names another unit
+    (``Pa, kPa, MPa, GPa``; ``C, degC, K``; ``Hz, rad/s``; ``mm, m, um``). Other exports are
+    read through a column mapping (``{"frequency_Hz": "f", ...}``) or recognised
+    automatically (:data:`KNOWN_EXPORTS`: the Netzsch EPLEXOR export ``f, E_stor, E_loss, T,
+    Set`` with its units row ``Hz, MPa, MPa, C, -``). Unmapped columns (``Set``) are ignored.
+
+MCAP
+    Through :func:`monitor.iotools.recording.load_time_series` (imported when needed): each gap-free
+    segment becomes a run. The belt is described as in ``replay``: by the recording's ``belt``
+    metadata; for a recording without one, by the default of ``belt_config``; the overrides of
+    ``belt_config`` (``[belts.<id>]`` of a belt file) win over both.
+
+Model file (``--model``)
+    JSON holding a :class:`monitor.physics.laws.CombinedLaw` (its ``to_dict()``), at the top level or
+    under ``"law"``; or the words ``paper`` / ``paper-printed`` for the paper's ST1600 law
+    (refit from the tables, or as printed).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import pandas as pd
+
+from monitor.physics.description import BeltDescription
+from monitor.errors import ConfigError, InputDataError
+from monitor.iotools.lab_csv import REQUIRED, numeric_column, read_csv_strings, require_columns, split_units_row
+from monitor.physics.laws import CombinedLaw
+from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
+
+__all__ = [
+    "load_input",
+    "load_lab_csv",
+    "load_sweep_csv",
+    "load_mcap",
+    "load_model",
+    "parse_column_mapping",
+    "KNOWN_EXPORTS",
+    "SWEEP_COLUMNS",
+]
+
+SWEEP_COLUMNS = ("frequency_Hz", "temperature_C", "storage_MPa", "loss_MPa")
+_SWEEP_OPTIONAL = ("amplitude_mm",)
+
+#: Exports recognised without a mapping: ``{name: {contract column: export column}}``.
+KNOWN_EXPORTS: dict[str, dict[str, str]] = {
+    "Netzsch EPLEXOR frequency/temperature sweep (f, E_stor, E_loss, T, Set)": {
+        "frequency_Hz": "f", "storage_MPa": "E_stor", "loss_MPa": "E_loss", "temperature_C": "T",
+    },
+}
+
+#: Factors to the contract's unit, by the unit each column may be given in.
+_UNITS = {
+    "frequency_Hz": {"hz": 1.0, "1/s": 1.0, "rad/s": 1.0 / (2 * np.pi)},
+    "storage_MPa": {"pa": 1e-6, "kpa": 1e-3, "mpa": 1.0, "gpa": 1e3, "n/mm2": 1.0, "n/mm^2": 1.0},
+    "loss_MPa": {"pa": 1e-6, "kpa": 1e-3, "mpa": 1.0, "gpa": 1e3, "n/mm2": 1.0, "n/mm^2": 1.0},
+    "amplitude_mm": {"mm": 1.0, "m": 1e3, "um": 1e-3, "µm": 1e-3},
+    "time_s": {"s": 1.0},
+    "displacement_mm": {"mm": 1.0},
+    "tension_N": {"n": 1.0},
+}
+#: Offsets to degC, by the temperature unit (spaces removed, lower case).
+_TEMPERATURE_UNITS = {"c": 0.0, "°c": 0.0, "degc": 0.0, "k": -273.15}
+#: Where a recording's belt description came from (:meth:`RecordingReader.description`).
+_BELT_ORIGINS = {
+    "recording": "the recording's belt metadata",
+    "config": "the belt given on the command line",
+    "default": "the ST1600 specimen (default)",
+    "recording+config": "the recording's belt metadata with the belt file's overrides",
+}
+
+
+def _convert(values: np.ndarray, name: str, unit: str, path: Path, source: str) -> np.ndarray:
+    unit = unit.strip().lower().replace(" ", "") if unit else ""
+    if unit in ("", "-"):
+        return values
+    if name == "temperature_C":
+        if unit not in _TEMPERATURE_UNITS:
+            raise InputDataError(f"{path}: unknown unit {unit!r} for {source} (temperature: C or K)")
+        return values + _TEMPERATURE_UNITS[unit]
+    table = _UNITS.get(name, {})
+    if unit not in table:
+        raise InputDataError(f"{path}: unknown unit {unit!r} for {source} (known: {', '.join(table)})")
+    return values * table[unit]
+
+
+def _printed_resolution(column: pd.Series) -> float:
+    """The finest step the numbers of a column are written with (``12.3456`` -> 1e-4, ``1.5e-3`` -> 1e-4)."""
+    text = column.str.strip().str.lower().str.split("e")
+    exponent = pd.to_numeric(text.str[1], errors="coerce").fillna(0.0)
+    decimals = text.str[0].str.split(".").str[1].str.len().fillna(0.0)
+    return float(np.min(10.0 ** (exponent - decimals).to_numpy(dtype=float)))
+
+
+def parse_column_mapping(text: str | None) -> dict[str, str] | None:
+    """``"frequency_Hz=f,storage_MPa=E_stor,..."`` to a mapping (``ConfigError`` if malformed)."""
+    if not text:
+        return None
+    mapping = {}
+    for item in text.split(","):
+        if "=" not in item:
+            raise ConfigError(f"column mapping item {item!r} is not NAME=COLUMN")
+        key, value = (part.strip() for part in item.split("=", 1))
+        if key not in SWEEP_COLUMNS + _SWEEP_OPTIONAL:
+            raise ConfigError(f"column mapping names {key!r}; known: {', '.join(SWEEP_COLUMNS + _SWEEP_OPTIONAL)}")
+        mapping[key] = value
+    return mapping
+
+
+def _sweep_mapping(columns, mapping: Mapping[str, str] | None) -> tuple[dict[str, str], str]:
+    if mapping:
+        full = {c: c for c in SWEEP_COLUMNS + _SWEEP_OPTIONAL if c in columns}
+        full.update(mapping)
+        return full, "column mapping"
+    if all(c in columns for c in SWEEP_COLUMNS):
+        return {c: c for c in SWEEP_COLUMNS + _SWEEP_OPTIONAL if c in columns}, "contract columns"
+    for name, known in KNOWN_EXPORTS.items():
+        if all(v in columns for v in known.values()):
+            return dict(known), name
+    return {}, ""
+
+
+def load_sweep_csv(path: str | Path, mapping: Mapping[str, str] | None = None) -> SweepRecord:
+    """Read a sweep CSV (module notes).
+
+    Parameters
+    ----------
+    path : path
+    mapping : mapping, optional
+        ``{contract column: column in the file}`` for other exports.
+
+    Raises
+    ------
+    InputDataError
+        Missing file or columns, non-numeric values, unknown units, unusable moduli.
+    """
+    path = Path(path)
+    return _sweep_record(read_csv_strings(path), path, mapping)
+
+
+def _sweep_record(frame: pd.DataFrame, path: Path, mapping: Mapping[str, str] | None) -> SweepRecord:
+    columns, how = _sweep_mapping(frame.columns, mapping)
+    missing = [c for c in SWEEP_COLUMNS if c not in columns or columns[c] not in frame.columns]
+    if missing:
+        raise InputDataError(
+            f"{path}: missing sweep column(s) {', '.join(missing)} (found {', '.join(frame.columns)}); "
+            "give a column mapping, e.g. --columns frequency_Hz=f,storage_MPa=E_stor,loss_MPa=E_loss,temperature_C=T"
+        )
+    frame, units = split_units_row(frame, [columns[c] for c in SWEEP_COLUMNS])
+    header_rows = 1 if units is None else 2
+    values = {}
+    for name, source in columns.items():
+        raw = numeric_column(frame[source], source, path, header_rows)
+        values[name] = _convert(raw, name, units.get(source, "") if units else "", path, source)
+    ignored = [c for c in frame.columns if c not in columns.values()]
+    note = f"{path.name} ({how}" + (f"; ignored {', '.join(ignored)})" if ignored else ")")
+    try:
+        return SweepRecord(values["frequency_Hz"], values["temperature_C"], values["storage_MPa"], values["loss_MPa"],
+                           values.get("amplitude_mm"), source=note)
+    except InputDataError as exc:
+        raise InputDataError(f"{path}: {exc}") from None
+
+
+def load_lab_csv(path: str | Path, belt: BeltDescription | None = None) -> TimeSeriesRecord:
+    """Read a lab CSV into runs (module notes).
+
+    Raises
+    ------
+    InputDataError
+        Missing file or columns, non-numeric values, runs that are too short or not uniform.
+    """
+    path = Path(path)
+    return _lab_record(read_csv_strings(path), path, belt)
+
+
+def _lab_record(frame: pd.DataFrame, path: Path, belt: BeltDescription | None) -> TimeSeriesRecord:
+    require_columns(frame, path)
+    frame, units = split_units_row(frame)
+    header_rows = 1 if units is None else 2
+    names = list(REQUIRED) + (["temperature_C"] if "temperature_C" in frame.columns else [])
+    values = {n: _convert(numeric_column(frame[n], n, path, header_rows), n, units.get(n, "") if units else "", path, n)
+              for n in names}
+    resolution = _printed_resolution(frame["time_s"])  # in s, the only time unit read
+    run_ids = frame["run"].fillna("").astype(str).str.strip().to_numpy() if "run" in frame.columns else np.full(len(frame), "run")
+    runs = []
+    for run_id in dict.fromkeys(run_ids):
+        rows = np.flatnonzero(run_ids == run_id)
+        rows = rows[np.argsort(values["time_s"][rows], kind="stable")]
+        t = values["time_s"][rows]
+        if t.size < 2 or np.any(np.diff(t) <= 0):
+            raise InputDataError(f"{path}: run {run_id!r}: time_s must increase strictly within a run")
+        h = float(np.median(np.diff(t)))
+        cuts = np.flatnonzero(np.diff(t) > 2 * h) + 1
+        pieces = np.split(np.arange(rows.size), cuts)
+        for k, piece in enumerate(pieces):
+            label = run_id if len(pieces) == 1 else f"{run_id}/{k + 1}"
+            sel = rows[piece]
+            temp = values["temperature_C"][sel] if "temperature_C" in values else None
+            try:
+                runs.append(Run(label, values["time_s"][sel], values["displacement_mm"][sel], values["tension_N"][sel],
+                                temp, time_resolution_s=resolution))
+            except InputDataError as exc:
+                raise InputDataError(f"{path}: {exc}") from None
+    return TimeSeriesRecord(tuple(runs), belt or BeltDescription(), source=path.name)
+
+
+def load_mcap(path: str | Path, belt_id: str | None = None,
+              belt_config: tuple[BeltDescription | None, dict] | None = None) -> TimeSeriesRecord:
+    """A recording's gap-free segments of one belt as runs (via :mod:`monitor.iotools.recording`).
+
+    Temperature gaps inside a segment are filled from the nearest measured value; a segment
+    with no temperature at all has none.
+
+    Parameters
+    ----------
+    path : path
+    belt_id : str, optional
+        Needed when the recording holds several belts.
+    belt_config : (BeltDescription or None, dict), optional
+        ``(default, {belt_id: values})`` as for :func:`monitor.iotools.recording.read_recordings`
+        (module notes); the record's ``source`` says which description was used.
+    """
+    from monitor.iotools.recording import load_time_series  # the MCAP reader is optional for sweeps and CSV
+
+    path = Path(path)
+    segments = load_time_series(path, belt_id=belt_id, belt_config=belt_config)
+    if not segments:
+        raise InputDataError(f"{path}: no belt segment in the recording")
+    description, origin = segments[0].description, segments[0].description_source
+    t0 = min(s.start_ns for s in segments)
+    runs = []
+    for seg in segments:
+        t = (seg.start_ns - t0) / 1e9 + np.asarray(seg.t_s, dtype=float)
+        temp = np.asarray(seg.temperature_C, dtype=float)
+        known = np.isfinite(temp)
+        if not known.any():
+            temp = None
+        elif not known.all():
+            temp = np.interp(t, t[known], temp[known])
+        try:
+            runs.append(Run(f"{seg.belt_id}:segment{seg.segment}", t, seg.displacement_mm, seg.tension_N, temp))
+        except InputDataError as exc:
+            raise InputDataError(f"{path}: {exc}") from None
+    source = f"{path.name} (belt {description.belt_id} described by {_BELT_ORIGINS.get(origin, origin)})"
+    return TimeSeriesRecord(tuple(runs), description, source=source)
+
+
+def load_input(path: str | Path, mapping: Mapping[str, str] | None = None, belt: BeltDescription | None = None,
+               belt_id: str | None = None, belt_overrides: Mapping[str, dict] | None = None
+               ) -> TimeSeriesRecord | SweepRecord:
+    """A recording (``.mcap``), a lab CSV (``time_s`` column) or a sweep CSV.
+
+    Parameters
+    ----------
+    path : path
+    mapping : mapping, optional
+        Column mapping of a sweep export.
+    belt : BeltDescription, optional
+        The belt of a lab CSV; of a recording, only if the recording does not describe it.
+    belt_id : str, optional
+        The belt of a recording that holds several.
+    belt_overrides : mapping, optional
+        ``{belt_id: values}`` overriding what a recording says (``[belts.<id>]`` of a belt file).
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".mcap":
+        return load_mcap(path, belt_id, (belt, dict(belt_overrides or {})))
+    frame = read_csv_strings(path)
+    if "time_s" in frame.columns and mapping is None:
+        return _lab_record(frame, path, belt)
+    return _sweep_record(frame, path, mapping)
+
+
+def load_model(spec: str) -> CombinedLaw:
+    """The law to start from: ``paper``, ``paper-printed`` or a JSON file (module notes).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, or JSON that holds no combined law.
+    """
+    if spec in ("paper", "paper-refit"):
+        return CombinedLaw.from_paper("refit")
+    if spec == "paper-printed":
+        return CombinedLaw.from_paper("printed")
+    path = Path(spec)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"model file not found: {path}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the model file ({exc.strerror or exc})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    if isinstance(data, dict) and data.get("kind") == "belt-monitor baseline":
+        raise ConfigError(
+            f"{path}: a learned baseline predicts whole-belt observables, not rubber parameters; "
+            "give a combined law (CombinedLaw.to_dict()) or 'paper'"
+        )
+    law = data.get("law", data) if isinstance(data, dict) else None
+    try:
+        return CombinedLaw.from_dict(law)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise ConfigError(f"{path}: holds no combined law (keys rule, reference_point, reference_values, laws)") from None

@@ -1,0 +1,4 @@
+"""The results store of scheduled jobs (see :mod:`monitor.store.results`)."""
+from monitor.store.results import CRASH_ENV, KINDS, MANIFEST_VERSION, ResultsStore, StagedRun
+
+__all__ = ["ResultsStore", "StagedRun", "KINDS", "MANIFEST_VERSION", "CRASH_ENV"]
