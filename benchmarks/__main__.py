@@ -1,7 +1,6 @@
 """Run every ``benchmarks/bench_*.py`` in turn (``make bench``); pass ``--quick`` for short runs."""
 from __future__ import annotations
 
-import importlib
 import pkgutil
 import subprocess
 import sys

@@ -50,14 +50,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from monitor.datasets.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
+from monitor.datasets.scenario import Degumming
 from monitor.detection.alerts import alerts_from_jsonl
 from monitor.detection.baseline import fit_baseline
-from monitor.physics.description import BeltDescription
-from monitor.detection.deviations import OBSERVABLES, StandardLinearSolidArray, times_ns, whole_belt_log
 from monitor.detection.detector import DETECTION_COLUMNS, DetectionParameters, Detector
-from monitor.datasets.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
+from monitor.detection.deviations import OBSERVABLES, whole_belt_log
+from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
-from monitor.datasets.scenario import Degumming
+from monitor.physics.model import StandardLinearSolidArray
+from monitor.times import times_ns
 
 START = pd.Timestamp("2024-03-01T00:00:00+00:00")
 BAD_NOISE_N = 150.0

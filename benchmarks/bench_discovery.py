@@ -31,10 +31,13 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from monitor.discovery import EFFECT_NAMES, Discovery
 from monitor.datasets.discovery import (
-    SWEEP_TYPICAL_MAGNITUDES, TYPICAL_MAGNITUDES, simulate_recording, simulate_sweep,
+    SWEEP_TYPICAL_MAGNITUDES,
+    TYPICAL_MAGNITUDES,
+    simulate_recording,
+    simulate_sweep,
 )
+from monitor.discovery import EFFECT_NAMES, Discovery
 
 NOISE_N = (5.0, 15.0, 30.0)
 SWEEP_NOISE = (0.005, 0.02)

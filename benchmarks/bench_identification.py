@@ -25,7 +25,7 @@ from scipy.optimize import curve_fit
 
 from monitor.physics.fourier import HarmonicBasis, fit_rolling
 from monitor.physics.inversion import identify, rubber_from_observables
-from monitor.physics.model import Belt, TABLE_RUBBER
+from monitor.physics.model import TABLE_RUBBER, Belt
 
 FS, F, PERIOD, K = 20.0, 0.02, 1000, 3  # 1000 samples per period, windows of 3000 samples
 

@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import argparse
 
-from monitor.physics.description import BeltDescription, load_belt_file
 from monitor.errors import ConfigError
+from monitor.iotools.config import load_belt_file
+from monitor.physics.description import BeltDescription
 
 _OPTIONS = (
     ("--gauge-length-mm", "gauge_length_mm", float, "free length between clamps, L"),

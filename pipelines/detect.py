@@ -36,10 +36,10 @@ import pandas as pd
 
 from monitor.detection.alerts import alerts_to_jsonl
 from monitor.detection.baseline import PaperBaseline, baselines_from_json, baselines_to_json, fit_baseline
-from monitor.physics.description import BeltDescription
 from monitor.detection.detector import DetectionParameters, Detector, DetectorState
 from monitor.errors import InputDataError
 from monitor.iotools.files import atomic_output, atomic_write_text
+from monitor.physics.description import BeltDescription
 from monitor.reports import write_maintenance_report
 
 __all__ = ["OUTPUT_NAMES", "DetectionStage", "read_baselines", "write_baselines", "read_state", "fit_baselines",

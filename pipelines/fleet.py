@@ -84,10 +84,10 @@ def belt_report(root, belt_id: str, since: str | None = None, out: str | Path = 
     in its place). ``since`` limits what the report shows.
     """
     from monitor.detection.baseline import PaperBaseline
-    from monitor.physics.description import BeltDescription
     from monitor.detection.detector import Detector
+    from monitor.identification.frames import empty_windows_frame
+    from monitor.physics.description import BeltDescription
     from monitor.reports import write_maintenance_report
-    from monitor.identification.windower import empty_windows_frame
     from pipelines.detect import read_baselines
 
     store = _open_store(root)

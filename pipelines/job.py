@@ -37,11 +37,11 @@ import numpy as np
 import pandas as pd
 
 from monitor.detection.alerts import Alert, alerts_to_jsonl, merge_alert_records
-from monitor.physics.description import BeltDescription
 from monitor.detection.detector import BeltState, DetectionParameters, Detector, DetectorState
-from monitor.detection.deviations import times_ns
 from monitor.errors import InputDataError
+from monitor.physics.description import BeltDescription
 from monitor.store import ResultsStore
+from monitor.times import iso_utc, times_ns
 from pipelines.jobspec import JobSpec
 
 __all__ = ["FileOutcome", "process_file", "BeltDetection", "detect_belt", "LocalEngine", "DaskEngine", "make_engine", "run_job", "JobRunReport",
@@ -507,7 +507,7 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
             entry = dict(belts.get(belt_id, {}))
             mine = windows[windows["belt_id"] == belt_id] if len(windows) else windows
             if len(mine):
-                entry["last_data"] = pd.Timestamp(mine["t_end"].max()).isoformat()
+                entry["last_data"] = iso_utc(mine["t_end"].max())
             if belt_id in descriptions:
                 entry["description"] = descriptions[belt_id]
             entry["baseline"] = "learned" if belt_id in baselines else "paper"

@@ -30,8 +30,9 @@ import glob
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from monitor.physics.description import BELT_KEYS, BeltDescription, read_toml
 from monitor.errors import ConfigError
+from monitor.iotools.config import read_toml
+from monitor.physics.description import BELT_KEYS, BeltDescription
 
 __all__ = ["JobSpec", "BeltJobConfig", "load_job_spec"]
 

@@ -45,9 +45,12 @@ import pyarrow.parquet as pq
 
 from monitor import __version__
 from monitor.errors import ConfigError
+from monitor.identification.frames import empty_rejects_frame, empty_windows_frame
+from monitor.identification.settings import WindowSettings
+from monitor.identification.windower import BeltWindower
+from monitor.iotools.recording import RecordingReport, TopicMap, read_recordings
 from monitor.iotools.results_mcap import ResultsWriter
-from monitor.iotools.recording import RecordingReport, TopicMap, iso_utc, read_recordings
-from monitor.identification.windower import BeltWindower, WindowSettings, empty_rejects_frame, empty_windows_frame
+from monitor.times import iso_utc
 
 __all__ = ["ReplayResult", "replay", "OUTPUT_NAMES", "format_summary", "SUMMARY_SCHEMA_VERSION"]
 
@@ -337,8 +340,8 @@ def _summary(paths, report: RecordingReport, counts, settings, windowers, stage_
                 "reject_reasons": dict(sorted(tally["reasons"].items())),
             },
             "temperature_flags": dict(sorted(tally["temperature_flags"].items())),
-            "first_window": None if tally["first"] is None else iso_utc(pd.Timestamp(tally["first"]).value),
-            "last_window": None if tally["last"] is None else iso_utc(pd.Timestamp(tally["last"]).value),
+            "first_window": None if tally["first"] is None else iso_utc(tally["first"]),
+            "last_window": None if tally["last"] is None else iso_utc(tally["last"]),
             "peak_window_buffer_samples": windower.peak_buffered_samples if windower else 0,
             **belt,
         }

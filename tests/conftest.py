@@ -8,8 +8,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from monitor.iotools.recording.payload import SCHEMAS
 from monitor.datasets.scenario import Scenario, deep_merge
+from monitor.iotools.recording.payload import SCHEMAS
 
 #: A short bursty scenario: two 3-minute bursts at 20 Hz, constant conditions, packed blocks.
 BASE_SCENARIO = {

@@ -13,16 +13,22 @@ import pandas as pd
 import pytest
 
 from monitor import __version__
-from monitor.detection.baseline import (
-    SCHEMA_VERSION, PaperBaseline, PolynomialModel, baselines_from_json, baselines_to_json, fit_baseline,
-)
-from monitor.physics.description import BeltDescription
-from monitor.detection.deviations import compute_deviations, observe, pool_bins, times_ns, whole_belt_log
-from monitor.detection.detector import IsolationScorer
-from monitor.errors import InputDataError
 from monitor.datasets.evaluation import EvaluationScenario, generate
+from monitor.detection.baseline import (
+    SCHEMA_VERSION,
+    PaperBaseline,
+    PolynomialModel,
+    baselines_from_json,
+    baselines_to_json,
+    fit_baseline,
+)
+from monitor.detection.detector import IsolationScorer
+from monitor.detection.deviations import compute_deviations, observe, pool_bins, whole_belt_log
+from monitor.errors import InputDataError
+from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
 from monitor.physics.model import ST1600_CORDS, ST1600_GEOMETRY
+from monitor.times import times_ns
 
 
 @pytest.fixture(scope="module")

@@ -12,18 +12,27 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from monitor.datasets.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
+from monitor.datasets.scenario import Degumming
 from monitor.detection.alerts import alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
 from monitor.detection.baseline import PaperBaseline, fit_baseline
-from monitor.physics.description import BeltDescription
-from monitor.detection.deviations import degumming_loss_factor_ratio, times_ns, whole_belt_log
 from monitor.detection.detector import (
-    CauseRule, Detector, DetectorState, Hysteresis, IsolationScorer, LevelState, ThresholdDetector,
-    classify_cause, fuse_risk, step_level,
+    CauseRule,
+    Detector,
+    DetectorState,
+    Hysteresis,
+    IsolationScorer,
+    LevelState,
+    ThresholdDetector,
+    classify_cause,
+    fuse_risk,
+    step_level,
 )
+from monitor.detection.deviations import degumming_loss_factor_ratio, whole_belt_log
 from monitor.errors import ConfigError, InputDataError
-from monitor.datasets.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
+from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
-from monitor.datasets.scenario import Degumming
+from monitor.times import times_ns
 
 START = "2024-03-01T00:00:00+00:00"
 ONSET_DAY = 3.0

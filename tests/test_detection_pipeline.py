@@ -46,7 +46,7 @@ def test_a_described_belt_without_baseline_gets_the_paper_laws_for_its_own_geome
 
 
 def test_windows_detection_cannot_use_are_handed_out_as_rejects(tmp_path, healthy_run):
-    from monitor.identification.windower import empty_rejects_frame, empty_windows_frame
+    from monitor.identification.frames import empty_rejects_frame, empty_windows_frame
 
     windows = pd.read_parquet(healthy_run / "windows.parquet")
     windows = windows[[c for c in empty_windows_frame().columns if c in windows.columns]]  # as the replay hands them

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from pipelines.cli import main
 from monitor.datasets.discovery import simulate_recording, simulate_sweep
+from pipelines.cli import main
 
 CONTRACT_KEYS = {"effects", "gap_before", "gap_after", "gap_metric", "steps"}
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from monitor.physics.description import BeltDescription
 from monitor.discovery import SweepRecord, TimeSeriesRecord
-from monitor.iotools.discovery import load_input, load_lab_csv, load_model, load_sweep_csv, parse_column_mapping
 from monitor.errors import ConfigError, InputDataError
+from monitor.iotools.discovery import load_input, load_lab_csv, load_model, load_sweep_csv, parse_column_mapping
 from monitor.iotools.lab_csv import read_lab_csv
+from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
 from monitor.physics.model import BeltGeometry
 

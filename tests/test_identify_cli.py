@@ -7,9 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipelines.cli import main
 from monitor.physics.model import SECTION4_RUBBER, Belt
 from monitor.physics.simulate import SimulationState, simulate_force
+from pipelines.cli import main
 
 FS, F, M, X0 = 20.0, 0.1, 1.4, 1.9
 

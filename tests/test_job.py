@@ -14,9 +14,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipelines.cli import main
 from monitor.errors import JobLockedError
-from monitor.store import CRASH_ENV, ResultsStore
+from monitor.store import ResultsStore
+from pipelines.cli import main
 from pipelines.job import DaskEngine, run_job
 from pipelines.jobspec import load_job_spec
 from tests.jobdata import week_of_daily_files
@@ -122,12 +122,14 @@ def test_dask_engine_gives_the_local_results(days, one_run, tmp_path):
     assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))
 
 
-def _cli_run(root: Path, env_extra=None, wait=True):
-    env = dict(os.environ, **(env_extra or {}))
-    cmd = [sys.executable, "-m", "monitor", "job", "run", str(root / "job.toml"), "--quiet"]
+def _cli_run(root: Path, kill_at: str | None = None, wait=True):
+    """``belt-monitor job run`` in a process of its own; killed at a commit step when ``kill_at`` names one."""
+    args = ["job", "run", str(root / "job.toml"), "--quiet"]
+    cmd = [sys.executable, "-m", "tests.killpoint", kill_at, *args] if kill_at else [sys.executable, "-m", "monitor", *args]
+    repo = Path(__file__).resolve().parents[1]
     if wait:
-        return subprocess.run(cmd, env=env, capture_output=True, text=True)
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        return subprocess.run(cmd, capture_output=True, text=True, cwd=repo)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=repo)
 
 
 @pytest.mark.parametrize("checkpoint", ["staged", "complete", "published-part", "published-manifest"])
@@ -137,7 +139,7 @@ def test_killed_run_is_completed_by_the_next_with_nothing_lost_or_doubled(days, 
     for p in days:
         shutil.copy2(p, inputs / p.name)
     make_job(tmp_path, inputs)
-    killed = _cli_run(tmp_path, {CRASH_ENV: checkpoint})
+    killed = _cli_run(tmp_path, kill_at=checkpoint)
     assert killed.returncode == -signal.SIGKILL
     rerun = _cli_run(tmp_path)
     assert rerun.returncode == 0, rerun.stderr

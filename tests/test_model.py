@@ -4,7 +4,12 @@ import pytest
 
 from monitor.physics.inversion import paper_eq_4_8, rubber_from_observables
 from monitor.physics.model import (
-    SECTION4_RUBBER, ST1600_GEOMETRY, Belt, BeltGeometry, KelvinCords, StandardLinearSolid,
+    SECTION4_RUBBER,
+    ST1600_GEOMETRY,
+    Belt,
+    BeltGeometry,
+    KelvinCords,
+    StandardLinearSolid,
 )
 
 SECTION4 = dict(amplitude_mm=1.4, frequency_Hz=0.1, offset_mm=1.9)

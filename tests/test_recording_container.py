@@ -4,13 +4,13 @@ import zlib
 from pathlib import Path
 
 import pytest
+from conftest import read_messages, scenario, write_messages
 from mcap.writer import CompressionType
 
-from conftest import read_messages, scenario, write_messages
+from monitor.datasets.scenario import write_scenario
 from monitor.errors import InputDataError
 from monitor.iotools.recording import read_recordings
 from monitor.iotools.recording.container import MAX_CHUNK_BYTES, scan_file
-from monitor.datasets.scenario import write_scenario
 
 FOREIGN = sorted(Path(__file__).resolve().parents[2].joinpath("shared", "data", "mcap-foreign").glob("*.mcap"))
 

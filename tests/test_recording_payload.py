@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from monitor.iotools.recording.payload import (
-    PAYLOAD_REASONS, PayloadError, decode_payload, encode_block, encode_packed, encode_scalar,
+    PAYLOAD_REASONS,
+    PayloadError,
+    decode_payload,
+    encode_block,
+    encode_packed,
+    encode_scalar,
 )
 
 T0 = 1_709_251_200_123_456_789  # 2024-03-01T00:00:00.123456789Z

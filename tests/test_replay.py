@@ -7,13 +7,13 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from conftest import read_messages, read_metadata, scenario, write_messages
 from mcap.reader import make_reader
 
-from conftest import read_messages, read_metadata, scenario, write_messages
-from pipelines.cli import main
+from monitor.datasets.scenario import write_scenario
 from monitor.errors import InputDataError
 from monitor.iotools.recording.container import scan_file
-from monitor.datasets.scenario import write_scenario
+from pipelines.cli import main
 from pipelines.replay import OUTPUT_NAMES, replay
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "recordings"
@@ -330,7 +330,7 @@ def test_operating_point_steps_inside_a_continuous_recording(tmp_path):
 
 def test_windows_a_stage_drops_are_written_as_rejects(tmp_path):
     """A stage's take_rejects() rows go to rejects.parquet and the counts still add up."""
-    from monitor.identification.windower import empty_rejects_frame
+    from monitor.identification.frames import empty_rejects_frame
 
     class DropFirst:
         def __init__(self):

@@ -2,12 +2,12 @@
 import pandas as pd
 import pytest
 
+from monitor.datasets.evaluation import DAY_S, EvaluationScenario, GainError, generate
+from monitor.datasets.scenario import Degumming
 from monitor.detection.baseline import fit_baseline
 from monitor.detection.detector import Detector
-from monitor.datasets.evaluation import DAY_S, EvaluationScenario, GainError, generate
 from monitor.reports import render_maintenance_report, write_maintenance_report
 from monitor.reports.maintenance import recommendation
-from monitor.datasets.scenario import Degumming
 
 EXTERNAL = ("<script src", "<link", 'src="http', "src='http", "url(http", "@import", 'href="http')
 

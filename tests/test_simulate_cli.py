@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipelines.cli import main
 from monitor.datasets.scenario import Scenario
+from pipelines.cli import main
 from pipelines.replay import replay
 from tests.conftest import read_messages, read_metadata
 

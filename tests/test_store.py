@@ -1,17 +1,17 @@
 """The results store: exactly-once commits, recovery after a real kill, the lock."""
-import json
 import os
 import signal
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from monitor.errors import JobLockedError
-from monitor.store import CRASH_ENV, ResultsStore
+from monitor.store import ResultsStore
 
 
 def frame(n, start="2026-12-01T22:00:00Z", belt="B1"):
@@ -52,14 +52,18 @@ def test_retired_parts_are_removed_with_the_commit(tmp_path):
     assert store.read("windows").value.tolist() == list(range(6))
 
 
+#: The writer scripts import ``tests.killpoint`` from the repository root.
+_ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH")])))
+
 _WRITER = textwrap.dedent(
     """
     import sys
     import numpy as np, pandas as pd
     from monitor.store import ResultsStore
+    from tests.killpoint import kill_at
     t = pd.date_range("2026-12-01T20:00:00Z", periods=40, freq="15min", tz="UTC")
     frame = pd.DataFrame({"t_start": t, "t_end": t, "value": np.arange(40.0)})
-    store = ResultsStore(sys.argv[1])
+    store = ResultsStore(sys.argv[1], checkpoint=kill_at(sys.argv[2]) if len(sys.argv) > 2 else None)
     store.recover()
     run = store.begin()
     for k in range(4):
@@ -77,8 +81,7 @@ def test_killed_commit_recovers_to_exactly_one_copy(tmp_path, checkpoint):
     script = tmp_path / "writer.py"
     script.write_text(_WRITER)
     root = tmp_path / "store"
-    env = dict(os.environ, **{CRASH_ENV: checkpoint})
-    proc = subprocess.run([sys.executable, str(script), str(root)], env=env, capture_output=True)
+    proc = subprocess.run([sys.executable, str(script), str(root), checkpoint], env=_ENV, capture_output=True)
     assert proc.returncode == -signal.SIGKILL
     store = ResultsStore(root)
     store.recover()
@@ -86,7 +89,7 @@ def test_killed_commit_recovers_to_exactly_one_copy(tmp_path, checkpoint):
     committed = "input.mcap" in store.manifest()["files"]
     assert rows == (160 if committed else 0)
     assert committed == (checkpoint != "staged")
-    subprocess.run([sys.executable, str(script), str(root)], check=True)  # rerun: idempotent
+    subprocess.run([sys.executable, str(script), str(root)], env=_ENV, check=True)  # rerun: idempotent
     assert len(store.read("windows")) == 160 and not (root / "_staging").exists()
 
 

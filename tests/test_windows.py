@@ -5,12 +5,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from monitor.physics.description import BeltDescription
 from monitor.errors import ConfigError
-from monitor.physics.model import SECTION4_RUBBER, TABLE_RUBBER
+from monitor.identification.gates import GATE_REASONS
+from monitor.identification.settings import WindowSettings
+from monitor.identification.windower import BeltWindower
 from monitor.iotools.recording import AlignedChunk, TemperatureSamples
+from monitor.physics.description import BeltDescription
+from monitor.physics.model import SECTION4_RUBBER, TABLE_RUBBER
 from monitor.physics.simulate import SimulationState, simulate_force
-from monitor.identification.windower import GATE_REASONS, BeltWindower, WindowSettings
 
 T0 = 1_709_251_200_000_000_000
 FS = 20.0

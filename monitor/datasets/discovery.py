@@ -22,13 +22,13 @@ from typing import Mapping
 
 import numpy as np
 
+from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
+from monitor.discovery.effects import EFFECT_NAMES
+from monitor.discovery.viscoelastic import maxwell_modulus, maxwell_stress
 from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
 from monitor.physics.model import Belt, StandardLinearSolid
 from monitor.physics.simulate import SimulationState, simulate_force
-from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
-from monitor.discovery.effects import EFFECT_NAMES
-from monitor.discovery.viscoelastic import maxwell_modulus, maxwell_stress
 
 __all__ = ["RunPlan", "latin_square_programme", "SyntheticRecording", "simulate_recording",
            "SyntheticSweep", "simulate_sweep", "MAGNITUDE_UNITS", "TYPICAL_MAGNITUDES",

@@ -32,12 +32,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from monitor.physics.description import BeltDescription
+from monitor.datasets.scenario import Degumming
 from monitor.detection.deviations import OBSERVABLES, whole_belt_log
+from monitor.physics.description import BeltDescription
 from monitor.physics.fourier import fit_rolling
 from monitor.physics.inversion import identify
 from monitor.physics.laws import CombinedLaw
-from monitor.datasets.scenario import Degumming
 from monitor.physics.simulate import SimulationState, simulate_force
 
 __all__ = ["GainError", "DataFault", "EvaluationScenario", "EvaluationData", "generate"]

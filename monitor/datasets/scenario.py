@@ -104,11 +104,12 @@ import numpy as np
 import pandas as pd
 from mcap.writer import CompressionType, Writer
 
-from monitor.physics.description import BELT_KEYS, BeltDescription, read_toml
 from monitor.errors import ConfigError
+from monitor.iotools.config import read_toml
+from monitor.iotools.recording.payload import SCHEMAS, encode_block, encode_packed, encode_scalar
+from monitor.physics.description import BELT_KEYS, BeltDescription
 from monitor.physics.laws import CombinedLaw
 from monitor.physics.model import StandardLinearSolid
-from monitor.iotools.recording.payload import SCHEMAS, encode_block, encode_packed, encode_scalar
 from monitor.physics.simulate import SimulationState, simulate_force
 
 __all__ = [

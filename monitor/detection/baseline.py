@@ -39,12 +39,13 @@ import numpy as np
 import pandas as pd
 
 from monitor import __version__
+from monitor.detection.deviations import OBSERVABLES, observe, pool_bins, whole_belt_log
+from monitor.errors import InputDataError
 from monitor.physics import paper
 from monitor.physics.description import BeltDescription
-from monitor.detection.deviations import OBSERVABLES, StandardLinearSolidArray, observe, pool_bins, times_ns, whole_belt_log
-from monitor.errors import InputDataError
 from monitor.physics.laws import VARIABLES, CombinedLaw
-from monitor.physics.model import BeltGeometry, StandardLinearSolid
+from monitor.physics.model import BeltGeometry, StandardLinearSolid, StandardLinearSolidArray
+from monitor.times import iso_utc, now_iso, times_ns
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -722,8 +723,8 @@ def fit_baseline(
         res_n = res_n[np.isfinite(res_n) & (res_n > 0)]
         noise = float(np.median(res_n)) if res_n.size else None
     summary = CommissioningSummary(
-        t_first=pd.Timestamp(int(times_ns(windows["t_start"]).min()), tz="UTC").isoformat(),
-        t_last=pd.Timestamp(int(times_ns(windows["t_end"]).max()), tz="UTC").isoformat(),
+        t_first=iso_utc(int(times_ns(windows["t_start"]).min())),
+        t_last=iso_utc(int(times_ns(windows["t_end"]).max())),
         n_windows=int(keep.sum()), n_bins=int(n_bins), bin_s=float(bin_s),
         bin_coverage=float(n_bins / (last_bin - first_bin + 1)),
         reject_fraction=reject_fraction, noise_reference_N=noise, cross_validation=cv,
@@ -737,7 +738,7 @@ def fit_baseline(
         domain=domain,
         commissioning=summary,
         isolation_training=np.zeros((0, 3)),
-        created_utc=created_utc or pd.Timestamp.now(tz="UTC").isoformat(),
+        created_utc=created_utc or now_iso(),
     )
     # the forest's training deviations on the scale detection scores new ones on
     # (monitor.detection.deviations.Deviations.standardized): window covariance plus the baseline's at the point

@@ -81,11 +81,18 @@ import pandas as pd
 from monitor.detection.alerts import Alert
 from monitor.detection.baseline import PAPER_CAUTION, PaperBaseline
 from monitor.detection.deviations import (
-    MEAN_CONTRASTS, OBSERVABLES, DeviationSums, compute_deviations, degumming_loss_factor_ratio, loss_factor_change,
-    signature_contrasts, stiffness_change, times_ns,
+    MEAN_CONTRASTS,
+    OBSERVABLES,
+    DeviationSums,
+    compute_deviations,
+    degumming_loss_factor_ratio,
+    loss_factor_change,
+    signature_contrasts,
+    stiffness_change,
 )
 from monitor.detection.drift import DriftParameters, DriftState, update_drift
 from monitor.errors import ConfigError, InputDataError
+from monitor.times import iso_utc, times_ns
 
 __all__ = [
     "LEVELS",
@@ -801,10 +808,6 @@ class DetectionResult:
     notes: tuple
 
 
-def _iso(ns: int) -> str:
-    return pd.Timestamp(int(ns), tz="UTC").isoformat()
-
-
 @dataclass(frozen=True)
 class _Context:
     """What committing a bin needs besides the state."""
@@ -850,7 +853,7 @@ def _commit(state: BeltState, acc: BinAccumulator, ctx: _Context) -> tuple[BeltS
     n_usable = acc.deviations.n_windows
     if n_usable:
         pooled = acc.deviations.pooled()
-        drift, step = update_drift(drift, pooled[0], pooled[1] + pooled[2], dq, _iso(t_first), p.drift,
+        drift, step = update_drift(drift, pooled[0], pooled[1] + pooled[2], dq, iso_utc(t_first), p.drift,
                                    degumming_ratio=acc.degumming_ratio)
     iso_bin = acc.isolation_sum / n_usable if n_usable else 0.0
     drift_risk = p.threshold.risk(drift.cusum)
@@ -899,10 +902,10 @@ def _commit(state: BeltState, acc: BinAccumulator, ctx: _Context) -> tuple[BeltS
         episode = None
     if level > 0:
         if episode is None:
-            episode = Alert(ctx.belt_id, LEVELS[level], final_cause, _iso(t_first), _iso(t_last), _iso(t_last),
+            episode = Alert(ctx.belt_id, LEVELS[level], final_cause, iso_utc(t_first), iso_utc(t_last), iso_utc(t_last),
                             1, risk, True, {"raised": evidence, "latest": evidence})
         else:
-            episode = episode.extended(_iso(t_last), risk, evidence)
+            episode = episode.extended(iso_utc(t_last), risk, evidence)
     new = BeltState(drift, condition, dq_state, domain_state, cause if condition.level > 0 else None, episode,
                     first_bin, b, recent, None)
     record = _bin_record(ctx.belt_id, acc, p.drift.bin_s, t_first, t_last, pooled, step, drift, drift_risk, iso_bin,
@@ -1095,8 +1098,8 @@ class Detector:
         current = state.open_bin.bin if state.open_bin is not None else (state.last_bin + 1 if state.last_bin is not None else None)
         if current is not None and bins.size and bins[0] < current:
             raise InputDataError(
-                f"belt {belt_id}: data from {_iso(bins[0] * bin_ns)} is older than what the detector state has "
-                f"already processed (its bin of {_iso(current * bin_ns)})")
+                f"belt {belt_id}: data from {iso_utc(bins[0] * bin_ns)} is older than what the detector state has "
+                f"already processed (its bin of {iso_utc(current * bin_ns)})")
         if w is not None:
             dev = compute_deviations(w, ctx.baseline)
             iso = np.zeros(len(w))

@@ -36,19 +36,18 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from monitor.physics.description import BeltDescription
 from monitor.errors import InputDataError
+from monitor.physics.description import BeltDescription
 from monitor.physics.model import BeltGeometry, StandardLinearSolid
+from monitor.times import times_ns  # noqa: F401 (re-exported until importers move)
 
 __all__ = [
     "OBSERVABLES",
     "REQUIRED_COLUMNS",
-    "StandardLinearSolidArray",
     "whole_belt_log",
     "degumming_loss_factor_ratio",
     "Observations",
     "observe",
-    "times_ns",
     "Deviations",
     "compute_deviations",
     "DeviationSums",
@@ -75,30 +74,6 @@ REQUIRED_COLUMNS: tuple[str, ...] = (
 _SE_FLOOR = 1e-9
 
 
-def times_ns(values) -> np.ndarray:
-    """Integer nanoseconds since the epoch from timestamps (tz-aware or naive UTC)."""
-    series = pd.Series(values)
-    if series.empty:
-        return np.zeros(0, dtype=np.int64)
-    ts = pd.to_datetime(series, utc=True)
-    return ts.dt.as_unit("ns").astype("int64").to_numpy()
-
-
-@dataclass(frozen=True)
-class StandardLinearSolidArray(StandardLinearSolid):
-    """A :class:`monitor.physics.model.StandardLinearSolid` whose parameters are arrays of one shape.
-
-    One rubber per window (e.g. a law's prediction at every window's operating point); every
-    property and modulus of the parent then works element-wise, and so does
-    :meth:`monitor.physics.model.Belt.steady_state`.
-    """
-
-    def __post_init__(self) -> None:
-        for name in ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s"):
-            value = np.asarray(getattr(self, name), dtype=float)
-            if not np.all(np.isfinite(value) & (value > 0)):
-                raise ValueError(f"{name} must be positive and finite everywhere")
-            object.__setattr__(self, name, value)
 
 
 def whole_belt_log(belt: BeltDescription, rubber: StandardLinearSolid, amplitude_mm, frequency_Hz) -> np.ndarray:

@@ -37,11 +37,11 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-from monitor.physics.description import BeltDescription
+from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
 from monitor.errors import ConfigError, InputDataError
 from monitor.iotools.lab_csv import REQUIRED, numeric_column, read_csv_strings, require_columns, split_units_row
+from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
-from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
 
 __all__ = [
     "load_input",

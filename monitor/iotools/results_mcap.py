@@ -23,9 +23,9 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics, SummaryOffset
 
-from monitor.detection.deviations import times_ns
 from monitor.iotools.recording.container import MAGIC
 from monitor.iotools.recording.payload import SCHEMAS, json_number
+from monitor.times import times_ns
 
 __all__ = ["RESULT_QUANTITIES", "ResultsWriter"]
 

@@ -1,23 +1,20 @@
-"""Belt descriptions: MCAP ``belt`` metadata, TOML files and command-line overrides.
+"""Belt descriptions: what the monitor must know of a belt (identity, geometry, cords).
 
-Keys (all strings in MCAP metadata, CONTRACT.md): ``belt_id``, ``belt_type``,
+Keys (all strings in MCAP metadata, docs/contract.md): ``belt_id``, ``belt_type``,
 ``gauge_length_mm``, ``width_mm``, ``thickness_mm``, ``cord_count``, ``cord_diameter_mm``,
-``cord_E_f_MPa``, ``cord_eta_f_MPa_s``. A missing key takes the ST1600 specimen default.
-
-A TOML file may hold one ``[belt]`` table, and per-belt overrides in ``[belts.<belt_id>]``.
+``cord_E_f_MPa``, ``cord_eta_f_MPa_s``. A missing key takes the ST1600 specimen default
+(docs/physics.md §1). Reading them from TOML files is :mod:`monitor.iotools.config`'s job.
 """
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Mapping
 
-from monitor.errors import ConfigError, InputDataError
-from monitor.physics.model import Belt, BeltGeometry, KelvinCords, StandardLinearSolid, SECTION4_RUBBER
+from monitor.errors import InputDataError
+from monitor.physics.model import SECTION4_RUBBER, Belt, BeltGeometry, KelvinCords, StandardLinearSolid
 
-__all__ = ["BeltDescription", "load_belt_file", "read_toml", "BELT_KEYS"]
+__all__ = ["BeltDescription", "BELT_KEYS"]
 
 _GEOMETRY_KEYS = {
     "gauge_length_mm": float,
@@ -107,49 +104,5 @@ def _number(value, kind, key, error):
     return number
 
 
-def read_toml(path: str | Path, what: str) -> dict:
-    """The tables of a TOML file; a missing or malformed file is one :class:`ConfigError` line.
-
-    Parameters
-    ----------
-    path : path
-    what : str
-        What the file is, for the message (``"belt file"``, ``"job spec"``...).
-    """
-    path = Path(path)
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{what} not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read {what} {path}: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
 
 
-def load_belt_file(path: str | Path) -> tuple[BeltDescription | None, dict[str, dict]]:
-    """Read a belt TOML file.
-
-    Returns
-    -------
-    default : BeltDescription or None
-        From the ``[belt]`` table, if any.
-    overrides : dict
-        ``{belt_id: raw values}`` from ``[belts.<id>]`` tables, to apply over what a
-        recording says.
-    """
-    path = Path(path)
-    data = read_toml(path, "belt file")
-    default = None
-    if "belt" in data:
-        default = BeltDescription.from_mapping(data["belt"], error=ConfigError)
-    overrides = {}
-    for belt_id, values in data.get("belts", {}).items():
-        if not isinstance(values, dict):
-            raise ConfigError(f"{path}: [belts.{belt_id}] must be a table")
-        BeltDescription.from_mapping(values, error=ConfigError)  # validate now
-        overrides[str(belt_id)] = dict(values)
-    unknown = set(data) - {"belt", "belts"}
-    if unknown:
-        raise ConfigError(f"{path}: unknown table(s) {', '.join(sorted(unknown))}; expected [belt] and [belts.<id>]")
-    return default, overrides

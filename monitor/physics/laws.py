@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from monitor.physics import paper
+from monitor.physics.model import StandardLinearSolid
 
 __all__ = ["PolynomialLaw", "fit_law", "printed_laws", "refit_laws", "REFIT_DEGREES", "PARAMETERS"]
 
@@ -114,10 +115,8 @@ class LawPrediction:
     values: dict
     extrapolated: np.ndarray
 
-    def rubber(self, index=()) -> "StandardLinearSolid":
+    def rubber(self, index=()) -> StandardLinearSolid:
         """The standard linear solid at one point (``index`` into the arrays)."""
-        from monitor.physics.model import StandardLinearSolid
-
         return StandardLinearSolid(
             float(np.asarray(self.values["E_m1_MPa"])[index]),
             float(np.asarray(self.values["E_m2_MPa"])[index]),

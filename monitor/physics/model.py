@@ -24,6 +24,7 @@ __all__ = [
     "BeltGeometry",
     "KelvinCords",
     "StandardLinearSolid",
+    "StandardLinearSolidArray",
     "Belt",
     "FourierCoefficients",
     "ST1600_GEOMETRY",
@@ -269,3 +270,20 @@ class Belt:
         c = self.steady_state(amplitude_mm, frequency_Hz, offset_mm)
         wt = 2 * np.pi * np.asarray(frequency_Hz, float) * np.asarray(t_s, float)
         return c.a0_N + c.a1_N * np.cos(wt) + c.b1_N * np.sin(wt)
+
+
+@dataclass(frozen=True)
+class StandardLinearSolidArray(StandardLinearSolid):
+    """A :class:`StandardLinearSolid` whose parameters are arrays of one shape.
+
+    One rubber per window (e.g. a law's prediction at every window's operating point); every
+    property and modulus of the parent then works element-wise, and so does
+    :meth:`Belt.steady_state`.
+    """
+
+    def __post_init__(self) -> None:
+        for name in ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(value) & (value > 0)):
+                raise ValueError(f"{name} must be positive and finite everywhere")
+            object.__setattr__(self, name, value)

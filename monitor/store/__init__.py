@@ -1,4 +1,4 @@
 """The results store of scheduled jobs (see :mod:`monitor.store.results`)."""
-from monitor.store.results import CRASH_ENV, KINDS, MANIFEST_VERSION, ResultsStore, StagedRun
+from monitor.store.results import CHECKPOINTS, KINDS, MANIFEST_VERSION, ResultsStore, StagedRun
 
-__all__ = ["ResultsStore", "StagedRun", "KINDS", "MANIFEST_VERSION", "CRASH_ENV"]
+__all__ = ["ResultsStore", "StagedRun", "KINDS", "MANIFEST_VERSION", "CHECKPOINTS"]

@@ -45,24 +45,17 @@ import pyarrow.parquet as pq
 from monitor.errors import InputDataError, JobLockedError
 from monitor.iotools.files import PARTIAL_MARK, atomic_write_text
 
-__all__ = ["ResultsStore", "StagedRun", "KINDS", "MANIFEST_VERSION", "CRASH_ENV"]
+__all__ = ["ResultsStore", "StagedRun", "KINDS", "MANIFEST_VERSION", "CHECKPOINTS"]
 
-#: Fault injection for the kill tests: when this variable names a checkpoint, the process
-#: kills itself (SIGKILL, no cleanup) on reaching it. Checkpoints: ``staged`` (parts written,
-#: not complete), ``complete`` (marker written), ``published-part`` (after the first part
-#: moved), ``published-manifest`` (manifest replaced, staging not yet removed).
-CRASH_ENV = "BELT_MONITOR_CRASH_AT"
+#: The steps of the commit protocol at which :attr:`ResultsStore.checkpoint` is called (the kill
+#: tests stop the process there): ``staged`` (parts written, not complete), ``complete`` (marker
+#: written), ``published-part`` (after each part moved), ``published-manifest`` (manifest
+#: replaced, staging not yet removed).
+CHECKPOINTS = ("staged", "complete", "published-part", "published-manifest")
 
 KINDS = ("windows", "rejects")
 MANIFEST_VERSION = 1
 _EMPTY_MANIFEST = {"manifest_version": MANIFEST_VERSION, "runs": 0, "files": {}, "belts": {}, "alerts": []}
-
-
-def _checkpoint(name: str) -> None:
-    if os.environ.get(CRASH_ENV) == name:
-        import signal
-
-        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _fsync_dir(path: Path) -> None:
@@ -79,10 +72,19 @@ class ResultsStore:
     Parameters
     ----------
     root : path
+    checkpoint : callable, optional
+        Called with the name of each step of the commit protocol (:data:`CHECKPOINTS`) as it is
+        reached; the default does nothing. The kill tests pass one that stops the process.
     """
 
-    def __init__(self, root: str | Path):
+    def __init__(self, root: str | Path, checkpoint=None):
         self.root = Path(root)
+        if checkpoint is not None:
+            self.checkpoint = checkpoint
+
+    @staticmethod
+    def checkpoint(name: str) -> None:
+        """Called at each step of the commit protocol (:data:`CHECKPOINTS`); does nothing."""
 
     # -- locking ---------------------------------------------------------------------------
     @contextlib.contextmanager
@@ -280,14 +282,11 @@ class StagedRun:
         if alerts_jsonl is not None:
             atomic_write_text(self.directory / "alerts.jsonl", alerts_jsonl)
         _fsync_dir(self.directory)
-        _checkpoint("staged")
+        self.store.checkpoint("staged")
         atomic_write_text(self.directory / "_COMPLETE", "")
-        _checkpoint("complete")
+        self.store.checkpoint("complete")
         _publish(self.store, self.directory)
 
-    def abandon(self) -> None:
-        """Drop everything staged."""
-        shutil.rmtree(self.directory, ignore_errors=True)
 
 
 def _publish(store: ResultsStore, run_dir: Path) -> None:
@@ -311,7 +310,7 @@ def _publish(store: ResultsStore, run_dir: Path) -> None:
         target = root / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         os.replace(staged, target)
-        _checkpoint("published-part")
+        store.checkpoint("published-part")
     for rel in staged_manifest.get("retired", []):
         with contextlib.suppress(FileNotFoundError):
             (root / rel).unlink()
@@ -319,7 +318,7 @@ def _publish(store: ResultsStore, run_dir: Path) -> None:
         os.replace(run_dir / "alerts.jsonl", root / "alerts.jsonl")
     os.replace(run_dir / "_manifest.json", store.manifest_path)
     _fsync_dir(root)
-    _checkpoint("published-manifest")
+    store.checkpoint("published-manifest")
     shutil.rmtree(run_dir)
     with contextlib.suppress(OSError):
         run_dir.parent.rmdir()  # _staging, when no other run is in it

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from monitor.physics.description import BeltDescription, load_belt_file
 from monitor.detection.deviations import OBSERVABLES
 from monitor.errors import ConfigError, InputDataError
+from monitor.iotools.config import load_belt_file
+from monitor.physics.description import BeltDescription
 from pipelines.detect import fit_baselines, fit_baselines_from_recordings, write_baselines
 
 

@@ -1,9 +1,10 @@
 """``belt-monitor discover INPUT --out DIR [--model FILE]``: find where the model and the data disagree."""
 from __future__ import annotations
 
-from monitor.physics.description import BeltDescription, load_belt_file
 from monitor.discovery import Discovery, TimeSeriesRecord
+from monitor.iotools.config import load_belt_file
 from monitor.iotools.discovery import load_input, load_model, parse_column_mapping
+from monitor.physics.description import BeltDescription
 from monitor.reports.discovery import write_discovery
 from pipelines.belt_options import add_belt_options, belt_from_args
 

@@ -10,6 +10,7 @@ import pandas as pd
 
 from monitor.identification.lab import identify_cord_record, identify_record
 from monitor.iotools.lab_csv import read_lab_csv
+from monitor.times import iso_utc
 from pipelines.belt_options import add_belt_options, belt_from_args
 
 _TABLE = [
@@ -83,7 +84,7 @@ def _utc(text: str) -> pd.Timestamp:
 
 def _with_times(frame: pd.DataFrame, belt_id: str, start: pd.Timestamp) -> pd.DataFrame:
     """Add the contract's ``belt_id``, ``t_start``, ``t_end`` (ISO-8601 UTC) in front."""
-    iso = lambda s: [(start + pd.to_timedelta(v, unit="s")).isoformat().replace("+00:00", "Z") for v in s]
+    iso = lambda s: [iso_utc(start + pd.to_timedelta(v, unit="s")) for v in s]
     head = pd.DataFrame({"belt_id": belt_id, "t_start": iso(frame["t_start_s"]), "t_end": iso(frame["t_end_s"])}, index=frame.index)
     return pd.concat([head, frame], axis=1)
 

@@ -5,10 +5,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from monitor.physics.description import read_toml
 from monitor.errors import ConfigError
+from monitor.identification.settings import WindowSettings
+from monitor.iotools.config import read_toml
 from monitor.iotools.recording import load_topic_map
-from monitor.identification.windower import WindowSettings
 
 
 def register(subparsers) -> None:

@@ -16,8 +16,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from monitor.reports.paper import write_paper_report
     from monitor.physics.reproduction import reproduce
+    from monitor.reports.paper import write_paper_report
 
     paths = write_paper_report(reproduce(), args.out)
     print(f"wrote {paths['json']} and {paths['report']}", file=sys.stderr)

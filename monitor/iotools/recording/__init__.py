@@ -27,13 +27,14 @@ from typing import Callable, Iterable, Mapping
 
 import numpy as np
 
-from monitor.physics.description import BeltDescription, load_belt_file
 from monitor.errors import InputDataError
-from monitor.iotools.recording.assemble import TEMPERATURE_FLAGS, AlignedChunk, TemperatureSamples, join_temperature
+from monitor.identification.samples import TEMPERATURE_FLAGS, AlignedChunk, TemperatureSamples, join_temperature
+from monitor.iotools.config import load_belt_file
 from monitor.iotools.recording.container import Loss
 from monitor.iotools.recording.reader import RecordingReader
-from monitor.iotools.recording.summary import BeltSummary, FileSummary, RecordingReport, iso_utc
+from monitor.iotools.recording.summary import BeltSummary, FileSummary, RecordingReport
 from monitor.iotools.recording.topics import CHANNELS, TopicMap, load_topic_map
+from monitor.physics.description import BeltDescription
 
 __all__ = [
     "read_recordings",
@@ -51,7 +52,6 @@ __all__ = [
     "join_temperature",
     "TEMPERATURE_FLAGS",
     "CHANNELS",
-    "iso_utc",
 ]
 
 

@@ -1,18 +1,9 @@
 """From decoded messages of one belt to aligned, uniformly sampled chunks, segment by segment.
 
-Per channel (:class:`ChannelStream`):
-
-* block messages give their samples the times ``t0 + i/fs``; scalar messages one sample each;
-* samples at or before the last accepted one are dropped and classified: *repeated* (same
-  instant and value as a sample already accepted), *conflicting* (same instant, another
-  value), *overlapping* (inside an already covered span);
-* the accepted samples form *runs*: a gap of more than two sample intervals, or a change of
-  sample rate, starts a new run (CONTRACT.md). A scalar stream's interval is the median of
-  its first intervals.
-
-Per belt (:class:`BeltAssembler`), tension and displacement are put on one uniform grid:
-a *segment* starts where both channels have a run and ends where either run ends, so no
-segment spans a gap of either channel. The grid has the coarser of the two intervals and
+Each channel's samples are accepted and cut into runs by
+:class:`~monitor.iotools.recording.streams.ChannelStream`. Per belt (:class:`BeltAssembler`),
+tension and displacement are put on one uniform grid: a *segment* starts where both channels
+have a run and ends where either run ends, so no segment spans a gap of either channel. The grid has the coarser of the two intervals and
 starts at the later of the two first samples. Where a channel's samples lie on the grid
 (block messages sharing their instants, the usual case) they are copied; otherwise (scalar
 streams with their own timestamps, jittered block times) the grid value is the 4-point
@@ -35,201 +26,24 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = [
-    "TemperatureSamples",
-    "AlignedChunk",
-    "ChannelStream",
-    "BeltAssembler",
-    "cubic_at",
-    "sample_times_ns",
-    "join_temperature",
-    "TEMPERATURE_FLAGS",
-]
+from monitor.identification.samples import AlignedChunk, TemperatureSamples, sample_times_ns
+from monitor.iotools.recording.streams import ChannelStream, Run, head_run, trim_run
+
+__all__ = ["BeltAssembler", "cubic_at"]
 
 _NS = 1_000_000_000
-#: Intervals of a scalar stream used to estimate its sample interval.
-_INTERVALS_FOR_RATE = 64
 #: Samples within this fraction of an interval of a grid instant count as on the grid.
 _ON_GRID = 1e-4
-#: Accepted samples remembered per channel to classify later repeats (about 3 minutes at 20 Hz).
-_RECENT = 4096
 
 
-def sample_times_ns(start_ns, interval_ns: float, index) -> np.ndarray:
-    """Times of samples ``index`` of a uniform series: ``start_ns + round(index * interval_ns)``.
-
-    The one formula for every sample time (block samples, grid samples, window bounds): the
-    offset is computed in floating point and rounded to whole ns before the integer start is
-    added (ns since the epoch do not fit a float's 53 bits).
-
-    Parameters
-    ----------
-    start_ns : int or ndarray of int64
-        Time of sample 0 (ns since the Unix epoch); an array broadcasts against ``index``.
-    interval_ns : float
-    index : int or array of int
-
-    Returns
-    -------
-    ndarray of int64
-    """
-    offset = np.round(np.asarray(index, dtype=np.float64) * interval_ns).astype(np.int64)
-    return start_ns + offset
 
 
-@dataclass(frozen=True)
-class TemperatureSamples:
-    """Temperature samples of a belt, time ordered.
-
-    Attributes
-    ----------
-    t_ns : ndarray of int64
-    values : ndarray of float64
-        degC.
-    """
-
-    t_ns: np.ndarray
-    values: np.ndarray
-
-    @classmethod
-    def empty(cls) -> "TemperatureSamples":
-        return cls(np.zeros(0, np.int64), np.zeros(0))
-
-    @classmethod
-    def merged(cls, pieces) -> "TemperatureSamples":
-        """One time-ordered series from overlapping pieces; at a time found in several, the
-        first piece's value is kept."""
-        pieces = [p for p in pieces if len(p)]
-        if not pieces:
-            return cls.empty()
-        t = np.concatenate([p.t_ns for p in pieces])
-        v = np.concatenate([p.values for p in pieces])
-        t, first = np.unique(t, return_index=True)
-        return cls(t, v[first])
-
-    def __len__(self) -> int:
-        return int(self.t_ns.size)
 
 
-@dataclass(frozen=True)
-class AlignedChunk:
-    """Consecutive samples of one belt and segment on a uniform grid.
-
-    Sample ``k`` of the segment is at ``segment_start_ns + round(k * 1e9 / sample_rate_Hz)``;
-    this chunk holds samples ``first_index .. first_index + n_samples - 1``.
-
-    Attributes
-    ----------
-    belt_id : str
-    segment : int
-        Segment number within the belt, from 0 in time order.
-    segment_start_ns : int
-        Time of the segment's first sample (ns since the Unix epoch).
-    first_index : int
-    sample_rate_Hz : float
-    tension_N, displacement_mm : ndarray of float64
-        May hold NaN/inf where the recording did.
-    timing_jitter : ndarray of float32 or None
-        ``|dt - h|/h`` of the recorded interval each sample was interpolated in (max of the
-        two channels); ``None`` when every sample was recorded on the grid.
-    temperature : TemperatureSamples
-        Temperature samples from ``temperature_lookahead`` before the chunk to as long after
-        it, plus the last one before that (for staleness).
-    final : bool
-        Last chunk of its segment.
-    """
-
-    belt_id: str
-    segment: int
-    segment_start_ns: int
-    first_index: int
-    sample_rate_Hz: float
-    tension_N: np.ndarray
-    displacement_mm: np.ndarray
-    timing_jitter: np.ndarray | None
-    temperature: TemperatureSamples
-    final: bool
-
-    @property
-    def n_samples(self) -> int:
-        return int(self.tension_N.size)
-
-    @property
-    def interval_ns(self) -> float:
-        return _NS / self.sample_rate_Hz
-
-    def time_ns(self, index) -> np.ndarray:
-        """Times of segment sample indices (ns since the epoch)."""
-        return sample_times_ns(self.segment_start_ns, self.interval_ns, index)
-
-    @property
-    def start_ns(self) -> int:
-        return int(self.time_ns(self.first_index))
-
-    @property
-    def end_ns(self) -> int:
-        """Time of the last sample (the start for an empty chunk)."""
-        return int(self.time_ns(self.first_index + max(self.n_samples - 1, 0)))
-
-    def times_ns(self) -> np.ndarray:
-        """Time of every sample."""
-        return self.time_ns(np.arange(self.first_index, self.first_index + self.n_samples))
 
 
-#: Flags of a joined temperature.
-TEMPERATURE_FLAGS = ("ok", "stale", "absent")
 
 
-def join_temperature(samples: TemperatureSamples, query_ns, max_age_ns: int):
-    """Temperature at each query time, with its age and a flag.
-
-    Rule (deterministic, needs samples up to ``max_age_ns`` after the queries): between two
-    samples both within ``max_age_ns``, linear interpolation (``ok``); else the nearest sample
-    within ``max_age_ns`` (``ok``); else the last sample before (``stale``); else ``NaN``
-    (``absent``). ``age`` is the distance to the nearest sample used, in s.
-
-    Parameters
-    ----------
-    samples : TemperatureSamples
-    query_ns : array of int64
-    max_age_ns : int
-
-    Returns
-    -------
-    values : ndarray of float64
-    age_s : ndarray of float64 (NaN when absent)
-    flags : ndarray of object
-    """
-    q = np.asarray(query_ns, dtype=np.int64)
-    t, v = samples.t_ns, samples.values
-    n = t.size
-    values = np.full(q.shape, np.nan)
-    age = np.full(q.shape, np.nan)
-    flags = np.full(q.shape, "absent", dtype=object)
-    if n == 0 or q.size == 0:
-        return values, age, flags
-    i = np.searchsorted(t, q, side="right")
-    has_prev, has_next = i > 0, i < n
-    prev = np.clip(i - 1, 0, n - 1)
-    nxt = np.clip(i, 0, n - 1)
-    age_prev = np.where(has_prev, (q - t[prev]).astype(np.float64), np.inf)
-    age_next = np.where(has_next, (t[nxt] - q).astype(np.float64), np.inf)
-    ok_prev, ok_next = age_prev <= max_age_ns, age_next <= max_age_ns
-    both = ok_prev & ok_next
-    span = np.where(both, (t[nxt] - t[prev]).astype(np.float64), 1.0)
-    weight = np.where(both & (span > 0), age_prev / np.where(span > 0, span, 1.0), 0.0)
-    values = np.where(both, v[prev] + weight * (v[nxt] - v[prev]), values)
-    only_prev = ok_prev & ~ok_next
-    only_next = ok_next & ~ok_prev
-    values = np.where(only_prev, v[prev], values)
-    values = np.where(only_next, v[nxt], values)
-    stale = ~ok_prev & ~ok_next & has_prev
-    values = np.where(stale, v[prev], values)
-    nearest = np.minimum(np.where(ok_prev | stale, age_prev, np.inf), np.where(ok_next, age_next, np.inf))
-    age = np.where(np.isfinite(nearest), nearest / _NS, np.nan)
-    flags[ok_prev | ok_next] = "ok"
-    flags[stale] = "stale"
-    return values, age, flags
 
 
 def cubic_at(t: np.ndarray, v: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -268,144 +82,10 @@ def cubic_at(t: np.ndarray, v: np.ndarray, g: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass
-class _Run:
-    """Contiguous accepted samples of one channel at one nominal interval."""
-
-    t: np.ndarray  # int64 ns
-    v: np.ndarray  # float64
-    interval_ns: float | None  # None until estimated (scalar streams)
-    sample_rate_Hz: float  # 0.0 for scalar streams
-    closed: bool = False
 
 
-class ChannelStream:
-    """Accepted samples of one channel of one belt, as runs (see the module docstring)."""
-
-    def __init__(self) -> None:
-        self.runs: list[_Run] = []
-        self.accepted = 0
-        self.repeated = 0
-        self.conflicting = 0
-        self.overlapping = 0
-        self.first_ns: int | None = None
-        self.last_ns: int | None = None
-        # the latest accepted samples, to tell a repeat from an overlap (kept apart from the runs,
-        # which the alignment trims)
-        self._recent_t = np.zeros(0, np.int64)
-        self._recent_v = np.zeros(0)
-
-    @property
-    def buffered(self) -> int:
-        return sum(r.t.size for r in self.runs)
-
-    def push(self, messages: list) -> None:
-        """Add decoded messages ``(t0_ns, sample_rate_Hz, values)`` sorted by ``t0_ns``."""
-        start = 0
-        while start < len(messages):
-            fs = messages[start][1]
-            stop = start + 1
-            while stop < len(messages) and messages[stop][1] == fs:
-                stop += 1
-            self._push_uniform(messages[start:stop], fs)
-            start = stop
-
-    def _push_uniform(self, messages: list, fs: float) -> None:
-        if fs > 0:
-            counts = np.fromiter((m[2].size for m in messages), dtype=np.int64, count=len(messages))
-            t0 = np.fromiter((m[0] for m in messages), dtype=np.int64, count=len(messages))
-            values = np.concatenate([m[2] for m in messages], dtype=np.float64)
-            first = np.cumsum(counts) - counts
-            within = np.arange(values.size) - np.repeat(first, counts)
-            t = sample_times_ns(np.repeat(t0, counts), _NS / fs, within)
-            interval = _NS / fs
-        else:
-            t = np.fromiter((m[0] for m in messages), dtype=np.int64, count=len(messages))
-            values = np.fromiter((m[2] for m in messages), dtype=np.float64, count=len(messages))
-            interval = None
-        tol = 0.5 * interval if interval else 0.0
-        t, values = self._drop_old(t, values, tol)
-        if t.size == 0:
-            return
-        self.accepted += t.size
-        self.first_ns = int(t[0]) if self.first_ns is None else self.first_ns
-        self.last_ns = int(t[-1])
-        self._recent_t = np.concatenate([self._recent_t, t[-_RECENT:]])[-_RECENT:]
-        self._recent_v = np.concatenate([self._recent_v, values[-_RECENT:]])[-_RECENT:]
-        self._extend_runs(t, values, interval, fs)
-
-    def _drop_old(self, t: np.ndarray, v: np.ndarray, tol: float):
-        tol = int(tol)
-        before = np.iinfo(np.int64).min // 2 if self.last_ns is None else self.last_ns
-        if t[0] > before + tol and (t.size == 1 or np.all(np.diff(t) > tol)):
-            return t, v
-        running = np.maximum.accumulate(np.concatenate([np.array([before], np.int64), t[:-1]]))
-        keep = t > running + tol
-        if np.all(keep):
-            return t, v
-        self._classify_dropped(t, v, keep)
-        return t[keep], v[keep]
-
-    def _classify_dropped(self, t, v, keep) -> None:
-        """Count dropped samples as repeats, conflicts (same instant) or overlaps."""
-        kept_t = np.concatenate([self._recent_t, t[keep]])
-        kept_v = np.concatenate([self._recent_v, v[keep]])
-        order = np.argsort(kept_t, kind="stable")
-        kept_t, kept_v = kept_t[order], kept_v[order]
-        dt, dv = t[~keep], v[~keep]
-        if kept_t.size == 0:
-            self.overlapping += dt.size
-            return
-        j = np.clip(np.searchsorted(kept_t, dt), 0, kept_t.size - 1)
-        jl = np.clip(j - 1, 0, kept_t.size - 1)
-        near = np.where(np.abs(kept_t[jl] - dt) < np.abs(kept_t[j] - dt), jl, j)
-        same_time = np.abs(kept_t[near] - dt) <= 1000  # within 1 us
-        same_value = (kept_v[near] == dv) | (np.isnan(kept_v[near]) & np.isnan(dv))
-        self.repeated += int(np.sum(same_time & same_value))
-        self.conflicting += int(np.sum(same_time & ~same_value))
-        self.overlapping += int(np.sum(~same_time))
-
-    def _extend_runs(self, t, v, interval, fs) -> None:
-        last = self.runs[-1] if self.runs else None
-        if last is not None and not last.closed and last.sample_rate_Hz == fs:
-            t = np.concatenate([last.t, t])
-            v = np.concatenate([last.v, v])
-            interval = last.interval_ns if interval is None else interval
-            self.runs.pop()
-        elif last is not None:
-            last.closed = True
-        if interval is None:
-            interval = _estimate_interval(t)
-        if interval is None:  # too few scalar samples to know the rate yet
-            self.runs.append(_Run(t, v, None, fs))
-            return
-        cuts = np.flatnonzero(np.diff(t) > 2.0 * interval) + 1
-        pieces = np.split(np.arange(t.size), cuts) if cuts.size else [slice(None)]
-        for i, piece in enumerate(pieces):
-            tp, vp = t[piece], v[piece]
-            if fs == 0 and i > 0:
-                interval = _estimate_interval(tp) or interval
-            self.runs.append(_Run(tp, vp, interval, fs, closed=i < len(pieces) - 1))
-
-    def close_before(self, watermark: int | None) -> None:
-        """Close the open run when no sample can still continue it."""
-        if not self.runs:
-            return
-        run = self.runs[-1]
-        if run.closed:
-            return
-        if watermark is None:
-            run.closed = True
-        elif run.interval_ns is not None and watermark > run.t[-1] + 2.0 * run.interval_ns:
-            run.closed = True
 
 
-def _estimate_interval(t: np.ndarray) -> float | None:
-    if t.size < 9:
-        return None
-    steps = np.diff(t[: _INTERVALS_FOR_RATE + 1])
-    interval = float(np.median(steps))
-    return interval if interval > 0 else None
 
 
 @dataclass
@@ -528,7 +208,7 @@ class BeltAssembler:
     def _align(self, watermark: int | None) -> None:
         tension, displacement = self.channels["tension"], self.channels["displacement"]
         while True:
-            rt, rd = _head(tension), _head(displacement)
+            rt, rd = head_run(tension), head_run(displacement)
             if rt is None or rd is None:
                 self._discard_unpairable(watermark)
                 return
@@ -541,7 +221,7 @@ class BeltAssembler:
             if not self._emit(rt, rd):
                 return
 
-    def _open_segment(self, rt: _Run, rd: _Run) -> bool:
+    def _open_segment(self, rt: Run, rd: Run) -> bool:
         """Start a segment where both runs cover; False to wait for data."""
         start = max(int(rt.t[0]), int(rd.t[0]))
         for stream, run in ((self.channels["tension"], rt), (self.channels["displacement"], rd)):
@@ -561,7 +241,7 @@ class BeltAssembler:
         self._out, self._out_first = [], 0
         return True
 
-    def _usable_end(self, run: _Run) -> int | None:
+    def _usable_end(self, run: Run) -> int | None:
         """Last time up to which the run's samples are complete (two more for the cubic)."""
         if run.closed:
             return int(run.t[-1])
@@ -569,7 +249,7 @@ class BeltAssembler:
             return int(run.t[-3])
         return None
 
-    def _emit(self, rt: _Run, rd: _Run) -> bool:
+    def _emit(self, rt: Run, rd: Run) -> bool:
         """Emit grid samples covered by both runs; False when waiting for data."""
         seg = self._segment
         ends = (self._usable_end(rt), self._usable_end(rd))
@@ -591,13 +271,13 @@ class BeltAssembler:
                 if stream.runs and stream.runs[0].closed and stream.runs[0].t[-1] < next_t:
                     stream.runs.pop(0)
                 elif stream.runs:
-                    _trim(stream.runs[0], next_t, keep=0)
+                    trim_run(stream.runs[0], next_t, keep=0)
             return True
         for run in (rt, rd):
-            _trim(run, next_t, keep=2)
+            trim_run(run, next_t, keep=2)
         return False
 
-    def _emit_range(self, rt: _Run, rd: _Run, k0: int, k1: int) -> None:
+    def _emit_range(self, rt: Run, rd: Run, k0: int, k1: int) -> None:
         seg = self._segment
         grid = seg.time(np.arange(k0, k1))
         tension, jt = _on_grid(rt, grid, seg)
@@ -651,7 +331,7 @@ class BeltAssembler:
         """
         tension, displacement = self.channels["tension"], self.channels["displacement"]
         for stream, other in ((tension, displacement), (displacement, tension)):
-            if _head(stream) is None or _head(other) is not None:
+            if head_run(stream) is None or head_run(other) is not None:
                 continue
             if watermark is None:
                 stream.runs.clear()
@@ -660,7 +340,7 @@ class BeltAssembler:
                 stream.runs.pop(0)
             for run in stream.runs:
                 if run.interval_ns:
-                    _trim(run, int(watermark - 3 * run.interval_ns), keep=0)
+                    trim_run(run, int(watermark - 3 * run.interval_ns), keep=0)
 
     # -- release with temperature --------------------------------------------------------
     def _release(self, watermark: int | None) -> list[AlignedChunk]:
@@ -689,7 +369,7 @@ class BeltAssembler:
         elif self._segment is not None:
             needed = int(self._segment.time(self._out_first if self._out else self._segment.next_index))
         else:
-            starts = [head.t[0] for head in map(_head, self.channels.values()) if head is not None]
+            starts = [head.t[0] for head in map(head_run, self.channels.values()) if head is not None]
             needed = int(min(starts)) if starts else int(self.temperature_t[-1])
         cut = int(np.searchsorted(self.temperature_t, needed - self.lookahead_ns, side="left")) - 1
         if cut > 0:
@@ -697,7 +377,7 @@ class BeltAssembler:
             self.temperature_v = self.temperature_v[cut:]
 
 
-def _on_grid(run: _Run, grid: np.ndarray, seg: _Segment):
+def _on_grid(run: Run, grid: np.ndarray, seg: _Segment):
     """Values of ``run`` at ``grid`` and the timing jitter (None when exactly on the grid)."""
     tol = int(_ON_GRID * seg.interval_ns)
     i = int(np.searchsorted(run.t, grid[0] - tol))
@@ -722,22 +402,8 @@ def _on_grid(run: _Run, grid: np.ndarray, seg: _Segment):
     return values, jitter
 
 
-def _head(stream: ChannelStream) -> _Run | None:
-    """The first run holding samples, after dropping closed runs that cannot be used."""
-    runs = stream.runs
-    while runs and runs[0].closed and (runs[0].t.size == 0 or runs[0].interval_ns is None):
-        runs.pop(0)  # emptied, or a few scalar samples too short to know their rate
-    if runs and runs[0].t.size:
-        return runs[0]
-    return None
 
 
-def _trim(run: _Run, before_ns: int, keep: int) -> None:
-    """Drop samples of ``run`` before ``before_ns`` but the last ``keep`` of them."""
-    cut = int(np.searchsorted(run.t, before_ns, side="left")) - keep
-    if cut > 0:
-        run.t = run.t[cut:]
-        run.v = run.v[cut:]
 
 
 def _take(parts: list, size: int):

@@ -9,13 +9,14 @@ from operator import itemgetter
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping
 
-from monitor.physics.description import BeltDescription
 from monitor.errors import ConfigError, InputDataError
-from monitor.iotools.recording.assemble import AlignedChunk, BeltAssembler, TemperatureSamples
+from monitor.identification.samples import AlignedChunk, TemperatureSamples
+from monitor.iotools.recording.assemble import BeltAssembler
 from monitor.iotools.recording.container import FileScan, Loss, ReadUnit, plan_units, read_unit, scan_file
 from monitor.iotools.recording.payload import PayloadError, decode_payload
 from monitor.iotools.recording.summary import BeltSummary, FileSummary, RecordingReport, ReportBuilder
 from monitor.iotools.recording.topics import TopicMap
+from monitor.physics.description import BeltDescription
 
 __all__ = ["RecordingReader"]
 

@@ -4,20 +4,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pandas as pd
 
-from monitor.physics.description import BeltDescription
-from monitor.iotools.recording.assemble import TemperatureSamples
+from monitor.identification.samples import TemperatureSamples
 from monitor.iotools.recording.container import Loss
+from monitor.physics.description import BeltDescription
+from monitor.times import iso_utc
 
-__all__ = ["FileSummary", "BeltSummary", "RecordingReport", "iso_utc"]
-
-
-def iso_utc(t_ns: int | None) -> str | None:
-    """ISO-8601 UTC text of a time in ns since the epoch (``None`` stays ``None``)."""
-    if t_ns is None:
-        return None
-    return pd.Timestamp(int(t_ns), unit="ns", tz="UTC").isoformat().replace("+00:00", "Z")
+__all__ = ["FileSummary", "BeltSummary", "RecordingReport"]
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
-from monitor.physics.description import read_toml
 from monitor.errors import ConfigError
+from monitor.iotools.config import read_toml
 
 __all__ = ["CHANNELS", "TopicMap", "load_topic_map"]
 

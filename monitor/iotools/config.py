@@ -1,0 +1,63 @@
+"""Configuration files (TOML): one reader with one-line errors, and belt description files.
+
+A belt file holds one ``[belt]`` table (the description of belts a recording does not
+describe) and per-belt overrides in ``[belts.<belt_id>]``, with the keys of
+:class:`monitor.physics.description.BeltDescription`.
+"""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from monitor.errors import ConfigError
+from monitor.physics.description import BeltDescription
+
+__all__ = ["read_toml", "load_belt_file"]
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """The tables of a TOML file; a missing or malformed file is one :class:`ConfigError` line.
+
+    Parameters
+    ----------
+    path : path
+    what : str
+        What the file is, for the message (``"belt file"``, ``"job spec"``...).
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{what} not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def load_belt_file(path: str | Path) -> tuple[BeltDescription | None, dict[str, dict]]:
+    """Read a belt TOML file.
+
+    Returns
+    -------
+    default : BeltDescription or None
+        From the ``[belt]`` table, if any.
+    overrides : dict
+        ``{belt_id: raw values}`` from ``[belts.<id>]`` tables, to apply over what a
+        recording says.
+    """
+    path = Path(path)
+    data = read_toml(path, "belt file")
+    default = None
+    if "belt" in data:
+        default = BeltDescription.from_mapping(data["belt"], error=ConfigError)
+    overrides = {}
+    for belt_id, values in data.get("belts", {}).items():
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: [belts.{belt_id}] must be a table")
+        BeltDescription.from_mapping(values, error=ConfigError)  # validate now
+        overrides[str(belt_id)] = dict(values)
+    unknown = set(data) - {"belt", "belts"}
+    if unknown:
+        raise ConfigError(f"{path}: unknown table(s) {', '.join(sorted(unknown))}; expected [belt] and [belts.<id>]")
+    return default, overrides
