@@ -50,12 +50,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from monitor.datasets.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
-from monitor.datasets.scenario import Degumming
-from monitor.detection.alerts import alerts_from_jsonl
-from monitor.detection.baseline import fit_baseline
-from monitor.detection.detector import DETECTION_COLUMNS, DetectionParameters, Detector
-from monitor.detection.deviations import OBSERVABLES, whole_belt_log
+from monitor.datasets import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
+from monitor.detection import (
+    DETECTION_COLUMNS,
+    OBSERVABLES,
+    DetectionParameters,
+    Detector,
+    alerts_from_jsonl,
+    fit_baseline,
+    whole_belt_log,
+)
 from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
 from monitor.physics.model import StandardLinearSolidArray
@@ -153,7 +157,7 @@ def true_change_from_truth(truth: pd.DataFrame, bin_s: float) -> pd.Series:
 
 
 def scenario_case(belt_id, seed, days, conditions, params) -> Case:
-    from monitor.datasets.scenario import Scenario, write_scenario
+    from monitor.datasets import Scenario, write_scenario
     from pipelines.detect import DetectionStage, fit_baselines_from_recordings
     from pipelines.replay import replay
 

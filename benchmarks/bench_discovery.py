@@ -31,7 +31,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from monitor.datasets.discovery import (
+from monitor.datasets import (
     SWEEP_TYPICAL_MAGNITUDES,
     TYPICAL_MAGNITUDES,
     simulate_recording,

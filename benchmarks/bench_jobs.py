@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from monitor.datasets.scenario import Scenario, write_scenario
+from monitor.datasets import Scenario, write_scenario
 from monitor.store import ResultsStore
 from pipelines.job import DaskEngine, LocalEngine, process_file, run_job
 from pipelines.jobspec import load_job_spec

@@ -37,7 +37,7 @@ FS = 20.0
 
 
 def _scenario(samples: int, message: str):
-    from monitor.datasets.scenario import Scenario
+    from monitor.datasets import Scenario
 
     return Scenario.from_mapping({
         "name": f"bench-{message}-{samples}",
@@ -58,7 +58,7 @@ def _scenario(samples: int, message: str):
 
 def _bursty(days: float) -> str:
     """Generation and replay time of the bursty scenario issue 4 evaluates on (one belt)."""
-    from monitor.datasets.scenario import Scenario, write_scenario
+    from monitor.datasets import Scenario, write_scenario
     from pipelines.replay import replay
 
     scenario = Scenario.from_mapping({
@@ -82,7 +82,7 @@ def _bursty(days: float) -> str:
 
 
 def _generate(directory: Path, samples: int, message: str) -> Path:
-    from monitor.datasets.scenario import write_scenario
+    from monitor.datasets import write_scenario
 
     path = directory / f"bench-{message}-{samples}.mcap"
     if not path.exists():

@@ -34,9 +34,16 @@ from pathlib import Path
 
 import pandas as pd
 
-from monitor.detection.alerts import alerts_to_jsonl
-from monitor.detection.baseline import PaperBaseline, baselines_from_json, baselines_to_json, fit_baseline
-from monitor.detection.detector import DetectionParameters, Detector, DetectorState
+from monitor.detection import (
+    DetectionParameters,
+    Detector,
+    DetectorState,
+    PaperBaseline,
+    alerts_to_jsonl,
+    baselines_from_json,
+    baselines_to_json,
+    fit_baseline,
+)
 from monitor.errors import InputDataError
 from monitor.iotools.files import atomic_output, atomic_write_text
 from monitor.physics.description import BeltDescription

@@ -83,8 +83,7 @@ def belt_report(root, belt_id: str, since: str | None = None, out: str | Path = 
     the runs that wrote it (late data, which those runs stored without detection, is included
     in its place). ``since`` limits what the report shows.
     """
-    from monitor.detection.baseline import PaperBaseline
-    from monitor.detection.detector import Detector
+    from monitor.detection import Detector, PaperBaseline
     from monitor.identification.frames import empty_windows_frame
     from monitor.physics.description import BeltDescription
     from monitor.reports import write_maintenance_report

@@ -36,8 +36,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from monitor.detection.alerts import Alert, alerts_to_jsonl, merge_alert_records
-from monitor.detection.detector import BeltState, DetectionParameters, Detector, DetectorState
+from monitor.detection import (
+    Alert,
+    BeltState,
+    DetectionParameters,
+    Detector,
+    DetectorState,
+    alerts_to_jsonl,
+    merge_alert_records,
+)
 from monitor.errors import InputDataError
 from monitor.physics.description import BeltDescription
 from monitor.store import ResultsStore
@@ -353,7 +360,7 @@ def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, base
 
 def _detection_tasks(outcomes, manifest, baselines, descriptions):
     """Arguments of :func:`detect_belt` for every belt with new data."""
-    from monitor.detection.baseline import PaperBaseline
+    from monitor.detection import PaperBaseline
 
     states = (manifest.get("detector_state") or {}).get("belts", {})
     windows = _concat([o.windows.assign(_source=o.key) for o in outcomes if len(o.windows)])

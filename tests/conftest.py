@@ -8,7 +8,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from monitor.datasets.scenario import Scenario, deep_merge
+from monitor.datasets import Scenario, deep_merge
 from monitor.iotools.recording.payload import SCHEMAS
 
 #: A short bursty scenario: two 3-minute bursts at 20 Hz, constant conditions, packed blocks.

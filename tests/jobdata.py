@@ -6,7 +6,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from monitor.datasets.scenario import Scenario, write_scenario
+from monitor.datasets import Scenario, write_scenario
 
 DAY_NS = 86_400 * 10**9
 

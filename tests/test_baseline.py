@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from monitor import __version__
-from monitor.datasets.evaluation import EvaluationScenario, generate
+from monitor.datasets import EvaluationScenario, generate
 from monitor.detection.baseline import (
     SCHEMA_VERSION,
     PaperBaseline,

@@ -12,8 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from monitor.datasets.evaluation import DAY_S, DataFault, EvaluationScenario, GainError, generate
-from monitor.datasets.scenario import Degumming
+from monitor.datasets import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
 from monitor.detection.alerts import alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
 from monitor.detection.baseline import PaperBaseline, fit_baseline
 from monitor.detection.detector import (

@@ -7,7 +7,7 @@ import pytest
 from conftest import read_messages, scenario, write_messages
 from mcap.writer import CompressionType
 
-from monitor.datasets.scenario import write_scenario
+from monitor.datasets import write_scenario
 from monitor.errors import InputDataError
 from monitor.iotools.recording import read_recordings
 from monitor.iotools.recording.container import MAX_CHUNK_BYTES, scan_file

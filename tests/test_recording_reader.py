@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import read_messages, read_metadata, scenario, write_messages
 
-from monitor.datasets.scenario import write_scenario
+from monitor.datasets import write_scenario
 from monitor.errors import ConfigError, InputDataError
 from monitor.iotools.recording import TemperatureSamples, join_temperature, load_time_series, read_recordings
 from monitor.iotools.recording.assemble import cubic_at

@@ -10,7 +10,7 @@ import pytest
 from conftest import read_messages, read_metadata, scenario, write_messages
 from mcap.reader import make_reader
 
-from monitor.datasets.scenario import write_scenario
+from monitor.datasets import write_scenario
 from monitor.errors import InputDataError
 from monitor.iotools.recording.container import scan_file
 from pipelines.cli import main

@@ -2,10 +2,8 @@
 import pandas as pd
 import pytest
 
-from monitor.datasets.evaluation import DAY_S, EvaluationScenario, GainError, generate
-from monitor.datasets.scenario import Degumming
-from monitor.detection.baseline import fit_baseline
-from monitor.detection.detector import Detector
+from monitor.datasets import DAY_S, Degumming, EvaluationScenario, GainError, generate
+from monitor.detection import Detector, fit_baseline
 from monitor.reports import render_maintenance_report, write_maintenance_report
 from monitor.reports.maintenance import recommendation
 

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from monitor.datasets.scenario import Scenario
+from monitor.datasets import Scenario
 from pipelines.cli import main
 from pipelines.replay import replay
 from tests.conftest import read_messages, read_metadata

@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from monitor.datasets.scenario import Degumming
-from monitor.detection.deviations import OBSERVABLES, whole_belt_log
+from monitor.detection import OBSERVABLES, whole_belt_log
 from monitor.physics.description import BeltDescription
 from monitor.physics.fourier import fit_rolling
 from monitor.physics.inversion import identify

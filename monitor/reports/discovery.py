@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor.reports.html import figure_svg, html_page, html_table, new_figure
 from monitor.discovery.data import SweepRecord
 from monitor.discovery.effects import EFFECT_NAMES, effect_by_name
+from monitor.reports.html import figure_svg, html_page, html_table, new_figure
 
 __all__ = ["write_discovery", "discovery_json", "report_html"]
 

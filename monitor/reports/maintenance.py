@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from monitor.detection.detector import CAUSES, LEVELS
+from monitor.detection import CAUSES, LEVELS
 from monitor.iotools.files import atomic_write_text
 from monitor.reports.html import figure_svg, html_page, html_table, new_figure
 

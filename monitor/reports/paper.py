@@ -72,12 +72,12 @@ def _section4_html(s: dict) -> str:
     ok = s["max_relative_error"] < 1e-9
     return (
         "<h2>1. Round trip of the section-4 parameters</h2>"
-        f"<p>Loading x = 1.4 sin(0.2πt) + 1.9 mm (eq. 4.1), rubber E_m1 684.6, E_m2 2059.7 MPa, η_m 5487.4 MPa·s, "
+        "<p>Loading x = 1.4 sin(0.2πt) + 1.9 mm (eq. 4.1), rubber E_m1 684.6, E_m2 2059.7 MPa, η_m 5487.4 MPa·s, "
         "cords E_f 9735.3 MPa, η_f 683.9 MPa·s.</p>"
         + html_table(["steady-state force", "a0 [N]", "a1 [N]", "b1 [N]"], rows)
         + html_table(["parameter", "given", "recovered by the inversion of PHYSICS.md §2"], rec)
         + f"<p>Largest relative error: {s['max_relative_error']:.1e} "
-        + (f"<span class='ok'>(below 1e-9)</span>" if ok else "<span class='bad'>(above 1e-9)</span>")
+        + ("<span class='ok'>(below 1e-9)</span>" if ok else "<span class='bad'>(above 1e-9)</span>")
         + "</p>"
     )
 

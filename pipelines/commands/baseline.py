@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from monitor.detection.deviations import OBSERVABLES
+from monitor.detection import OBSERVABLES
 from monitor.errors import ConfigError, InputDataError
 from monitor.iotools.config import load_belt_file
 from monitor.physics.description import BeltDescription

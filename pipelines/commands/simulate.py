@@ -26,7 +26,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the recording and its truth; print both paths."""
-    from monitor.datasets.scenario import Scenario, write_scenario
+    from monitor.datasets import Scenario, write_scenario
 
     scenario = Scenario.from_toml(args.scenario)
     overrides = {}
