@@ -13,21 +13,30 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
+from monitor.datasets.discovery import simulate_recording, simulate_sweep
 from monitor.discovery.data import Run, TimeSeriesRecord
 from monitor.discovery.diagnostics import time_signature
 from monitor.discovery.effects import (
-    LIBRARY, ChannelTimeSkew, CyclicSoftening, Effect, FrequencyDependence, StiffeningNonlinearity,
+    LIBRARY,
+    ChannelTimeSkew,
+    CyclicSoftening,
+    Effect,
+    FrequencyDependence,
+    StiffeningNonlinearity,
     TemperatureDependence,
 )
 from monitor.discovery.evidence import MIN_RELATIVE_REDUCTION, compare, noise_level, time_gap
 from monitor.discovery.fitting import Nonlinear, minimise, solve_linear, standard_error_rows
 from monitor.discovery.sweep import FittedSweepBase, SweepModel, SweepProblem, fit_sweep_model, pairwise_shifts
-from monitor.datasets.discovery import simulate_recording, simulate_sweep
 from monitor.discovery.timedomain import FittedBase, TimeModel, TimeProblem, fit_time_model, parameter_table
 from monitor.discovery.viscoelastic import (
-    branches_from_sls, maxwell_modulus, maxwell_stress, sls_from_branches, sls_rows,
+    branches_from_sls,
+    maxwell_modulus,
+    maxwell_stress,
+    sls_from_branches,
+    sls_rows,
 )
-from monitor.physics.model import ST1600_GEOMETRY, SECTION4_RUBBER, Belt
+from monitor.physics.model import SECTION4_RUBBER, ST1600_GEOMETRY, Belt
 from monitor.physics.simulate import SimulationState, simulate_force
 
 

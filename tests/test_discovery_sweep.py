@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from monitor.discovery import Discovery, SweepRecord
-from monitor.iotools.discovery import load_sweep_csv
-from monitor.reports.discovery import report_html
-from monitor.discovery.sweep import LawSweepBase, SweepProblem
 from monitor.datasets.discovery import SWEEP_TYPICAL_MAGNITUDES, simulate_sweep
+from monitor.discovery import Discovery, SweepRecord
+from monitor.discovery.sweep import LawSweepBase, SweepProblem
+from monitor.iotools.discovery import load_sweep_csv
 from monitor.physics.laws import CombinedLaw
+from monitor.reports.discovery import report_html
 
 DMA = Path(__file__).resolve().parents[2] / "shared" / "data" / "dma-sweep" / "freq_user_raw.csv"
 

@@ -13,10 +13,10 @@ import json
 import numpy as np
 import pytest
 
-from monitor.discovery import EFFECT_NAMES, Discovery, Run, TimeSeriesRecord
-from monitor.reports.discovery import discovery_json
 from monitor.datasets.discovery import TYPICAL_MAGNITUDES, simulate_recording
+from monitor.discovery import EFFECT_NAMES, Discovery, Run, TimeSeriesRecord
 from monitor.physics.laws import CombinedLaw
+from monitor.reports.discovery import discovery_json
 
 CONTRACT_KEYS = {"effects", "gap_before", "gap_after", "gap_metric", "steps"}
 

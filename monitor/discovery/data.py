@@ -1,6 +1,6 @@
 """The inputs of the discovery workflow, as small immutable values.
 
-Two kinds of data are supported (CONTRACT.md, ``discover``):
+Two kinds of data are supported (docs/contract.md, ``discover``):
 
 * :class:`TimeSeriesRecord` - time-domain force and displacement of one belt, in one or
   several runs (a run is a stretch of uniformly sampled data with one unknown initial state);
@@ -15,8 +15,8 @@ from functools import cached_property
 
 import numpy as np
 
-from monitor.physics.description import BeltDescription
 from monitor.errors import InputDataError
+from monitor.physics.description import BeltDescription
 
 __all__ = ["Run", "TimeSeriesRecord", "SweepRecord", "TIME_JITTER_FRACTION", "TEMPERATURE_LEVEL_C", "level_index",
            "count_levels"]

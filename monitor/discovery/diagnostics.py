@@ -22,8 +22,8 @@ import itertools
 
 import numpy as np
 
-from monitor.physics.fourier import fit_harmonic
 from monitor.discovery.sweep import linear_system
+from monitor.physics.fourier import fit_harmonic
 
 __all__ = ["time_diagnostics", "sweep_diagnostics", "time_signature", "sweep_signature"]
 
@@ -160,7 +160,7 @@ def time_signature(problem, fit, effect, residuals: dict, noise: dict) -> float:
     best = 0.0
     for start in _grid_points(new_params):
         theta = dict(fit.theta, **start)
-        blocks, targets = [], []
+        columns, targets = [], []
         for i, r in residuals.items():
             run = problem.runs[i]
             d = extended.design(problem, run, theta)
@@ -174,10 +174,11 @@ def time_signature(problem, fit, effect, residuals: dict, noise: dict) -> float:
                 d2 = extended.design(problem, run, dict(theta, **{p.name: theta[p.name] + h}))
                 moved = d2.known + d2.columns[:, old] @ beta
                 cols.append(((moved - base_prediction) / h)[:, None])
-            blocks.append((np.hstack(cols) / noise[i], r / noise[i]))
+            columns.append(np.hstack(cols) / noise[i])
+            targets.append(r / noise[i])
         # every run has the same columns, in the same order (a column may be zero in some runs)
-        X = np.vstack([b[0] for b in blocks])
-        y = np.concatenate([b[1] for b in blocks])
+        X = np.vstack(columns)
+        y = np.concatenate(targets)
         keep = np.linalg.norm(X, axis=0) > 0
         best = max(best, _score(y, X[:, keep], 1.0, None))
     return float(best)
@@ -185,7 +186,6 @@ def time_signature(problem, fit, effect, residuals: dict, noise: dict) -> float:
 
 def sweep_signature(problem, fit, effect, residuals: dict) -> float:
     """Signature score ``F`` of ``effect`` in the held-out relative residuals of a sweep fit."""
-
     extended = fit.model.with_effect(effect)
     new_params = effect.sweep_parameters(problem)
     index = np.concatenate([idx for _, idx in problem.folds])

@@ -1,6 +1,6 @@
 """The library of candidate effects: each a model extension with its own parameters.
 
-Every effect of the contract's table (CONTRACT.md, ``discover``) is a small class with
+Every effect of the contract's table (docs/contract.md, ``discover``) is a small class with
 
 * ``name`` and ``meaning`` (the contract's words) and ``signature`` (what it leaves in the
   residual of a model that lacks it);

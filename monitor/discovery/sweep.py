@@ -12,7 +12,7 @@ complex ``factor`` (a vertical shift, an amplitude factor, a channel skew's phas
 
 so storage and loss weigh alike across the decades a glass transition spans.
 
-The base model (CONTRACT.md) is one standard linear solid with constant parameters fitted to
+The base model (docs/contract.md) is one standard linear solid with constant parameters fitted to
 the data (:class:`FittedSweepBase`), or the one a baseline's law predicts at each point
 (:class:`LawSweepBase`).
 """
@@ -24,11 +24,11 @@ from typing import Mapping
 
 import numpy as np
 
-from monitor.physics.laws import CombinedLaw
 from monitor.discovery.data import SweepRecord
 from monitor.discovery.evidence import sweep_gap_metric
 from monitor.discovery.fitting import Nonlinear, minimise, solve_linear, standard_error_rows
 from monitor.discovery.viscoelastic import branches_from_sls, maxwell_modulus, sls_rows
+from monitor.physics.laws import CombinedLaw
 
 __all__ = ["SweepProblem", "FittedSweepBase", "LawSweepBase", "SweepModel", "SweepFit", "fit_sweep_model",
            "sweep_parameter_table", "pairwise_shifts", "linear_system"]
@@ -188,12 +188,12 @@ class SweepModel:
         return SweepModel(self.base, self.effects + (effect,))
 
     def parameters(self, problem: SweepProblem) -> tuple[Nonlinear, ...]:
-        params = [] if self._has_spectrum(problem) else list(self.base.parameters(problem))
+        params = [] if self._has_spectrum() else list(self.base.parameters(problem))
         for effect in self.effects:
             params += effect.sweep_parameters(problem)
         return tuple(params)
 
-    def _has_spectrum(self, problem) -> bool:
+    def _has_spectrum(self) -> bool:
         return any(e.spectrum for e in self.effects)
 
     def reduced_omega(self, problem: SweepProblem, index, theta) -> np.ndarray:
@@ -221,7 +221,7 @@ class SweepModel:
 
     def spectrum_for(self, problem: SweepProblem, theta) -> np.ndarray | None:
         """Relaxation times of the spectrum (if any) covering the reduced frequencies at ``theta``."""
-        if not self._has_spectrum(problem):
+        if not self._has_spectrum():
             return None
         wr = self.reduced_omega(problem, problem.all_points, theta)
         lo = np.floor(np.log10(1.0 / wr.max())) - 1
@@ -273,14 +273,14 @@ def fit_sweep_model(problem: SweepProblem, model: SweepModel, index, start: Mapp
             data_start = effect.sweep_start(problem, index)
             if data_start:
                 starts.append(dict(starts[0], **data_start))
-    best = None
+    best, best_cost = None, np.inf
     for known in starts:
         fit = _fit_from(problem, model, index, params, known, max_nfev)
         r = fit.relative_residual(problem, index)
         cost = float(r @ r)
-        if best is None or cost < best[0]:
-            best = (cost, fit)
-    return best[1]
+        if best is None or cost < best_cost:
+            best, best_cost = fit, cost
+    return best
 
 
 def _fit_from(problem, model, index, params, known, max_nfev) -> SweepFit:

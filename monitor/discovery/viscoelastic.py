@@ -1,7 +1,7 @@
 """Relaxation branches in the time and the frequency domain.
 
 A standard linear solid is a spring ``q0`` in parallel with one Maxwell branch (spring
-``Delta = E_m1 - q0``, relaxation time ``tau = p1``): the Wiechert form of PHYSICS.md section 1,
+``Delta = E_m1 - q0``, relaxation time ``tau = p1``): the Wiechert form of docs/physics.md §1,
 
     sigma_m = q0 eps + Delta m_tau(eps),    E*(w) = q0 + Delta i w tau / (1 + i w tau).
 
@@ -60,7 +60,7 @@ def maxwell_modulus(omega, relaxation_time_s) -> np.ndarray:
 
 def sls_from_branches(relaxed_MPa: float, branch_MPa: float, relaxation_time_s: float) -> StandardLinearSolid:
     """The standard linear solid ``q0 + Delta m_tau``: ``E_m1 = q0 + Delta``, ``E_m2 = q0 E_m1 / Delta``,
-    ``eta_m = tau (E_m1 + E_m2)`` (PHYSICS.md section 2).
+    ``eta_m = tau (E_m1 + E_m2)`` (docs/physics.md §2).
 
     Computed by the core's inversion at ``w tau = 1``, where ``E' = q0 + Delta/2`` and
     ``E'' = Delta/2``. Raises ``ValueError`` unless both moduli are positive.

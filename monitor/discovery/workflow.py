@@ -28,15 +28,23 @@ from typing import Sequence
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from monitor.errors import InputDataError
-from monitor.physics.laws import CombinedLaw
 from monitor.discovery.data import SweepRecord, TimeSeriesRecord
 from monitor.discovery.diagnostics import sweep_diagnostics, sweep_signature, time_diagnostics, time_signature
 from monitor.discovery.effects import LIBRARY, Effect
 from monitor.discovery.evidence import Comparison, GapEstimate, compare, noise_level, sweep_gap, time_gap
-from monitor.discovery.sweep import SweepFit, SweepModel, SweepProblem, fit_sweep_model, sweep_parameter_table
-from monitor.discovery.sweep import FittedSweepBase, LawSweepBase
-from monitor.discovery.timedomain import FittedBase, LawBase, TimeFit, TimeModel, TimeProblem, fit_time_model, parameter_table
+from monitor.discovery.runs import TimeProblem
+from monitor.discovery.sweep import (
+    FittedSweepBase,
+    LawSweepBase,
+    SweepFit,
+    SweepModel,
+    SweepProblem,
+    fit_sweep_model,
+    sweep_parameter_table,
+)
+from monitor.discovery.timedomain import FittedBase, LawBase, TimeFit, TimeModel, fit_time_model, parameter_table
+from monitor.errors import InputDataError
+from monitor.physics.laws import CombinedLaw
 
 __all__ = ["Discovery", "DiscoveryResult", "Step", "CandidateScore"]
 
@@ -199,6 +207,44 @@ class DiscoveryResult:
             "rejected_runs": dict(self.rejected_runs),
             "noise": {str(k): float(v) for k, v in self.noise.items()},
         }
+
+
+@dataclass(frozen=True, eq=False)
+class Trial:
+    """One candidate tried at one step: the current model extended by it, fitted and held out.
+
+    Attributes
+    ----------
+    effect : Effect
+        The candidate.
+    score : CandidateScore
+        Its signature, held-out gap and significance test, as reported.
+    model : TimeModel or SweepModel
+        The current model extended by the candidate.
+    fit : TimeFit or SweepFit
+        That model fitted to all data.
+    residuals : dict
+        Its held-out residuals by group (cross-validation refits started from ``fit``).
+    gap : GapEstimate
+        Its held-out gap.
+    """
+
+    effect: Effect
+    score: CandidateScore
+    model: TimeModel | SweepModel
+    fit: TimeFit | SweepFit
+    residuals: dict
+    gap: GapEstimate
+
+    @property
+    def mean_square(self) -> float:
+        """The held-out gap's square before clipping at zero: what trials are ranked by."""
+        return self.gap.mean_square
+
+    @property
+    def size(self) -> int:
+        """Fitted parameters of the extended model (nonlinear ones and linear coefficients)."""
+        return len(self.fit.theta) + len(self.fit.coefficients)
 
 
 class _TimeDomain:
@@ -369,15 +415,14 @@ class Discovery:
         self.max_effects = max_effects
 
     @staticmethod
-    def _choose(domain, significant: list):
+    def _choose(domain, significant: list[Trial]) -> Trial | None:
         """The best significant trial, or a simpler one it does not beat (parsimony)."""
         if not significant:
             return None
         best = significant[0]
-        size = lambda trial: len(trial[4].theta) + len(trial[4].coefficients)  # noqa: E731
-        simpler = sorted((t for t in significant[1:] if size(t) < size(best)), key=lambda t: (size(t), t[0]))
+        simpler = sorted((t for t in significant[1:] if t.size < best.size), key=lambda t: (t.size, t.mean_square))
         for other in simpler:
-            z = domain.compare(other[5], best[5], other[6], best[6], best[4]).statistic
+            z = domain.compare(other.residuals, best.residuals, other.gap, best.gap, best.fit).statistic
             if z < Z_TIE:
                 return other
         return best
@@ -415,7 +460,8 @@ class Discovery:
         rejected: tuple[CandidateScore, ...] = ()
         limit = len(candidates) if self.max_effects is None else min(self.max_effects, len(candidates))
         while candidates and len(steps) < limit:
-            trials, screened = [], []
+            trials: list[Trial] = []
+            screened: list[CandidateScore] = []
             signatures = sorted(((domain.signature(full, e, residuals), k, e) for k, e in enumerate(candidates)),
                                 key=lambda item: (-item[0], item[1]))
             for rank, (signature, _, effect) in enumerate(signatures):
@@ -427,17 +473,17 @@ class Discovery:
                 ext_res = domain.heldout(extended, ext_full)
                 ext_gap = domain.gap(ext_res)
                 score = CandidateScore(effect.name, signature, ext_gap.gap, domain.compare(residuals, ext_res, gap, ext_gap, ext_full))
-                trials.append((ext_gap.mean_square, score, effect, extended, ext_full, ext_res, ext_gap))
-            trials.sort(key=lambda item: item[0])
-            scores = tuple(t[1] for t in trials) + tuple(screened)
-            best = self._choose(domain, [t for t in trials if t[1].significant])
+                trials.append(Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap))
+            trials.sort(key=lambda t: t.mean_square)
+            scores = tuple(t.score for t in trials) + tuple(screened)
+            best = self._choose(domain, [t for t in trials if t.score.significant])
             if best is None:
                 rejected = scores
                 break
-            _, score, effect, model, full, new_res, new_gap = best
-            steps.append(Step(effect.name, gap.gap, new_gap.gap, score.comparison, scores, domain.parameters(full)))
-            residuals, gap = new_res, new_gap
-            candidates = [c for c in candidates if c is not effect]
+            steps.append(Step(best.effect.name, gap.gap, best.gap.gap, best.score.comparison, scores,
+                              domain.parameters(best.fit)))
+            model, full, residuals, gap = best.model, best.fit, best.residuals, best.gap
+            candidates = [c for c in candidates if c is not best.effect]
         return DiscoveryResult(
             domain=domain.kind,
             effects=tuple(s.effect for s in steps),
