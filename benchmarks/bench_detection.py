@@ -7,7 +7,7 @@ Two sources of data (``--source``):
 
 * ``scenario`` (default): the replay issue's scenarios - MCAP recordings written by
   :func:`monitor.datasets.scenario.write_scenario`, replayed by :func:`pipelines.replay.replay` with the
-  detection stage (:class:`pipelines.detect.DetectionStage`), exactly as ``belt-monitor replay
+  detector (:class:`monitor.detection.Detector`), exactly as ``belt-monitor replay
   --baseline`` runs;
 * ``synthetic``: the window-level generator :mod:`monitor.datasets.evaluation` (same physics core, no
   MCAP), faster.
@@ -158,7 +158,10 @@ def true_change_from_truth(truth: pd.DataFrame, bin_s: float) -> pd.Series:
 
 def scenario_case(belt_id, seed, days, conditions, params) -> Case:
     from monitor.datasets import Scenario, write_scenario
-    from pipelines.detect import DetectionStage, fit_baselines_from_recordings
+    from monitor.detection import Detector
+    from monitor.identification.stream import identify_frames
+    from monitor.iotools.recording import read_recordings
+    from pipelines.baselines import fit_baselines
     from pipelines.replay import replay
 
     with tempfile.TemporaryDirectory(prefix="bench-detection-") as tmp:
@@ -166,13 +169,15 @@ def scenario_case(belt_id, seed, days, conditions, params) -> Case:
         t0 = time.perf_counter()
         com_rec, _ = write_scenario(Scenario.from_mapping(scenario_mapping(belt_id, START - pd.Timedelta(days=7), 7, seed, {})),
                                     tmp / "commissioning.mcap")
-        baseline = fit_baselines_from_recordings([com_rec], bin_s=params.drift.bin_s, out_dir=tmp / "commissioning")[belt_id]
-        com_windows = pd.read_parquet(tmp / "commissioning" / "windows.parquet")
+        commissioning = identify_frames(read_recordings([com_rec]))
+        baseline = fit_baselines(commissioning.windows, commissioning.rejects, commissioning.descriptions,
+                                 bin_s=params.drift.bin_s)[belt_id]
+        com_windows = commissioning.windows
         rec, truth_path = write_scenario(Scenario.from_mapping(scenario_mapping(belt_id, START, days, seed + 1000, conditions)),
                                          tmp / "evaluation.mcap")
         t1 = time.perf_counter()
-        stage = DetectionStage({belt_id: baseline}, params, stream=None)
-        replay([rec], tmp / "evaluation", window_sink=stage, results_mcap=False, progress=False)
+        replay([rec], tmp / "evaluation", detector=Detector({belt_id: baseline}, params), results_mcap=False,
+               progress=False)
         t2 = time.perf_counter()
         out = tmp / "evaluation"
         windows = pd.read_parquet(out / "windows.parquet")

@@ -22,7 +22,8 @@ import pandas as pd
 
 from monitor.datasets import Scenario, write_scenario
 from monitor.store import ResultsStore
-from pipelines.job import DaskEngine, LocalEngine, process_file, run_job
+from pipelines.engines import DaskEngine, LocalEngine
+from pipelines.job import process_file, run_job
 from pipelines.jobspec import load_job_spec
 
 

@@ -137,11 +137,11 @@ def _child_replay(path: str, out: str) -> dict:
 
 
 def _child_replay_detect(path: str, out: str) -> dict:
-    from pipelines.detect import DetectionStage
+    from monitor.detection import Detector
     from pipelines.replay import replay
 
     start = time.perf_counter()
-    result = replay(path, out, progress=False, window_sink=DetectionStage(stream=None))
+    result = replay(path, out, progress=False, detector=Detector())
     return {"seconds": time.perf_counter() - start, "samples": result.report.belts["bench"].samples["tension"]}
 
 

@@ -13,7 +13,14 @@ import sys
 from pathlib import Path
 
 from pipelines.cli import main as belt_monitor
-from pipelines.detect import DEMO, OUTPUT_NAMES
+from pipelines.outputs import DETECTION_OUTPUTS
+
+_FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
+#: The bundled demonstration: a degumming recording and its belt's commissioning baseline.
+DEMO = {
+    "recording": _FIXTURES / "recordings" / "degumming.mcap",
+    "baseline": _FIXTURES / "baselines" / "b1.json",
+}
 
 
 def main(argv: list[str]) -> int:
@@ -25,7 +32,7 @@ def main(argv: list[str]) -> int:
     summary = json.loads((out_dir / "summary.json").read_text(encoding="utf-8"))
     for belt_id, now in (summary.get("stage") or {}).get("now", {}).items():
         print(f"  belt {belt_id} now: {now['level']}" + (f" ({now['cause']})" if now["cause"] else ""))
-    report = (out_dir / OUTPUT_NAMES["report"]).resolve()
+    report = (out_dir / DETECTION_OUTPUTS["report"]).resolve()
     print(f"\nThe maintenance report is at: {report}\n(one self-contained file: open it in any browser, no network needed)")
     return 0
 

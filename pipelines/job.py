@@ -24,11 +24,7 @@ day late or is rewritten) is stored with ``late_data`` true and no detection col
 from __future__ import annotations
 
 import hashlib
-import json
-import os
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,16 +42,18 @@ from monitor.detection import (
     merge_alert_records,
 )
 from monitor.errors import InputDataError
+from monitor.identification.stream import identify_frames
+from monitor.iotools.detection_files import read_baselines
+from monitor.iotools.recording import read_recordings
 from monitor.physics.description import BeltDescription
 from monitor.store import ResultsStore
 from monitor.times import iso_utc, times_ns
+from pipelines.engines import make_engine
 from pipelines.jobspec import JobSpec
+from pipelines.notify import notify
 
-__all__ = ["FileOutcome", "process_file", "BeltDetection", "detect_belt", "LocalEngine", "DaskEngine", "make_engine", "run_job", "JobRunReport",
-           "select_new_files", "file_key"]
-
-_DETECTION_COLUMNS = ("risk", "alert_level", "cause")
-
+__all__ = ["FileOutcome", "process_file", "BeltDetection", "detect_belt", "run_job", "JobRunReport", "select_new_files",
+           "file_key"]
 
 def file_key(path: str | Path) -> str:
     """The deterministic key of an input file's parts (a digest of its resolved path)."""
@@ -110,108 +108,31 @@ class FileOutcome:
 
 
 def process_file(path: str, belt_overrides: dict | None = None) -> FileOutcome:
-    """Identify every window of one recording (the replay, without detection).
+    """Identify every window of one recording (the replay's core, without detection).
 
     Runs on an engine's worker: it reads only ``path`` and returns plain data. Unusable
     input (not MCAP, no belt channel...) is not an error of the job: it is returned in
     ``error`` and the file is recorded as processed.
     """
-    from pipelines.replay import replay
-
     started = time.perf_counter()
     st = Path(path).stat()  # before reading: a change while it is read counts as new next time
     identity = (str(path), file_key(path), st.st_size, st.st_mtime_ns, _digest(Path(path)))
-    with tempfile.TemporaryDirectory(prefix="belt-job-") as tmp:
-        try:
-            result = replay([path], tmp, belt_config=(None, dict(belt_overrides or {})), results_mcap=False,
-                            progress=False)
-        except InputDataError as exc:
-            return FileOutcome(*identity, pd.DataFrame(), pd.DataFrame(), error=str(exc),
-                               elapsed_s=time.perf_counter() - started)
-        windows = pd.read_parquet(result.outputs["windows"])
-        rejects = pd.read_parquet(result.outputs["rejects"])
-    summary = result.summary
-    descriptions = {b: v.get("description", {}) for b, v in summary["belts"].items()}
-    return FileOutcome(*identity, windows, rejects, tuple(summary["lost"]), tuple(summary["ignored_topics"]),
-                       descriptions, None, time.perf_counter() - started)
+    try:
+        reader = read_recordings([path], belt_config=(None, dict(belt_overrides or {})))
+        frames = identify_frames(reader)
+    except InputDataError as exc:
+        return FileOutcome(*identity, pd.DataFrame(), pd.DataFrame(), error=str(exc),
+                           elapsed_s=time.perf_counter() - started)
+    report = reader.report
+    descriptions = {b: s.description.to_strings() for b, s in report.belts.items()}
+    return FileOutcome(*identity, frames.windows, frames.rejects, tuple(report.lost_lines()),
+                       tuple(report.ignored_topics), descriptions, None, time.perf_counter() - started)
 
 
-class LocalEngine:
-    """Tasks run one after another in this process."""
-
-    name = "local"
-
-    def map(self, func, *iterables, progress=None) -> list:
-        """``[func(*args) for args in zip(*iterables)]``; ``progress(1)`` after each task."""
-        out = []
-        for args in zip(*iterables):
-            out.append(func(*args))
-            if progress is not None:
-                progress(1)
-        return out
-
-    def close(self) -> None:
-        pass
 
 
-class DaskEngine:
-    """Tasks run on a dask.distributed cluster.
-
-    Parameters
-    ----------
-    scheduler : str
-        Address of a running scheduler (``tcp://host:8786``); empty for a local cluster of
-        ``workers`` processes on this machine.
-    workers : int
-        Workers of the local cluster (one thread each).
-
-    Workers must have this package installed and see the input files at the same paths
-    (a shared file system); only results travel back to this process, which alone writes
-    the store.
-    """
-
-    name = "dask"
-
-    def __init__(self, scheduler: str = "", workers: int = 2):
-        from dask.distributed import Client, LocalCluster
-
-        self._cluster = None
-        if scheduler:
-            self.client = Client(scheduler, timeout="30s")
-        else:
-            self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=40)
-            self.client = Client(self._cluster)
-
-    def map(self, func, *iterables, progress=None) -> list:
-        """The results of ``func`` over the iterables, in order, computed on the cluster."""
-        from dask.distributed import as_completed
-
-        iterables = [list(it) for it in iterables]
-        if not iterables or not iterables[0]:
-            return []
-        # data (frames, baselines, states) goes to the workers once, ahead of the tasks, rather
-        # than inside the task graph; file paths and belt ids travel as they are
-        iterables = [it if all(isinstance(v, str) for v in it) else self.client.scatter(it) for it in iterables]
-        futures = self.client.map(func, *iterables, pure=False)
-        if progress is not None:
-            for _ in as_completed(futures):
-                progress(1)
-        return self.client.gather(futures)
-
-    def close(self) -> None:
-        self.client.close()
-        if self._cluster is not None:
-            self._cluster.close()
 
 
-def make_engine(name: str, scheduler: str = "", workers: int = 2):
-    """An engine by name (``local`` or ``dask``)."""
-    if name == "local":
-        return LocalEngine()
-    if name == "dask":
-        return DaskEngine(scheduler, workers)
-    raise ValueError(f"unknown engine {name!r}")
 
 
 @dataclass(frozen=True)
@@ -269,8 +190,6 @@ def select_new_files(spec: JobSpec, manifest: dict, now: float | None = None) ->
 
 def _baselines(spec: JobSpec) -> tuple[dict, dict]:
     """``{belt_id: baseline}`` and ``{belt_id: JSON text}`` of the job's learned baselines."""
-    from pipelines.detect import read_baselines
-
     baselines, texts = {}, {}
     for belt_id, config in spec.belts.items():
         if config.baseline is None:
@@ -398,35 +317,6 @@ def _concat(frames) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def _notify(spec: JobSpec, alerts: list[dict], stream) -> list[dict]:
-    """Append new alerts to the alerts file and run the command for each; return those sent."""
-    sent = []
-    path = spec.alerts_file
-    seen = set()
-    if path is not None and path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                a = json.loads(line)
-                seen.add((a["belt_id"], a["level"], a["cause"], a["t_first"]))
-    for record in alerts:
-        key = (record["belt_id"], record["level"], record["cause"], record["t_first"])
-        if path is not None and key not in seen:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with open(path, "a", encoding="utf-8") as fh:
-                fh.write(json.dumps(record, sort_keys=True) + "\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-        if spec.alert_command:
-            env = dict(os.environ, BELT_ID=record["belt_id"], ALERT_LEVEL=record["level"], ALERT_CAUSE=record["cause"])
-            cwd = spec.source.parent if spec.source is not None else None  # relative paths as in the spec
-            proc = subprocess.run(spec.alert_command, shell=True, input=json.dumps(record), text=True, env=env,
-                                  capture_output=True, cwd=cwd)
-            if proc.returncode != 0:
-                print(f"belt-monitor: alert command failed ({proc.returncode}) for {record['belt_id']} "
-                      f"{record['level']}: {' '.join(proc.stderr.split())[:200]}; it will be retried next run", file=stream)
-                continue
-        sent.append(record)
-    return sent
 
 
 def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=None, now: float | None = None) -> JobRunReport:
@@ -529,7 +419,7 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         run.commit(alerts_jsonl=alerts_to_jsonl(merged))
 
         pending = store.manifest().get("pending_notifications", [])
-        sent = _notify(spec, pending, stream) if pending else []
+        sent = notify(spec, pending, stream) if pending else []
         if sent:
             done = {(a["belt_id"], a["level"], a["cause"], a["t_first"]) for a in sent}
             run = store.begin()

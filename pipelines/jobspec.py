@@ -33,12 +33,12 @@ from pathlib import Path
 from monitor.errors import ConfigError
 from monitor.iotools.config import read_toml
 from monitor.physics.description import BELT_KEYS, BeltDescription
+from pipelines.engines import ENGINES
 
 __all__ = ["JobSpec", "BeltJobConfig", "load_job_spec"]
 
 _JOB_KEYS = {"name", "inputs", "store", "settle_s", "engine", "scheduler", "workers"}
 _ALERT_KEYS = {"file", "command"}
-ENGINES = ("local", "dask")
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from monitor.detection import Detector
+from monitor.iotools.detection_files import read_baselines
 from pipelines.cli import main
-from pipelines.detect import DEMO, DetectionStage, read_baselines
+from pipelines.demo import DEMO
 from pipelines.replay import replay
 
 RECORDINGS = Path(__file__).resolve().parent.parent / "fixtures" / "recordings"
@@ -21,8 +23,7 @@ RECORDINGS = Path(__file__).resolve().parent.parent / "fixtures" / "recordings"
 def healthy_run(tmp_path_factory):
     """The healthy recording replayed with belt b1's baseline (the replay's output directory)."""
     out = tmp_path_factory.mktemp("healthy")
-    replay([RECORDINGS / "healthy.mcap"], out, window_sink=DetectionStage.from_files(DEMO["baseline"], stream=None),
-           progress=False)
+    replay([RECORDINGS / "healthy.mcap"], out, detector=Detector(read_baselines(DEMO["baseline"])), progress=False)
     return out
 
 
@@ -37,11 +38,11 @@ def test_a_described_belt_without_baseline_gets_the_paper_laws_for_its_own_geome
     from monitor.physics.description import BeltDescription
     from monitor.physics.model import BeltGeometry
 
-    stage = DetectionStage.from_files(DEMO["baseline"], stream=None)
-    stage.describe("b1", BeltDescription(belt_id="b1"))  # has a learned baseline: kept
-    stage.describe("b2", BeltDescription(belt_id="b2", geometry=BeltGeometry(width_mm=1200.0)))
-    assert stage.detector.baseline_for("b1").kind == "learned"
-    other = stage.detector.baseline_for("b2")
+    detector = Detector(read_baselines(DEMO["baseline"]))
+    detector.describe("b1", BeltDescription(belt_id="b1"))  # has a learned baseline: kept
+    detector.describe("b2", BeltDescription(belt_id="b2", geometry=BeltGeometry(width_mm=1200.0)))
+    assert detector.baseline_for("b1").kind == "learned"
+    other = detector.baseline_for("b2")
     assert other.kind == "paper" and other.geometry.width_mm == 1200.0
 
 
@@ -52,7 +53,7 @@ def test_windows_detection_cannot_use_are_handed_out_as_rejects(tmp_path, health
     windows = windows[[c for c in empty_windows_frame().columns if c in windows.columns]]  # as the replay hands them
     bad = windows.index[::50]
     windows.loc[bad, "a1_N"] = -windows.loc[bad, "a1_N"]  # a negative damping coefficient
-    stage = DetectionStage.from_files(DEMO["baseline"], stream=None)
+    stage = Detector(read_baselines(DEMO["baseline"]))
     kept = stage.update(windows, empty_rejects_frame())
     dropped = stage.take_rejects()
     assert len(kept) == len(windows) - len(bad) and len(dropped) == len(bad)
@@ -61,7 +62,7 @@ def test_windows_detection_cannot_use_are_handed_out_as_rejects(tmp_path, health
     # the columns and types of the replay's rejects, so that it can write them in the same file
     pd.testing.assert_series_equal(dropped.dtypes, empty_rejects_frame().dtypes)
     assert stage.take_rejects().empty  # handed out once
-    assert stage.finish(tmp_path)["detector_rejects"] == len(bad)
+    assert len(stage.finish().rejects) == len(bad)
 
 
 def test_baseline_fit_command_from_a_recording_and_from_windows(tmp_path, healthy_run, capsys):

@@ -17,7 +17,8 @@ import pytest
 from monitor.errors import JobLockedError
 from monitor.store import ResultsStore
 from pipelines.cli import main
-from pipelines.job import DaskEngine, run_job
+from pipelines.engines import DaskEngine
+from pipelines.job import run_job
 from pipelines.jobspec import load_job_spec
 from tests.jobdata import week_of_daily_files
 

@@ -12,9 +12,12 @@ from mcap.reader import make_reader
 
 from monitor.datasets import write_scenario
 from monitor.errors import InputDataError
+from monitor.identification.stream import MapStage, PassThrough, identify_frames
+from monitor.iotools.recording import read_recordings
 from monitor.iotools.recording.container import scan_file
 from pipelines.cli import main
-from pipelines.replay import OUTPUT_NAMES, replay
+from pipelines.outputs import REPLAY_OUTPUTS
+from pipelines.replay import replay
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "recordings"
 FOREIGN = sorted(Path(__file__).resolve().parents[2].joinpath("shared", "data", "mcap-foreign").glob("*.mcap"))
@@ -73,7 +76,7 @@ def test_identified_values_match_the_truth(round_trip):
 def test_output_files_and_columns(round_trip):
     _, _, result = round_trip
     out = result.out_dir
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_NAMES.values())
+    assert sorted(p.name for p in out.iterdir()) == sorted(REPLAY_OUTPUTS.values())
     windows = pd.read_parquet(out / "windows.parquet")
     assert [c for c in CONTRACT_COLUMNS if c not in windows] == []
     for name in ("windows", "rejects"):
@@ -108,8 +111,8 @@ def test_results_mcap_has_scalar_topics_per_quantity(round_trip):
     assert got[0]["timestamp"]["sec"] == mid.iloc[0].value // 10**9
 
 
-class Stage:
-    """A stand-in for issue 4's detection stage."""
+class Stage(PassThrough):
+    """A stage recording what it sees."""
 
     def __init__(self):
         self.calls = []
@@ -124,56 +127,32 @@ class Stage:
         self.calls.append((belts, windows["t_start"].tolist(), len(rejects)))
         return windows.assign(risk=0.25)
 
-    def finish(self, out_dir):
-        return {"alerts": {"b1": 2}, "note": str(out_dir.name)}
+    def finish(self):
+        return {"calls": len(self.calls)}
 
 
 def test_a_stage_sees_each_belt_in_time_order_and_adds_columns(tmp_path):
     sc = scenario({"belts": [{"belt_id": "b1"}, {"belt_id": "b2", "schedule": {"frequency_Hz": 0.05}}]})
     recording, _ = write_scenario(sc, tmp_path / "two.mcap")
     stage = Stage()
-    result = replay(recording, tmp_path / "out", window_sink=stage, chunk_samples=500)
-    assert len(stage.calls) > 4
+    frames = identify_frames(read_recordings(recording, chunk_samples=500), stage=stage)
+    plain = replay(recording, tmp_path / "plain", chunk_samples=500)
+    assert len(stage.calls) > 4 and frames.stage_result == {"calls": len(stage.calls)}
     assert {b: d.belt_id for b, d in stage.described.items()} == {"b1": "b1", "b2": "b2"}
     for belt in ("b1", "b2"):
         times = [t for belts, ts, _ in stage.calls if belts == [belt] for t in ts]
-        assert times == sorted(times) and len(times) == result.belts[belt]["windows"]
-    windows = pd.read_parquet(result.outputs["windows"])
-    assert (windows["risk"] == 0.25).all()
-    summary = result.summary
-    assert summary["belts"]["b1"]["counts"]["alerts"] == 2 and summary["stage"]["note"] == "out"
-    # a plain callable is a stage too
-    plain = replay(recording, tmp_path / "plain", window_sink=lambda w, r: w.assign(cause="none"))
-    assert set(pd.read_parquet(plain.outputs["windows"])["cause"]) == {"none"}
+        assert times == sorted(times) and len(times) == plain.belts[belt]["windows"]
+    assert (frames.windows["risk"] == 0.25).all()
+    # a function is a stage too
+    mapped = identify_frames(read_recordings(recording), stage=MapStage(lambda w, r: w.assign(cause="none")))
+    assert set(mapped.windows["cause"]) == {"none"} and len(mapped.windows) == len(frames.windows)
 
 
-class Alert:
-    def __init__(self, belt_id):
-        self.belt_id = belt_id
-
-
-class Outcome:
-    alerts = (Alert("b1"), Alert("b1"), Alert("b2"))
-
-
-class ObjectStage:
-    """A stage whose finish() takes no argument and returns an object with alerts."""
+class BrokenDetector(PassThrough):
+    """A detector that fails on its first batch."""
 
     def update(self, windows, rejects):
-        return windows
-
-    def finish(self):
-        return Outcome()
-
-
-def test_a_stage_result_object_gives_the_alert_counts(tmp_path):
-    sc = scenario({"belts": [{"belt_id": "b1"}, {"belt_id": "b2"}]})
-    recording, _ = write_scenario(sc, tmp_path / "two.mcap")
-    result = replay(recording, tmp_path / "out", window_sink=ObjectStage())
-    assert isinstance(result.stage, Outcome)
-    counts = {b: result.belts[b]["alerts"] for b in ("b1", "b2")}
-    assert counts == {"b1": 2, "b2": 1} and result.summary["totals"]["alerts"] == 3
-    assert result.summary["stage"] == {"result": "Outcome"}
+        raise RuntimeError("stage failed")
 
 
 def test_a_failed_run_leaves_no_partial_files(tmp_path, round_trip):
@@ -182,11 +161,8 @@ def test_a_failed_run_leaves_no_partial_files(tmp_path, round_trip):
     out.mkdir()
     (out / "windows.parquet").write_text("the previous run's output")
 
-    def broken(windows, rejects):
-        raise RuntimeError("stage failed")
-
     with pytest.raises(RuntimeError):
-        replay(recording, out, window_sink=broken)
+        replay(recording, out, detector=BrokenDetector())
     assert [p.name for p in out.iterdir()] == ["windows.parquet"]
     assert (out / "windows.parquet").read_text() == "the previous run's output"
 
@@ -328,11 +304,11 @@ def test_operating_point_steps_inside_a_continuous_recording(tmp_path):
     assert np.max(np.abs(z)) < 5
 
 
-def test_windows_a_stage_drops_are_written_as_rejects(tmp_path):
-    """A stage's take_rejects() rows go to rejects.parquet and the counts still add up."""
+def test_windows_a_stage_drops_are_handed_out_as_rejects():
+    """A stage's take_rejects() rows join the rejects and the counts still add up."""
     from monitor.identification.frames import empty_rejects_frame
 
-    class DropFirst:
+    class DropFirst(PassThrough):
         def __init__(self):
             self.dropped = empty_rejects_frame()
 
@@ -350,9 +326,8 @@ def test_windows_a_stage_drops_are_written_as_rejects(tmp_path):
             out, self.dropped = self.dropped, empty_rejects_frame()
             return out
 
-    plain = replay(FIXTURES / "healthy.mcap", tmp_path / "plain", results_mcap=False)
-    staged = replay(FIXTURES / "healthy.mcap", tmp_path / "staged", results_mcap=False, window_sink=DropFirst())
-    rejects = pd.read_parquet(staged.outputs["rejects"])
-    n_drop = int((rejects["reason"] == "stage_drop").sum())
-    assert n_drop > 0 and staged.windows == plain.windows - n_drop and staged.rejects == plain.rejects + n_drop
-    assert staged.summary["belts"]["b1"]["counts"]["reject_reasons"]["stage_drop"] == n_drop
+    plain = identify_frames(read_recordings(FIXTURES / "healthy.mcap"))
+    staged = identify_frames(read_recordings(FIXTURES / "healthy.mcap"), stage=DropFirst())
+    n_drop = int((staged.rejects["reason"] == "stage_drop").sum())
+    assert n_drop > 0 and len(staged.windows) == len(plain.windows) - n_drop
+    assert len(staged.rejects) == len(plain.rejects) + n_drop

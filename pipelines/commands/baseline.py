@@ -1,11 +1,11 @@
 """``belt-monitor baseline fit INPUT [INPUT ...] --out BASELINE.json``: learn belts' own baselines.
 
-INPUT is either MCAP recordings of healthy commissioning (replayed into a temporary directory,
-:func:`pipelines.detect.fit_baselines_from_recordings`; ``--belt`` applies as in the replay), or
+INPUT is either MCAP recordings of healthy commissioning (identified as a replay would,
+:func:`pipelines.baselines.fit_baselines_from_recordings`; ``--belt`` applies as in the replay), or
 ``windows.parquet`` files / replay output directories (``rejects.parquet`` and ``summary.json``
 beside them are used when present: the rejects for the reference reject fraction, the summary
 for each belt's description, with ``--belt`` over it). One baseline is learned per belt
-(:func:`pipelines.detect.fit_baselines`); all go into one JSON file.
+(:func:`pipelines.baselines.fit_baselines`); all go into one JSON file.
 """
 from __future__ import annotations
 
@@ -20,8 +20,9 @@ import pandas as pd
 from monitor.detection import OBSERVABLES
 from monitor.errors import ConfigError, InputDataError
 from monitor.iotools.config import load_belt_file
+from monitor.iotools.detection_files import write_baselines
 from monitor.physics.description import BeltDescription
-from pipelines.detect import fit_baselines, fit_baselines_from_recordings, write_baselines
+from pipelines.baselines import fit_baselines, fit_baselines_from_recordings
 
 
 def register(subparsers) -> None:

@@ -60,11 +60,13 @@ def run(args: argparse.Namespace) -> int:
     from pipelines.replay import format_summary, replay
 
     topic_map = load_topic_map(args.topic_map) if args.topic_map is not None else None
-    stage = None
+    detector = None
     if not args.no_detection:
-        from pipelines.detect import DetectionStage
+        from monitor.detection import Detector
+        from monitor.iotools.detection_files import read_baselines, read_state
 
-        stage = DetectionStage.from_files(args.baseline, state_path=args.state)
+        baselines = read_baselines(args.baseline) if args.baseline is not None else {}
+        detector = Detector(baselines, state=read_state(args.state) if args.state is not None else None)
     elif args.baseline is not None or args.state is not None:
         raise ConfigError("--baseline and --state need detection; drop --no-detection")
     result = replay(
@@ -74,8 +76,10 @@ def run(args: argparse.Namespace) -> int:
         belt_file=args.belt,
         settings=_settings(args),
         results_mcap=not args.no_results_mcap,
-        window_sink=stage,
+        detector=detector,
     )
+    for note in result.detection.notes if result.detection is not None else ():
+        print(f"belt-monitor: caution: {note}", file=sys.stderr)
     if not args.quiet:
         print(format_summary(result), file=sys.stderr)
     return 0
