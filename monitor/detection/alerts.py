@@ -4,7 +4,7 @@ An episode is a run of consecutive evidence bins at the same ``level`` (``watch`
 ``warning``, ``alarm``) and ``cause``; an escalation from ``warning`` to ``alarm`` ends one
 episode and starts another, so the first warning and the first alarm are separate records.
 
-Record keys (CONTRACT.md: ``belt_id``, ``level``, ``cause``, ``t_first``, ``t_last`` and the
+Record keys (docs/contract.md: ``belt_id``, ``level``, ``cause``, ``t_first``, ``t_last`` and the
 evidence), all times ISO-8601 UTC:
 
 * ``t_first`` - start of the first window of the first bin of the episode;
@@ -19,13 +19,20 @@ evidence), all times ISO-8601 UTC:
   was raised and at its last bin (stiffness and loss-factor change with standard errors, the
   CUSUM sums, isolation risk, data quality, out-of-domain fraction, operating range, the
   reason for the cause).
+
+An episode is identified across resumed runs by :func:`alert_key`, ``(belt_id, level, cause,
+t_first)``, of an :class:`Alert` or of its record alike.
 """
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
-__all__ = ["Alert", "alerts_to_jsonl", "alerts_from_jsonl", "merge_alert_records"]
+__all__ = ["Alert", "alert_key", "alerts_to_jsonl", "alerts_from_jsonl", "merge_alert_records"]
+
+#: What identifies an episode across resumed runs.
+_KEY_FIELDS = ("belt_id", "level", "cause", "t_first")
 
 
 @dataclass(frozen=True)
@@ -45,8 +52,8 @@ class Alert:
 
     @property
     def key(self) -> tuple[str, str, str, str]:
-        """What identifies an episode across resumed runs."""
-        return (self.belt_id, self.level, self.cause, self.t_first)
+        """What identifies an episode across resumed runs (:func:`alert_key`)."""
+        return alert_key(self)
 
     def extended(self, t_last: str, risk: float, latest: dict) -> "Alert":
         """The episode with one more bin."""
@@ -71,6 +78,17 @@ class Alert:
                    float(record.get("peak_risk", 0.0)), bool(record.get("open", False)), dict(record.get("evidence", {})))
 
 
+def alert_key(alert: Alert | Mapping) -> tuple[str, str, str, str]:
+    """``(belt_id, level, cause, t_first)`` of an :class:`Alert` or of its record (:meth:`Alert.to_record`).
+
+    Two alerts with the same key are the same episode (a resumed run writes an open episode
+    again); :func:`merge_alert_records` keeps the last of them.
+    """
+    if isinstance(alert, Mapping):
+        return tuple(alert[name] for name in _KEY_FIELDS)
+    return tuple(getattr(alert, name) for name in _KEY_FIELDS)
+
+
 def alerts_to_jsonl(alerts) -> str:
     """One JSON object per line, in the given order."""
     return "".join(json.dumps(a.to_record(), sort_keys=True) + "\n" for a in alerts)
@@ -82,7 +100,7 @@ def alerts_from_jsonl(text: str) -> list[Alert]:
 
 
 def merge_alert_records(alerts) -> list[Alert]:
-    """Merge alerts of resumed runs: the same episode (same :attr:`Alert.key`) keeps its last record.
+    """Merge alerts of resumed runs: the same episode (same :func:`alert_key`) keeps its last record.
 
     Parameters
     ----------
@@ -96,5 +114,5 @@ def merge_alert_records(alerts) -> list[Alert]:
     """
     latest: dict = {}
     for a in alerts:
-        latest[a.key] = a
+        latest[alert_key(a)] = a
     return sorted(latest.values(), key=lambda a: (a.belt_id, a.t_first, a.t_raised))

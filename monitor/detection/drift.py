@@ -18,12 +18,12 @@ damping coefficient) and covariance ``C``:
   change (:func:`monitor.detection.deviations.signature_contrasts`) since that side last left zero (the
   CUSUM's estimate of the change and of when it began), with the loss-factor rise a degumming
   would cause at those bins' operating points, used to name the cause
-  (:func:`monitor.detection.detector.classify_cause`);
+  (:func:`monitor.detection.cause.classify_cause`);
 * an EWMA of the deviation vector with weight ``lambda`` and its covariance
   (``V <- (1-lambda)^2 V + lambda^2 C``), the smoothed trend a report shows.
 
-Everything is a small frozen value with ``to_dict``/``from_dict``: a run can be saved and
-resumed, and processing a week in daily pieces gives the same numbers as one run.
+Everything is a small frozen value with ``to_dict``/``from_dict`` (:mod:`monitor.detection.codec`):
+a run can be saved and resumed, and processing a week in daily pieces gives the same numbers as one run.
 
 Parameters (explicit, in :class:`DriftParameters`): ``bin_s`` 3600 s, ``allowance`` k = 1
 (a reference shift of 2 standard deviations: in a new period the baseline's error is only
@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from monitor.detection.codec import PlainData
 from monitor.detection.deviations import signature_contrasts
 
 __all__ = ["DriftParameters", "ChangeEvidence", "DriftState", "DriftStep", "update_drift"]
@@ -77,7 +78,7 @@ class DriftParameters:
 
 
 @dataclass(frozen=True)
-class ChangeEvidence:
+class ChangeEvidence(PlainData):
     """Inverse-variance means of the bins' signature contrasts since a CUSUM side left zero.
 
     The contrasts of bin ``b`` are ``x_b = (stiffness change, loss-factor change)`` with
@@ -102,7 +103,7 @@ class ChangeEvidence:
         Sum of the bins' data-quality scores (their mean tells whether bad data coincided).
     degumming_ratio_sum : float
         ``sum r_b / V_b,11`` with ``r_b`` the bin's loss-factor rise per unit stiffness loss of a
-        degumming with unchanged damping (:func:`monitor.detection.deviations.degumming_loss_factor_ratio`).
+        degumming with unchanged damping (:func:`monitor.detection.observables.degumming_loss_factor_ratio`).
     """
 
     weights: tuple[float, ...] = (0.0, 0.0)
@@ -150,22 +151,9 @@ class ChangeEvidence:
         """Mean data-quality score of the bins of the change (0 when empty)."""
         return self.data_quality_sum / self.n_bins if self.n_bins else 0.0
 
-    def to_dict(self) -> dict:
-        """Plain data."""
-        return {"weights": list(self.weights), "weighted_sum": list(self.weighted_sum), "cross": self.cross,
-                "n_bins": self.n_bins, "t_start": self.t_start, "data_quality_sum": self.data_quality_sum,
-                "degumming_ratio_sum": self.degumming_ratio_sum}
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "ChangeEvidence":
-        """Inverse of :meth:`to_dict`."""
-        return cls(tuple(map(float, data["weights"])), tuple(map(float, data["weighted_sum"])), float(data["cross"]),
-                   int(data["n_bins"]), data["t_start"], float(data["data_quality_sum"]),
-                   float(data["degumming_ratio_sum"]))
-
 
 @dataclass(frozen=True)
-class DriftState:
+class DriftState(PlainData):
     """CUSUM sums, change evidence and EWMA of one belt.
 
     Attributes
@@ -202,20 +190,6 @@ class DriftState:
     def change(self) -> ChangeEvidence:
         """Change evidence of the leading side."""
         return self.softening_change if self.direction == "softening" else self.stiffening_change
-
-    def to_dict(self) -> dict:
-        """Plain data."""
-        return {"softening": self.softening, "stiffening": self.stiffening,
-                "softening_change": self.softening_change.to_dict(),
-                "stiffening_change": self.stiffening_change.to_dict(),
-                "ewma": list(self.ewma), "ewma_covariance": list(self.ewma_covariance), "n_bins": self.n_bins}
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "DriftState":
-        """Inverse of :meth:`to_dict`."""
-        return cls(float(data["softening"]), float(data["stiffening"]),
-                   ChangeEvidence.from_dict(data["softening_change"]), ChangeEvidence.from_dict(data["stiffening_change"]),
-                   tuple(map(float, data["ewma"])), tuple(map(float, data["ewma_covariance"])), int(data["n_bins"]))
 
 
 @dataclass(frozen=True)

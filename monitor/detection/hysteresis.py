@@ -1,0 +1,118 @@
+"""Alert levels with hysteresis: a channel's score becomes a level that neither flaps nor jumps.
+
+Each of the detector's three channels (the condition risk, data quality and domain) moves
+through :data:`LEVELS` by :func:`step_level`, one bin at a time. With the condition channel's
+defaults (:class:`Hysteresis`): an alert is raised when the risk reaches the watch threshold
+(0.25) after ``persist_enter`` consecutive bins (2) at or above the watch's exit threshold
+(0.15), at the level the risk then reaches (entry thresholds 0.25, 0.5, 0.75); a raised alert
+escalates when the risk reaches a higher threshold (``persist_escalate``, 1 bin). A level is
+left only after ``persist_leave`` consecutive bins (3) below a lower exit threshold (0.15, 0.4,
+0.65). A single bad bin cannot raise an alert, and a noisy risk near a threshold does not flap.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from monitor.detection.codec import PlainData
+
+__all__ = ["LEVELS", "Hysteresis", "LevelState", "step_level"]
+
+#: Alert levels, in increasing severity.
+LEVELS = ("ok", "watch", "warning", "alarm")
+
+
+@dataclass(frozen=True)
+class Hysteresis:
+    """Entry and exit thresholds of alert levels 1..n, with persistence.
+
+    Parameters
+    ----------
+    enter : tuple of float
+        Score at or above which level ``i + 1`` may be entered (increasing).
+    leave : tuple of float
+        Score below which level ``i + 1`` may be left (each below its entry threshold).
+    persist_enter : int
+        An alert is raised from ``ok`` only after this many consecutive bins at or above the
+        lowest *exit* threshold (the evidence has been building), the last of them at or
+        above the lowest entry threshold; it is raised at the level the score then reaches
+        (held for ``persist_escalate`` bins).
+    persist_leave : int
+        Consecutive bins below the exit threshold before the level is left.
+    persist_escalate : int
+        Consecutive bins at or above a higher entry threshold before a raised alert
+        escalates to it.
+    """
+
+    enter: tuple[float, ...] = (0.25, 0.5, 0.75)
+    leave: tuple[float, ...] = (0.15, 0.4, 0.65)
+    persist_enter: int = 2
+    persist_leave: int = 3
+    persist_escalate: int = 1
+
+    def __post_init__(self) -> None:
+        if len(self.enter) != len(self.leave) or not 1 <= len(self.enter) <= 3:
+            raise ValueError("enter and leave need one threshold per level (1 to 3 levels)")
+        if any(b <= a for a, b in zip(self.enter, self.enter[1:])):
+            raise ValueError("entry thresholds must increase")
+        if any(lv >= en for lv, en in zip(self.leave, self.enter)):
+            raise ValueError("each exit threshold must lie below its entry threshold")
+        if min(self.persist_enter, self.persist_leave, self.persist_escalate) < 1:
+            raise ValueError("persistence must be at least one bin")
+
+    @property
+    def max_level(self) -> int:
+        """Highest level this channel can reach."""
+        return len(self.enter)
+
+
+@dataclass(frozen=True)
+class LevelState(PlainData):
+    """Current level of one channel and its persistence counters.
+
+    Attributes
+    ----------
+    level : int
+        Index into :data:`LEVELS`.
+    enter_counts : tuple of int
+        Consecutive bins at or above each entry threshold.
+    leave_count : int
+        Consecutive bins below the exit threshold of the current level.
+    armed_count : int
+        Consecutive bins at or above the lowest exit threshold.
+    """
+
+    level: int = 0
+    enter_counts: tuple[int, ...] = ()
+    leave_count: int = 0
+    armed_count: int = 0
+
+
+def step_level(state: LevelState, score: float, hysteresis: Hysteresis) -> LevelState:
+    """Advance one channel by one bin.
+
+    Parameters
+    ----------
+    state : LevelState
+    score : float
+        The bin's risk (or data-quality or domain score).
+    hysteresis : Hysteresis
+
+    Returns
+    -------
+    LevelState
+    """
+    n = hysteresis.max_level
+    previous = state.enter_counts or (0,) * n
+    counts = tuple(c + 1 if score >= hysteresis.enter[i] else 0 for i, c in enumerate(previous))
+    armed = state.armed_count + 1 if score >= hysteresis.leave[0] else 0
+    level, leave = state.level, 0
+    persistent = level > 0 or armed >= hysteresis.persist_enter
+    risen = max([i + 1 for i in range(n) if counts[i] >= hysteresis.persist_escalate], default=0) if persistent else 0
+    if risen > level:
+        level = risen
+    elif level > 0 and score < hysteresis.leave[level - 1]:
+        leave = state.leave_count + 1
+        if leave >= hysteresis.persist_leave:
+            level = max([i + 1 for i in range(level - 1) if score >= hysteresis.leave[i]], default=0)
+            leave = 0
+    return LevelState(level, counts, leave, armed)

@@ -1,0 +1,59 @@
+"""Causes from the physics: the degumming and gain-error signatures named across the laws' domain."""
+import numpy as np
+import pytest
+
+from monitor.detection.cause import CauseRule, classify_cause
+from tests.detection.signatures import POINTS, ratio_at, signature
+
+SMALL = np.diag([1e-8, 1e-6])  # se 0.01 % on the stiffness, 0.1 % on the loss factor
+
+
+@pytest.mark.parametrize("M,f", POINTS)
+@pytest.mark.parametrize("d,g", [(0.005, 0.0), (0.02, 0.0), (0.05, 0.0), (0.02, 1.0), (0.05, 2.0)])
+def test_degumming_signature_is_named_degumming_across_the_domain(M, f, d, g):
+    change = signature(d=d, g=g, M=M, f=f)
+    assert change[0] < 0 and change[1] > 0
+    assert classify_cause(change, SMALL, "softening", 0.0, CauseRule(), degumming_ratio=ratio_at(M, f)).cause == "degumming"
+
+
+def test_at_the_corner_a_domain_wide_constant_ratio_would_miss_the_degumming():
+    # f 0.12 Hz, M 0.75 mm, g = 0: the loss factor rises by only 0.69 x the stiffness loss; with
+    # the ratio of the middle of the domain (~0.99) the rule called this 'unexplained'
+    change = signature(d=0.02, g=0.0, M=0.75, f=0.12)
+    assert ratio_at(0.75, 0.12) < 0.72
+    assert classify_cause(change, SMALL, "softening", 0.0, CauseRule(), degumming_ratio=ratio_at(1.1, 0.07)).cause == "unexplained"
+    assert classify_cause(change, SMALL, "softening", 0.0, CauseRule(), degumming_ratio=ratio_at(0.75, 0.12)).cause == "degumming"
+
+
+@pytest.mark.parametrize("M,f", POINTS)
+@pytest.mark.parametrize("gain,direction", [(0.03, "stiffening"), (-0.03, "softening")])
+def test_gain_error_signature_is_named_calibration(M, f, gain, direction):
+    change = signature(gain=gain, M=M, f=f)
+    assert abs(change[1]) < 1e-12  # a gain scales a1 and b1 alike
+    assert classify_cause(change, SMALL, direction, 0.0, CauseRule(), degumming_ratio=ratio_at(M, f)).cause == "calibration"
+
+
+def test_a_falling_loss_factor_fits_no_signature_and_bad_data_takes_precedence():
+    rule, ratio = CauseRule(), ratio_at(1.1, 0.07)
+    assert classify_cause(np.array([-0.01, -0.02]), SMALL, "softening", 0.0, rule, degumming_ratio=ratio).cause == "unexplained"
+    assert classify_cause(signature(d=0.02), SMALL, "softening", 0.6, rule, degumming_ratio=ratio).cause == "data_quality"
+
+
+def test_a_softening_too_small_to_tell_the_signatures_apart_is_degumming_flagged():
+    # the benchmark's first alarm: stiffness -0.027 % (se 0.0045), loss factor -0.68 % (se
+    # 0.27): 2.5 se below zero and 2.6 se below the degumming minimum (0.024 %), which itself
+    # lies only 0.09 se above the gain error's zero: no evidence for either signature
+    cov = np.diag([0.000045**2, 0.0027**2])
+    diag = classify_cause(np.array([-0.00027, -0.0068]), cov, "softening", 0.0, CauseRule(), degumming_ratio=0.94)
+    assert diag.cause == "degumming" and diag.ambiguous
+    # once the stiffness loss makes the degumming minimum stand 2 se clear of zero, the same
+    # loss factor (consistent with zero, far below degumming) is a gain error
+    later = classify_cause(np.array([-0.0075, -0.0068]), cov, "softening", 0.0, CauseRule(), degumming_ratio=0.94)
+    assert later.cause == "calibration"
+
+
+def test_an_undecided_softening_is_called_degumming_and_flagged():
+    # loss factor se 1 %: both 0 and the degumming minimum (0.9 x 0.99 x 1 %) are within reach
+    diag = classify_cause(np.array([-0.01, 0.0]), np.diag([1e-8, 1e-4]), "softening", 0.0, CauseRule(),
+                          degumming_ratio=ratio_at(1.1, 0.07))
+    assert diag.cause == "degumming" and diag.ambiguous
