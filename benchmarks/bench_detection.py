@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from monitor.datasets import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
+from monitor.datasets import DAY_S, Degumming, EvaluationScenario, Fault, generate
 from monitor.detection import (
     DETECTION_COLUMNS,
     OBSERVABLES,
@@ -99,10 +99,16 @@ def synthetic_case(belt_id, seed, days, conditions, params) -> Case:
     kw = {}
     if "degumming" in conditions:
         kw["degumming"] = conditions["degumming"]
+    faults = []
     if "gain" in conditions:
-        kw["gain_error"] = GainError(*conditions["gain"])
+        onset, gain = conditions["gain"]
+        faults.append(Fault.of("gain", start_s=onset * DAY_S, gain=gain))
     if "bad" in conditions:
-        kw["data_fault"] = DataFault(*conditions["bad"], force_noise_N=BAD_NOISE_N)
+        start_day, length = conditions["bad"]
+        faults += [Fault.of("noise", start_day * DAY_S, length * DAY_S, "tension", std=BAD_NOISE_N),
+                   Fault.of("dropout", start_day * DAY_S, length * DAY_S, "both", loss_probability=0.3,
+                            gap_probability=0.5)]
+    kw["faults"] = tuple(faults)
     data = generate(replace(base, start=START.isoformat(), days=days, seed=seed + 1000, **kw))
     t1 = time.perf_counter()
     res = Detector({belt_id: baseline}, params).process(data.windows, data.rejects)

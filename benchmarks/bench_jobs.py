@@ -76,7 +76,6 @@ def main(argv=None) -> None:
             write_scenario(Scenario.from_mapping(belt_day(b, duration)), inputs / f"belt-{b:02d}.mcap")
         for p in inputs.glob("*.truth.parquet"):
             p.unlink()
-        samples = sum(1 for _ in inputs.glob("*.mcap"))
         print(f"{n_belts} belts x {duration} at 10 Hz continuous; generated in {time.perf_counter() - start:.1f} s "
               f"({os.cpu_count()} cores)")
         results = {}

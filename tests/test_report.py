@@ -2,7 +2,7 @@
 import pandas as pd
 import pytest
 
-from monitor.datasets import DAY_S, Degumming, EvaluationScenario, GainError, generate
+from monitor.datasets import DAY_S, Degumming, EvaluationScenario, Fault, generate
 from monitor.detection import Detector, fit_baseline
 from monitor.reports import render_maintenance_report, write_maintenance_report
 from monitor.reports.maintenance import recommendation
@@ -15,7 +15,7 @@ def results():
     com = generate(EvaluationScenario(belt_id="belt-r", start="2024-02-23T00:00:00+00:00", days=7, seed=8))
     baseline = fit_baseline(com.windows, rejects=com.rejects)
     out = {}
-    for name, cond in (("degumming", {"degumming": Degumming(1.5 * DAY_S, 0.005, 0.05)}), ("gain", {"gain_error": GainError(1.5, 0.03)})):
+    for name, cond in (("degumming", {"degumming": Degumming(1.5 * DAY_S, 0.005, 0.05)}), ("gain", {"faults": (Fault.of("gain", start_s=1.5 * DAY_S, gain=0.03),)})):
         data = generate(EvaluationScenario(belt_id="belt-r", start="2024-03-01T00:00:00+00:00", days=4, seed=9, **cond))
         out[name] = (baseline, Detector({"belt-r": baseline}).process(data.windows, data.rejects))
     return out

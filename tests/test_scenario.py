@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 from conftest import read_messages, scenario
 
-from monitor.datasets.scenario import Scenario, parse_duration, truth_path_for, write_scenario
+from monitor.datasets import Scenario, parse_duration, truth_path_for, write_scenario
 from monitor.errors import ConfigError
 from monitor.iotools.recording import read_recordings
 from monitor.physics.laws import CombinedLaw
@@ -32,6 +32,9 @@ BAD = [
     ({"recording": {"compression": "gzip"}}, "compression"),
     ({"recording": {"sample_rate_hz": 0}}, "sample_rate_hz"),
     ({"recording": {"extra_topics": ["no-slash"]}}, "extra_topics"),
+    ({"recording": {"extra_topics": ["/x", "/x"]}}, "distinct"),
+    ({"recording": {"extra_topics": ["/belt/b1/tension"]}}, "belt's own topics"),
+    ({"belts": {"b1": {"faults": [{"kind": "dropout", "gap_probability": 2.0}]}}}, "gap_probability"),
     ({"logging": {"mode": "bursts", "every": "1min", "burst": "5min"}}, "burst <= every"),
     ({"belts": []}, "at least one"),
     ({"belts": [{"belt_id": "a/b"}]}, "belt_id"),
@@ -217,11 +220,11 @@ def test_a_stuck_fault_keeps_its_value_through_every_burst(tmp_path):
 
 
 def test_random_streams_have_distinct_seed_sequences():
-    from monitor.datasets.scenario import _measurement_key, _schedule_key
+    from monitor.datasets.schedule import measurement_key, schedule_key
 
-    schedules = {(*_schedule_key(5, belt, var), slot) for belt in range(3)
+    schedules = {(*schedule_key(5, belt, var), slot) for belt in range(3)
                  for var in ("amplitude_mm", "frequency_Hz", "offset_mm", "temperature_C") for slot in range(8)}
-    measurements = {tuple(_measurement_key(5, belt, burst, piece)) for belt in range(3) for burst in range(8)
+    measurements = {tuple(measurement_key(5, belt, burst, piece)) for belt in range(3) for burst in range(8)
                     for piece in range(8)}
     assert len(schedules) == 3 * 4 * 8 and len(measurements) == 3 * 8 * 8 and not schedules & measurements
 

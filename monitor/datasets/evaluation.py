@@ -1,28 +1,31 @@
 """Window-level synthetic belts for evaluating detection, with their truth.
 
-A faster companion of the MCAP recordings of :mod:`monitor.datasets.scenario`: it produces the windows
-and rejects frames the replay would write, without writing and reading MCAP: bursts of sinusoidal loading
-(a few minutes every hour, as a bursty logger records), each at its own amplitude ``M`` and
-frequency ``f`` drawn across the laws' domain, temperature cycling daily, the rubber following
-:class:`monitor.physics.laws.CombinedLaw` at each burst's ``(M, f, T)``. Each burst is simulated in
-the time domain (:func:`monitor.physics.simulate.simulate_force`, starting relaxed at the offset),
-white noise is added to force and displacement, the first period (start-up transient) is
-skipped, and rolling windows of ``K`` periods stepping one period are fitted
-(:func:`monitor.physics.fourier.fit_rolling`) and identified (:func:`monitor.physics.inversion.identify`).
+A faster companion of the recordings of :mod:`monitor.datasets.simulation`: it produces the
+windows and rejects frames the replay would write, without writing and reading MCAP: bursts of
+sinusoidal loading (a few minutes every hour, as a bursty logger records), each at its own
+amplitude ``M`` and frequency ``f`` drawn across the laws' domain, temperature cycling daily, the
+rubber following :class:`monitor.physics.laws.CombinedLaw` at each burst's ``(M, f, T)``. Each
+burst is simulated in the time domain (:func:`monitor.physics.simulate.simulate_force`, the model
+of docs/physics.md §1, starting relaxed at the offset), white noise is added to force and
+displacement, the first period (start-up transient) is skipped, and rolling windows of ``K``
+periods stepping one period are fitted (:func:`monitor.physics.fourier.fit_rolling`) and
+identified (:func:`monitor.physics.inversion.identify`).
 
-Conditions, all optional:
+Conditions, all optional, in the vocabulary of the recordings' scenarios:
 
-* :class:`monitor.datasets.scenario.Degumming` - the recordings' degumming model, reused: a debonded
-  fraction ``d(t)`` (``t`` from the scenario start), zero before the onset and then growing at
-  ``rate_per_day`` up to ``maximum``, scales ``E_m1, E_m2`` by ``1 - d`` and ``eta_m`` by
-  ``1 + g d``; cords unchanged.
-* :class:`GainError` - measured tension ``(1 + gain)`` times the true tension from an onset.
-* :class:`DataFault` - a period of bad data: more force noise, bursts lost entirely, and
-  dropouts inside bursts (windows overlapping a dropout are rejected with reason ``gap``).
+* ``degumming`` - :class:`monitor.datasets.degumming.Degumming`, the recordings' degumming model
+  (docs/physics.md §7), with ``t`` from the scenario start.
+* ``faults`` - :class:`monitor.datasets.faults.Fault` values, as in a scenario's
+  ``[[belts.faults]]``: ``gain`` (measured tension ``(1 + gain)`` x true), ``noise`` (extra white
+  noise of ``std`` on tension and/or displacement, on top of the belt's own) and ``dropout``
+  (a lost burst; with ``loss_probability`` / ``gap_probability``, drawn per burst: lost, or a gap
+  of 20-50 % whose overlapping windows are rejected with reason ``gap``). A burst takes the
+  faults active at its start, for its whole length. Other kinds need a recording.
 
 The truth frame has one row per burst: operating point, true rubber, ``stiffness_loss`` (``d``),
-``gain_error``, ``fault``, and the true log change of each whole-belt observable of
-:mod:`monitor.detection.deviations` relative to the same belt healthy and calibrated (``true_dev_*``).
+``gain_error``, ``fault`` (``bad_data`` while a noise or dropout fault is active), ``lost``,
+and the true log change of each whole-belt observable of :mod:`monitor.detection.deviations`
+relative to the same belt healthy and calibrated (``true_dev_*``).
 """
 from __future__ import annotations
 
@@ -32,56 +35,23 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from monitor.datasets.scenario import Degumming
+from monitor.datasets.degumming import Degumming
+from monitor.datasets.faults import Fault
+from monitor.datasets.parsing import DAY_S
 from monitor.detection import OBSERVABLES, whole_belt_log
+from monitor.errors import ConfigError
 from monitor.physics.description import BeltDescription
 from monitor.physics.fourier import fit_rolling
 from monitor.physics.inversion import identify
 from monitor.physics.laws import CombinedLaw
 from monitor.physics.simulate import SimulationState, simulate_force
 
-__all__ = ["GainError", "DataFault", "EvaluationScenario", "EvaluationData", "generate"]
+__all__ = ["EvaluationScenario", "EvaluationData", "generate", "EVALUATION_FAULTS"]
 
-DAY_S = 86400.0
-
-
-@dataclass(frozen=True)
-class GainError:
-    """Load-cell gain error: measured tension = (1 + gain) x true tension from ``onset_day``."""
-
-    onset_day: float
-    gain: float
-
-    def at(self, day) -> np.ndarray:
-        """Gain at the given days."""
-        return np.where(np.asarray(day, dtype=float) >= self.onset_day, self.gain, 0.0)
-
-
-@dataclass(frozen=True)
-class DataFault:
-    """A period of bad data.
-
-    Parameters
-    ----------
-    start_day, days : float
-        When and how long.
-    force_noise_N : float
-        Force noise standard deviation during the fault.
-    burst_loss_probability : float
-        Chance that a burst is lost entirely (a gap in the log).
-    dropout_probability : float
-        Chance that a burst has a dropout covering a random 20-50 % of it.
-    """
-
-    start_day: float
-    days: float
-    force_noise_N: float = 150.0
-    burst_loss_probability: float = 0.3
-    dropout_probability: float = 0.5
-
-    def active(self, day: float) -> bool:
-        """True during the fault."""
-        return self.start_day <= day < self.start_day + self.days
+#: Fault kinds the window-level generator simulates.
+EVALUATION_FAULTS = ("gain", "noise", "dropout")
+#: Faults that make a burst's data bad (the truth's ``fault``).
+_DATA_FAULTS = ("noise", "dropout")
 
 
 @dataclass(frozen=True)
@@ -115,7 +85,9 @@ class EvaluationScenario:
         Truth law: ``"refit"`` or ``"printed"``.
     belt : BeltDescription
         Geometry and cords (default the ST1600 specimen).
-    degumming, gain_error, data_fault : optional
+    degumming : Degumming, optional
+    faults : tuple of Fault
+        Of the kinds :data:`EVALUATION_FAULTS`, on tension and/or displacement.
     """
 
     belt_id: str = "belt-1"
@@ -137,8 +109,16 @@ class EvaluationScenario:
     law_source: str = "refit"
     belt: BeltDescription = field(default_factory=BeltDescription)
     degumming: Degumming | None = None
-    gain_error: GainError | None = None
-    data_fault: DataFault | None = None
+    faults: tuple = ()
+
+    def __post_init__(self) -> None:
+        for fault in self.faults:
+            if not isinstance(fault, Fault):
+                raise ConfigError(f"faults: expected Fault values, got {fault!r}")
+            if fault.kind not in EVALUATION_FAULTS or fault.channel == "temperature":
+                raise ConfigError(f"the window-level generator simulates {', '.join(EVALUATION_FAULTS)} faults on "
+                                  f"tension and displacement, not {fault.kind} on {fault.channel}: write a scenario")
+
 
 
 @dataclass(frozen=True)
@@ -171,14 +151,16 @@ def generate(scenario: EvaluationScenario) -> EvaluationData:
     s = scenario
     rng = np.random.default_rng(s.seed)
     law = CombinedLaw.from_paper(s.law_source)
-    belt_desc = BeltDescription(belt_id=s.belt_id, belt_type=s.belt.belt_type, geometry=s.belt.geometry, cords=s.belt.cords)
+    belt_desc = BeltDescription(belt_id=s.belt_id, belt_type=s.belt.belt_type, geometry=s.belt.geometry,
+                                cords=s.belt.cords)
     start_ns = pd.Timestamp(s.start).tz_convert("UTC").value
     fs, K = s.sample_rate_Hz, s.periods_per_window
     n_bursts = int(math.floor(s.days * DAY_S / s.burst_interval_s))
     windows, rejects, truth = [], [], []
+    faults = s.faults
     for i in range(n_bursts):
         t_burst = i * s.burst_interval_s
-        day = t_burst / DAY_S
+        on = [fault for fault in faults if fault.active(t_burst)]  # for the whole burst
         M = rng.uniform(*s.amplitude_range_mm)
         samples_per_period = int(round(fs / rng.uniform(*s.frequency_range_Hz)))
         f = fs / samples_per_period
@@ -187,8 +169,8 @@ def generate(scenario: EvaluationScenario) -> EvaluationData:
         T_measured = T + rng.normal(0.0, s.temperature_noise_C)
         x0 = M + s.offset_margin_mm
         d = float(s.degumming.fraction(t_burst)) if s.degumming else 0.0
-        gain = float(s.gain_error.at(day)) if s.gain_error else 0.0
-        fault = s.data_fault is not None and s.data_fault.active(day)
+        gain = float(sum(fault.param("gain") for fault in on if fault.kind == "gain"))
+        bad = any(fault.kind in _DATA_FAULTS for fault in on)
         healthy = law.predict(M, f, T).rubber()
         rubber = s.degumming.apply(healthy, d) if s.degumming else healthy
         n_periods = max(int(math.floor(s.burst_duration_s * f)), K + 1)
@@ -198,20 +180,15 @@ def generate(scenario: EvaluationScenario) -> EvaluationData:
         x = x0 + M * np.sin(omega * t)
         belt = belt_desc.belt(rubber)
         force = simulate_force(belt, t, x, M * omega * np.cos(omega * t), SimulationState.relaxed(belt, x0)).force_N
-        noise_N = s.data_fault.force_noise_N if fault else s.force_noise_N
-        force = (1.0 + gain) * force + rng.normal(0.0, noise_N, n)
-        x_meas = x + rng.normal(0.0, s.displacement_noise_mm, n)
-        lost = fault and rng.uniform() < s.data_fault.burst_loss_probability
-        dropout = None
-        if fault and not lost and rng.uniform() < s.data_fault.dropout_probability:
-            length = rng.uniform(0.2, 0.5) * n
-            begin = rng.uniform(0, n - length)
-            dropout = (begin / fs, (begin + length) / fs)
+        force = (1.0 + gain) * force + rng.normal(0.0, _noise(s.force_noise_N, on, "tension"), n)
+        x_meas = x + rng.normal(0.0, _noise(s.displacement_noise_mm, on, "displacement"), n)
+        lost, gaps = _dropouts(on, rng, n)
+        gaps = [(a / fs, b / fs) for a, b in gaps]
         row = dict(t=pd.Timestamp(start_ns + int(t_burst * 1e9), tz="UTC"), belt_id=s.belt_id, amplitude_mm=M,
                    frequency_Hz=f, offset_mm=x0, temperature_C=T, E_m1_MPa=rubber.E_m1_MPa,
                    E_m2_MPa=rubber.E_m2_MPa, eta_m_MPa_s=rubber.eta_m_MPa_s, relaxed_MPa=rubber.q0,
                    storage_MPa=float(rubber.storage_modulus(omega)), loss_MPa=float(rubber.loss_modulus(omega)),
-                   stiffness_loss=d, gain_error=gain, fault="bad_data" if fault else None, lost=bool(lost))
+                   stiffness_loss=d, gain_error=gain, fault="bad_data" if bad else None, lost=bool(lost))
         true_dev = whole_belt_log(belt_desc, rubber, M, f) - whole_belt_log(belt_desc, healthy, M, f) + math.log1p(gain)
         row.update({f"true_dev_{name}": float(v) for name, v in zip(OBSERVABLES, true_dev)})
         truth.append(row)
@@ -226,8 +203,8 @@ def generate(scenario: EvaluationScenario) -> EvaluationData:
         w_end = w_start + K * samples_per_period / fs
         reason = ident.reason.copy()
         detail = ident.detail.copy()
-        if dropout is not None:
-            hit = (w_start - t_burst < dropout[1]) & (w_end - t_burst > dropout[0])
+        for gap in gaps:
+            hit = (w_start - t_burst < gap[1]) & (w_end - t_burst > gap[0])
             reason[hit] = "gap"
             detail[hit] = "window overlaps a dropout of the signals"
         accepted = np.array([r is None for r in reason], dtype=bool)
@@ -244,11 +221,34 @@ def generate(scenario: EvaluationScenario) -> EvaluationData:
                 "belt_id": s.belt_id, "t_start": to_ts(w_start[~accepted]), "t_end": to_ts(w_end[~accepted]),
                 "reason": [str(r) for r in reason[~accepted]], "detail": [str(v) for v in detail[~accepted]],
             }))
-    empty_rejects = pd.DataFrame({"belt_id": pd.Series([], dtype=str), "t_start": pd.Series([], dtype="datetime64[ns, UTC]"),
-                                  "t_end": pd.Series([], dtype="datetime64[ns, UTC]"), "reason": pd.Series([], dtype=str),
+    stamp = "datetime64[ns, UTC]"
+    empty_rejects = pd.DataFrame({"belt_id": pd.Series([], dtype=str), "t_start": pd.Series([], dtype=stamp),
+                                  "t_end": pd.Series([], dtype=stamp), "reason": pd.Series([], dtype=str),
                                   "detail": pd.Series([], dtype=str)})
     return EvaluationData(
         pd.concat(windows, ignore_index=True) if windows else pd.DataFrame(),
         pd.concat(rejects, ignore_index=True) if rejects else empty_rejects,
         pd.DataFrame(truth),
     )
+
+
+def _noise(base: float, on: list, channel: str) -> float:
+    """Noise standard deviation of ``channel``: the belt's own and the active noise faults' together."""
+    extra = [fault.param("std") for fault in on if fault.kind == "noise" and fault.applies_to(channel)]
+    return math.sqrt(base * base + sum(e * e for e in extra)) if extra else base
+
+
+def _dropouts(on: list, rng: np.random.Generator, n: int) -> tuple[bool, list]:
+    """Whether a burst of ``n`` samples is lost, and otherwise its gaps (sample positions)."""
+    gaps = []
+    for fault in on:
+        if fault.kind != "dropout":
+            continue
+        if not fault.random_dropout:
+            return True, []
+        lost, gap = fault.draw_dropout(rng, n)
+        if lost:
+            return True, []
+        if gap is not None:
+            gaps.append(gap)
+    return False, gaps

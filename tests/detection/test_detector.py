@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from monitor.datasets import DAY_S, DataFault, Degumming, EvaluationScenario, GainError, generate
+from monitor.datasets import DAY_S, Degumming, EvaluationScenario, Fault, generate
 from monitor.detection.alerts import alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
 from monitor.detection.columns import DETECTION_COLUMNS
 from monitor.detection.commissioning import fit_baseline
@@ -89,7 +89,7 @@ def test_degumming_evidence_estimates_the_loss(degumming):
 
 @pytest.mark.parametrize("gain", [0.03, -0.03])
 def test_a_gain_error_is_called_calibration_not_degumming(baseline, gain):
-    data = scenario(103, gain_error=GainError(ONSET_DAY, gain))
+    data = scenario(103, faults=(Fault.of("gain", start_s=ONSET_DAY * DAY_S, gain=gain),))
     res = Detector({"belt-t": baseline}).process(data.windows, data.rejects)
     assert any(a.level == "alarm" for a in res.alerts)
     assert {a.cause for a in res.alerts} == {"calibration"}
@@ -97,7 +97,9 @@ def test_a_gain_error_is_called_calibration_not_degumming(baseline, gain):
 
 def test_a_noisy_gappy_period_is_called_data_quality(baseline):
     fault_start, fault_end = pd.Timestamp(START) + pd.Timedelta(days=2), pd.Timestamp(START) + pd.Timedelta(days=6)
-    data = scenario(104, data_fault=DataFault(start_day=2.0, days=4.0))
+    bad_data = (Fault.of("noise", 2 * DAY_S, 4 * DAY_S, "tension", std=150.0),  # ten times the belt's own noise
+                Fault.of("dropout", 2 * DAY_S, 4 * DAY_S, "both", loss_probability=0.3, gap_probability=0.5))
+    data = scenario(104, faults=bad_data)
     res = Detector({"belt-t": baseline}).process(data.windows, data.rejects)
     during = [a for a in res.alerts if fault_start <= pd.Timestamp(a.t_raised) < fault_end]
     assert during and {a.cause for a in during} == {"data_quality"}
