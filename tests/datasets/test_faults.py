@@ -3,7 +3,6 @@
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import read_messages, scenario
 
 from monitor.datasets import (
     DAY_S,
@@ -15,6 +14,7 @@ from monitor.datasets import (
 )
 from monitor.errors import ConfigError
 from monitor.iotools.recording.payload import decode_payload
+from tests.helpers import read_messages, scenario
 
 T0 = pd.Timestamp("2024-03-01T00:00:00Z").value
 

@@ -1,7 +1,6 @@
 """Writing a scenario: the recording and its truth appear whole or not at all."""
 import pandas as pd
 import pytest
-from conftest import read_messages, read_metadata, scenario
 
 import monitor.datasets.simulation as simulation
 from monitor.datasets import write_scenario
@@ -10,6 +9,7 @@ from monitor.iotools.recording import read_recordings
 from monitor.iotools.recording.payload import encode_scalar
 from monitor.iotools.recording.writer import RecordingWriter
 from monitor.physics.description import BeltDescription
+from tests.helpers import read_messages, read_metadata, scenario
 
 
 def test_an_interrupted_simulation_leaves_the_old_files(tmp_path, monkeypatch):

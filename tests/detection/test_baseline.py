@@ -1,6 +1,5 @@
 """The baseline interface: both kinds of baseline honour the contract detection relies on."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,9 +8,10 @@ from monitor.detection.baseline import Baseline, CommissioningSummary, Operating
 from monitor.detection.learned_baseline import baselines_from_json
 from monitor.detection.paper_baseline import PaperBaseline
 from monitor.physics.model import BeltGeometry
+from tests.helpers import BASELINE_B1
 
 #: The committed baseline of the demonstration belt b1.
-B1_BASELINE = Path(__file__).resolve().parents[2] / "fixtures" / "baselines" / "b1.json"
+B1_BASELINE = BASELINE_B1
 
 
 @pytest.fixture(scope="module", params=["paper", "learned"])

@@ -1,18 +1,17 @@
 """Damaged and foreign files: each case read as far as it can be, with the loss reported."""
 import struct
 import zlib
-from pathlib import Path
 
 import pytest
-from conftest import read_messages, scenario, write_messages
 from mcap.writer import CompressionType
 
 from monitor.datasets import write_scenario
 from monitor.errors import InputDataError
 from monitor.iotools.recording import read_recordings
 from monitor.iotools.recording.container import MAX_CHUNK_BYTES, scan_file
+from tests.helpers import FOREIGN_MCAP, read_messages, scenario, write_messages
 
-FOREIGN = sorted(Path(__file__).resolve().parents[2].joinpath("shared", "data", "mcap-foreign").glob("*.mcap"))
+FOREIGN = FOREIGN_MCAP
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +46,7 @@ def test_not_mcap_empty_missing(tmp_path):
 
 
 def test_the_foreign_files_are_there():
-    assert len(FOREIGN) >= 5, "the shared foreign MCAP files (../shared/data/mcap-foreign) are missing"
+    assert len(FOREIGN) >= 5, "the foreign MCAP files (fixtures/data/mcap-foreign) are missing"
 
 
 @pytest.mark.parametrize("path", FOREIGN, ids=[p.name for p in FOREIGN])
@@ -162,7 +161,7 @@ def test_message_record_claiming_more_than_its_chunk(tmp_path):
 def test_other_layouts_read_alike(recording, tmp_path, compression, chunked):
     reference, _ = _samples(recording)
     messages = read_messages(recording)
-    from conftest import read_metadata
+    from tests.helpers import read_metadata
 
     copy = write_messages(tmp_path / "copy.mcap", messages, metadata=read_metadata(recording),
                           compression=compression, chunked=chunked)

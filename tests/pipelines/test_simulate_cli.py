@@ -3,7 +3,6 @@ import importlib.util
 import json
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -12,9 +11,9 @@ import pytest
 from monitor.datasets import Scenario
 from pipelines.cli import main
 from pipelines.replay import replay
-from tests.conftest import read_messages, read_metadata
+from tests.helpers import REPO, read_messages, read_metadata
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 FIXTURES = ROOT / "fixtures"
 
 

@@ -1,6 +1,6 @@
 """Round trips simulate -> fit -> identify, and Monte Carlo checks of the reported uncertainty.
 
-Noise model: white Gaussian noise on the force (15 N, PHYSICS.md section 5) and on the
+Noise model: white Gaussian noise on the force (15 N, docs/physics.md §5) and on the
 displacement (1 um). Least squares then attains the Cramer-Rao bound for the Fourier
 coefficients, and the delta method carries it through the inversion: reported standard errors
 must match the Monte Carlo scatter and 95 % intervals must cover the truth 95 % of the time.
@@ -51,7 +51,7 @@ def identify_one(belt, x, force, f):
 
 
 def _sweep_points(n, seed):
-    """Operating points across the law domain, in both regimes of PHYSICS.md section 5.
+    """Operating points across the law domain, in both regimes of docs/physics.md §5.
 
     Even draws: rubber from the paper's combined law at (M, f, T) (tau ~ 0.25 s, mostly ill
     conditioned). Odd draws: section-4-like rubber (tau 1-5 s, well conditioned)."""
@@ -107,7 +107,7 @@ def test_well_conditioned_round_trip_section4():
     truth = truth_of(belt, 1.4, 0.1, 1.9)
     for name in OBSERVABLES + PARAMETERS:
         assert abs(ident[name][0] - truth[name]) < 4.5 * ident.standard_error(name)[0], name
-    # well conditioned: sub-percent relative errors on all three parameters (PHYSICS.md 5)
+    # well conditioned: sub-percent relative errors on all three parameters (docs/physics.md §5)
     assert np.all(np.array([ident.standard_error(p)[0] / ident[p][0] for p in PARAMETERS]) < 0.015)
 
 
@@ -179,7 +179,7 @@ def test_monte_carlo_standard_errors_and_coverage(case, names):
     ids=["table-level", "section4"],
 )
 def test_relative_scatter_matches_physics_notes(case, expected):
-    """PHYSICS.md section 5 quotes Monte Carlo relative sds of (E_m1, E_m2, eta_m) to two
+    """docs/physics.md §5 quotes Monte Carlo relative sds of (E_m1, E_m2, eta_m) to two
     significant digits (trial count unstated): agree within 10 %."""
     ident, truth = _monte_carlo(*case, trials=TRIALS, seed=17)
     ok = ident.accepted
@@ -189,7 +189,7 @@ def test_relative_scatter_matches_physics_notes(case, expected):
 
 def test_cord_uncertainty_moves_rubber_as_physics_notes_say():
     """A 1 % error in E_f moves E_m1 by -0.6 % and E_m2 by -1.2 % at table-level values, and
-    by -1.4 % and -3.4 % at the section-4 values (PHYSICS.md section 5): the linear
+    by -1.4 % and -3.4 % at the section-4 values (docs/physics.md §5): the linear
     sensitivity, taken here as the central difference of +1 % and -1 % errors."""
     from monitor.physics.model import KelvinCords
 

@@ -4,7 +4,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -12,6 +11,7 @@ import pytest
 
 from monitor.errors import JobLockedError
 from monitor.store import ResultsStore
+from tests.helpers import REPO
 
 
 def frame(n, start="2026-12-01T22:00:00Z", belt="B1"):
@@ -53,7 +53,7 @@ def test_retired_parts_are_removed_with_the_commit(tmp_path):
 
 
 #: The writer scripts import ``tests.killpoint`` from the repository root.
-_ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH")])))
+_ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])))
 
 _WRITER = textwrap.dedent(
     """

@@ -3,7 +3,6 @@ recordings (which belt), model files."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +15,9 @@ from monitor.iotools.lab_csv import read_lab_csv
 from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
 from monitor.physics.model import BeltGeometry
+from tests.helpers import DMA_SWEEP
 
-DMA = Path(__file__).resolve().parents[2] / "shared" / "data" / "dma-sweep" / "freq_user_raw.csv"
+DMA = DMA_SWEEP
 
 
 def _lab_rows(n=200, t0=0.0, fs=10.0, run=None, temperature=None):

@@ -20,10 +20,11 @@ from pipelines.cli import main
 from pipelines.engines import DaskEngine
 from pipelines.job import run_job
 from pipelines.jobspec import load_job_spec
-from tests.jobdata import week_of_daily_files
+from tests.helpers import BASELINE_B1, FIXTURES, REPO
+from tests.pipelines.jobdata import week_of_daily_files
 
-BASELINE = Path(__file__).resolve().parents[1] / "fixtures" / "baselines" / "b1.json"
-FOREIGN = Path(__file__).resolve().parents[2] / "shared" / "data" / "mcap-foreign" / "talker.mcap"
+BASELINE = BASELINE_B1
+FOREIGN = FIXTURES / "data" / "mcap-foreign" / "talker.mcap"
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +128,7 @@ def _cli_run(root: Path, kill_at: str | None = None, wait=True):
     """``belt-monitor job run`` in a process of its own; killed at a commit step when ``kill_at`` names one."""
     args = ["job", "run", str(root / "job.toml"), "--quiet"]
     cmd = [sys.executable, "-m", "tests.killpoint", kill_at, *args] if kill_at else [sys.executable, "-m", "monitor", *args]
-    repo = Path(__file__).resolve().parents[1]
+    repo = REPO
     if wait:
         return subprocess.run(cmd, capture_output=True, text=True, cwd=repo)
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=repo)
@@ -237,7 +238,7 @@ def test_status_and_report_commands(one_run, capsys, tmp_path):
 
 
 def test_example_job_spec_parses():
-    examples = Path(__file__).resolve().parents[1] / "pipelines" / "examples"
+    examples = REPO / "pipelines" / "examples"
     spec = load_job_spec(examples / "nightly.toml")
     assert spec.name == "mine-a-nightly" and spec.settle_s == 600 and spec.belt("trunk-2").overrides == {"cord_count": 6}
     assert "job run /etc/belt-monitor/nightly.toml" in (examples / "belt-monitor.cron").read_text()

@@ -1,4 +1,4 @@
-"""The composite model against PHYSICS.md section 1-3 numbers (recomputed from the paper)."""
+"""The composite model against docs/physics.md §1-3 numbers (recomputed from the paper)."""
 import numpy as np
 import pytest
 
@@ -40,7 +40,7 @@ def test_complex_modulus_limits_and_parts():
     np.testing.assert_allclose(e.imag, r.loss_modulus(w), rtol=1e-12)
     assert r.complex_modulus(1e-9).real == pytest.approx(r.q0, rel=1e-9)
     assert r.complex_modulus(1e9).real == pytest.approx(r.E_m1_MPa, rel=1e-6)
-    # E* = E_m1 - (E_m1 - q0)/(1 + i w tau), the second form of PHYSICS.md section 1
+    # E* = E_m1 - (E_m1 - q0)/(1 + i w tau), the second form of docs/physics.md §1
     np.testing.assert_allclose(e, r.E_m1_MPa - (r.E_m1_MPa - r.q0) / (1 + 1j * w * r.relaxation_time_s), rtol=1e-12)
 
 
@@ -53,7 +53,7 @@ def test_closed_form_inversion_returns_parameters(rubber, f):
 
 
 def test_paper_eq_4_8_is_not_the_inverse():
-    """Erratum (PHYSICS.md section 3): the printed closed forms give 6762.7, 2523.2, 6.68e6."""
+    """Erratum (docs/physics.md §3): the printed closed forms give 6762.7, 2523.2, 6.68e6."""
     c = Belt().rubber_coefficients(**SECTION4)
     e1, e2, eta = paper_eq_4_8(c.a0_N, c.a1_N, c.b1_N, 1.4, 1.9, ST1600_GEOMETRY)
     assert e1 == pytest.approx(6762.7, abs=0.05)

@@ -1,4 +1,4 @@
-"""Joint multi-frequency identification: it conditions E_m2 and eta_m (PHYSICS.md section 5)."""
+"""Joint multi-frequency identification: it conditions E_m2 and eta_m (docs/physics.md §5)."""
 import numpy as np
 import pytest
 

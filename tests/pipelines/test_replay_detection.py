@@ -9,14 +9,13 @@ week. Targets as in the evaluation: no warning while healthy, warning before 1 %
 import io
 import json
 from contextlib import redirect_stderr, redirect_stdout
-from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from pipelines.cli import main
+from tests.helpers import FIXTURES
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 DEGUMMING = FIXTURES / "recordings" / "degumming.mcap"
 BASELINE = FIXTURES / "baselines" / "b1.json"
 HEALTHY = FIXTURES / "recordings" / "healthy.mcap"

@@ -1,13 +1,11 @@
 """The discovery workflow on sweeps: synthetic sweeps with hidden effects, and the real DMA sweep.
 
-The real sweep (../shared/data/dma-sweep/freq_user_raw.csv, a polymer through its glass
+The real sweep (fixtures/data/dma-sweep/freq_user_raw.csv, a polymer through its glass
 transition, -50..100 degC, 0.1..100 Hz) cannot be described by one standard linear solid at
 one temperature: the workflow must find ``temperature_dependence`` and
 ``frequency_dependence`` and shrink the gap on held-out temperatures.
 """
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +16,9 @@ from monitor.discovery.sweep import LawSweepBase, SweepProblem
 from monitor.iotools.discovery import load_sweep_csv
 from monitor.physics.laws import CombinedLaw
 from monitor.reports.discovery import report_html
+from tests.helpers import DMA_SWEEP
 
-DMA = Path(__file__).resolve().parents[2] / "shared" / "data" / "dma-sweep" / "freq_user_raw.csv"
+DMA = DMA_SWEEP
 
 
 @pytest.mark.parametrize("noise, seed", [(0.005, 1), (0.02, 2)])
@@ -69,7 +68,7 @@ def test_a_sweep_at_two_temperatures_is_held_out_by_frequency_groups_and_says_so
 
 
 def _law_sweep(law, relative_noise, seed, skew_s=0.0):
-    """A sweep of the law's standard linear solid at 1.2 mm (PHYSICS.md section 1 moduli)."""
+    """A sweep of the law's standard linear solid at 1.2 mm (docs/physics.md §1 moduli)."""
     rng = np.random.default_rng(seed)
     f, T = (a.ravel() for a in np.meshgrid(np.geomspace(0.02, 0.12, 8), (0.0, 10.0, 20.0, 30.0, 40.0)))
     storage, loss = _sls_moduli(law, f, T)
@@ -92,7 +91,7 @@ def test_a_law_base_predicts_the_moduli_of_its_standard_linear_solid_and_finds_w
     problem = SweepProblem(record)
     storage, loss = _sls_moduli(law, record.frequency_Hz, record.temperature_C)
     known = LawSweepBase(law).known(problem, problem.all_points, problem.omega)
-    # the same standard linear solid by PHYSICS.md's closed forms: equal to rounding
+    # the same standard linear solid by the closed forms of docs/physics.md §1: equal to rounding
     np.testing.assert_allclose(known.real, storage, rtol=1e-12)
     np.testing.assert_allclose(known.imag, loss, rtol=1e-12)
     clean = Discovery(law=law).fit(record)

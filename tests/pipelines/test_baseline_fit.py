@@ -5,7 +5,6 @@ commissioning week; ``healthy.mcap`` is the same belt, healthy (the degumming re
 checked through the command line in ``test_replay_detection_cli.py``).
 """
 import json
-from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -15,8 +14,7 @@ from monitor.iotools.detection_files import read_baselines
 from pipelines.cli import main
 from pipelines.demo import DEMO
 from pipelines.replay import replay
-
-RECORDINGS = Path(__file__).resolve().parent.parent / "fixtures" / "recordings"
+from tests.helpers import RECORDINGS
 
 
 @pytest.fixture(scope="module")

@@ -1,13 +1,11 @@
 """End to end: recordings in, windows.parquet / rejects.parquet / summary.json / results.mcap out."""
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from conftest import read_messages, read_metadata, scenario, write_messages
 from mcap.reader import make_reader
 
 from monitor.datasets import write_scenario
@@ -18,9 +16,10 @@ from monitor.iotools.recording.container import scan_file
 from pipelines.cli import main
 from pipelines.outputs import REPLAY_OUTPUTS
 from pipelines.replay import replay
+from tests.helpers import FOREIGN_MCAP, RECORDINGS, read_messages, read_metadata, scenario, write_messages
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "recordings"
-FOREIGN = sorted(Path(__file__).resolve().parents[2].joinpath("shared", "data", "mcap-foreign").glob("*.mcap"))
+FIXTURES = RECORDINGS
+FOREIGN = FOREIGN_MCAP
 CONTRACT_COLUMNS = ["belt_id", "t_start", "t_end", "frequency_Hz", "amplitude_mm", "offset_mm", "temperature_C",
                     "a0_N", "a1_N", "b1_N", "r2", "relaxed_MPa", "storage_MPa", "loss_MPa", "E_m1_MPa", "E_m2_MPa",
                     "eta_m_MPa_s"] + [f"{c}_se" for c in ("relaxed_MPa", "storage_MPa", "loss_MPa", "E_m1_MPa",
@@ -57,7 +56,7 @@ def test_identified_values_match_the_truth(round_trip):
         z = (merged[name] - merged[f"{name}_true"]) / merged[se]
         assert np.max(np.abs(z)) < 5, name
     # E_m1 = q0 + E''(1 + (w tau)^2)/(w tau) with w tau = (E' - q0)/E'': its first-order standard
-    # error holds only where E' - q0 is well determined (PHYSICS.md section 5); at 0.05 Hz it is not
+    # error holds only where E' - q0 is well determined (docs/physics.md §5); at 0.05 Hz it is not
     gap = merged["storage_MPa"] - merged["relaxed_MPa"]
     gap_se = np.sqrt(merged["storage_MPa_se"] ** 2 + merged["relaxed_MPa_se"] ** 2
                      - 2 * merged["corr_relaxed_storage"] * merged["storage_MPa_se"] * merged["relaxed_MPa_se"])
@@ -236,7 +235,7 @@ def test_cli_sensor_fault_fixture(capsys, tmp_path):
 
 
 def test_the_foreign_files_are_there():
-    assert len(FOREIGN) >= 5, "the shared foreign MCAP files (../shared/data/mcap-foreign) are missing"
+    assert len(FOREIGN) >= 5, "the foreign MCAP files (fixtures/data/mcap-foreign) are missing"
 
 
 @pytest.mark.parametrize("path", FOREIGN, ids=[p.name for p in FOREIGN])

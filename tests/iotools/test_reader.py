@@ -5,13 +5,13 @@ import resource
 
 import numpy as np
 import pytest
-from conftest import read_messages, read_metadata, scenario, write_messages
 
 from monitor.datasets import write_scenario
 from monitor.errors import ConfigError, InputDataError
 from monitor.iotools.recording import TemperatureSamples, join_temperature, load_time_series, read_recordings
 from monitor.iotools.recording.assemble import cubic_at
 from monitor.iotools.recording.payload import encode_block, encode_scalar
+from tests.helpers import read_messages, read_metadata, scenario, write_messages
 
 T0 = 1_709_251_200_000_000_000  # 2024-03-01T00:00:00Z
 H = 50_000_000  # 20 Hz

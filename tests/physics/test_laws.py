@@ -1,11 +1,11 @@
-"""The paper's checkable numbers (PHYSICS.md section 4), and its errata."""
+"""The paper's checkable numbers (docs/physics.md §4), and its errata."""
 import numpy as np
 import pytest
 
 from monitor.physics import paper
 from monitor.physics.laws import CombinedLaw, printed_laws, refit_laws
 
-# PHYSICS.md section 4: refits of the tables (units 1e3, highest power first) and R^2
+# docs/physics.md §4: refits of the tables (units 1e3, highest power first) and R^2
 REFITS = {
     ("amplitude_mm", "eta_m_MPa_s"): ((11.111, -26.382, 20.862), 0.813),
     ("amplitude_mm", "E_m1_MPa"): ((-0.259, 0.466, 1.607), 0.994),
@@ -29,10 +29,10 @@ def test_refit_of_tables_1_and_3(key):
 
 
 def test_refit_of_table_4():
-    """PHYSICS.md section 4 quotes the cubic eta_m(T) as -8.40e-4, 3.277e-2, -0.3854, 5728.99.
-    The exact least-squares solution (rational arithmetic on the table) is -8.350e-4,
-    3.27714e-2, -0.385357, 5728.99429: the notes' leading coefficient is 0.6 % off, a slip in
-    the notes; the other three agree to their printed digits."""
+    """The cubic eta_m(T) refit is -8.350e-4, 3.27714e-2, -0.385357, 5728.99429: the exact
+    least-squares solution (rational arithmetic on Table 4, docs/physics.md §3-4). A leading
+    coefficient of -8.40e-4, as sometimes quoted, is 0.6 % off; the E_m1(T) and E_m2(T) refits
+    agree with docs/physics.md §4 to their printed digits."""
     laws = refit_laws()["temperature_C"]
     np.testing.assert_allclose(laws["eta_m_MPa_s"].coefficients, (-8.35e-4, 3.2771429e-2, -0.38535714, 5728.9942857), rtol=1e-7)
     np.testing.assert_allclose(laws["E_m1_MPa"].coefficients, (3.54e-3, -0.2207, 1743.89), rtol=2e-3)

@@ -4,12 +4,12 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import read_messages, scenario
 
 from monitor.datasets import Scenario, parse_duration, truth_path_for, write_scenario
 from monitor.errors import ConfigError
 from monitor.iotools.recording import read_recordings
 from monitor.physics.laws import CombinedLaw
+from tests.helpers import read_messages, scenario
 
 T0 = pd.Timestamp("2024-03-01T00:00:00Z")
 
