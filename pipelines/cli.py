@@ -1,9 +1,9 @@
-"""Command line: ``belt-monitor`` (also ``python -m monitor``).
+"""Command line: ``belt-monitor`` (also ``python -m monitor``, which finds this through the entry point).
 
 Each subcommand lives in a module of :mod:`pipelines.commands` that defines
 ``register(subparsers)``; the parser it adds carries ``func(args) -> int``.
 
-Exit status (CONTRACT.md): 0 success; 2 usage error; 3 input data that cannot be used (one
+Exit status (docs/contract.md): 0 success; 2 usage error; 3 input data that cannot be used (one
 line on stderr, no traceback); 1 anything else.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 
 from monitor.errors import ConfigError, InputDataError, MonitorError
 
-EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_BAD_INPUT = 0, 1, 2, 3
+EXIT_FAILURE, EXIT_USAGE, EXIT_BAD_INPUT = 1, 2, 3
 
 
 def build_parser() -> argparse.ArgumentParser:

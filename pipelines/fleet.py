@@ -83,7 +83,7 @@ def belt_report(root, belt_id: str, since: str | None = None, out: str | Path = 
     the runs that wrote it (late data, which those runs stored without detection, is included
     in its place). ``since`` limits what the report shows.
     """
-    from monitor.detection import Detector, PaperBaseline
+    from monitor.detection import Detector, baseline_for
     from monitor.identification.frames import empty_windows_frame
     from monitor.iotools.detection_files import read_baselines
     from monitor.physics.description import BeltDescription
@@ -101,11 +101,9 @@ def belt_report(root, belt_id: str, since: str | None = None, out: str | Path = 
     if len(rejects):
         rejects = rejects[rejects["reason"] != "non_positive_stiffness"]  # the detector adds these again
     baseline_file = store.root / "baselines" / f"{belt_id}.json"
-    if baseline_file.exists():
-        baseline = read_baselines(baseline_file)[belt_id]
-    else:
-        description = BeltDescription.from_mapping(manifest["belts"][belt_id].get("description", {}))
-        baseline = PaperBaseline.from_paper(belt=description)
+    own = read_baselines(baseline_file) if baseline_file.exists() else {}
+    description = BeltDescription.from_mapping(manifest["belts"][belt_id].get("description", {}))
+    baseline = baseline_for(belt_id, own, description)
     result = Detector({belt_id: baseline}).process(windows, rejects)
     bins, alerts = result.bins, list(result.alerts)
     if since is not None:

@@ -38,7 +38,9 @@ from monitor.detection import (
     DetectionParameters,
     Detector,
     DetectorState,
+    alert_key,
     alerts_to_jsonl,
+    baseline_for,
     merge_alert_records,
 )
 from monitor.errors import InputDataError
@@ -279,17 +281,13 @@ def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, base
 
 def _detection_tasks(outcomes, manifest, baselines, descriptions):
     """Arguments of :func:`detect_belt` for every belt with new data."""
-    from monitor.detection import PaperBaseline
-
     states = (manifest.get("detector_state") or {}).get("belts", {})
     windows = _concat([o.windows.assign(_source=o.key) for o in outcomes if len(o.windows)])
     rejects = _concat([o.rejects.assign(_source=o.key) for o in outcomes if len(o.rejects)])
     belts = sorted({str(b) for frame in (windows, rejects) if "belt_id" in frame for b in frame["belt_id"]})
     columns = ([], [], [], [], [])
     for belt_id in belts:
-        baseline = baselines.get(belt_id)
-        if baseline is None:
-            baseline = PaperBaseline.from_paper(belt=BeltDescription.from_mapping(descriptions.get(belt_id, {})))
+        baseline = baseline_for(belt_id, baselines, BeltDescription.from_mapping(descriptions.get(belt_id, {})))
         for column, value in zip(columns, (
             belt_id,
             windows[windows["belt_id"] == belt_id] if len(windows) else windows,
@@ -421,10 +419,10 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         pending = store.manifest().get("pending_notifications", [])
         sent = notify(spec, pending, stream) if pending else []
         if sent:
-            done = {(a["belt_id"], a["level"], a["cause"], a["t_first"]) for a in sent}
+            done = {alert_key(a) for a in sent}
             run = store.begin()
             run.manifest["pending_notifications"] = [
-                a for a in pending if (a["belt_id"], a["level"], a["cause"], a["t_first"]) not in done]
+                a for a in pending if alert_key(a) not in done]
             run.commit(alerts_jsonl=alerts_to_jsonl(merged), count_as_run=False)
     unusable = {o.path: o.error for o in outcomes if o.error}
     return JobRunReport(

@@ -13,7 +13,7 @@ A job spec is a TOML file (examples in ``pipelines/examples/``)::
 
     [belts.B1]                          # per belt, all optional
     baseline = "baselines/B1.json"      # the belt's own baseline (else the paper's laws)
-    gauge_length_mm = 1000              # belt description overrides (CONTRACT.md keys)
+    gauge_length_mm = 1000              # belt description overrides (docs/contract.md keys)
 
     [alerts]
     file = "alerts.jsonl"               # new alerts appended here (every alert, latest record,

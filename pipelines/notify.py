@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 
+from monitor.detection import alert_key
 from pipelines.jobspec import JobSpec
 
 __all__ = ["notify"]
@@ -23,9 +24,9 @@ def notify(spec: JobSpec, alerts: list[dict], stream) -> list[dict]:
         for line in path.read_text().splitlines():
             if line.strip():
                 a = json.loads(line)
-                seen.add((a["belt_id"], a["level"], a["cause"], a["t_first"]))
+                seen.add(alert_key(a))
     for record in alerts:
-        key = (record["belt_id"], record["level"], record["cause"], record["t_first"])
+        key = alert_key(record)
         if path is not None and key not in seen:
             path.parent.mkdir(parents=True, exist_ok=True)
             with open(path, "a", encoding="utf-8") as fh:

@@ -12,21 +12,15 @@ import html
 import math
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from monitor.detection import CAUSES, LEVELS
+from monitor.detection import CAUSES
 from monitor.iotools.files import atomic_write_text
-from monitor.reports.html import figure_svg, html_page, html_table, new_figure
+from monitor.reports.condition import LEVEL_COLOURS, change_figure, quality_figure, risk_figure, values_figure
+from monitor.reports.html import figure_svg, html_page, html_table
 
 __all__ = ["render_maintenance_report", "write_maintenance_report", "recommendation"]
 
-_LEVEL_COLOUR = {"watch": "#e8c547", "warning": "#f08c2e", "alarm": "#d93025"}
-_LABEL = {
-    "static_stiffness": "static stiffness a0/x0 [N/mm]",
-    "dynamic_stiffness": "dynamic stiffness b1/M [N/mm]",
-    "damping_coefficient": "damping coefficient a1/(wM) [N·s/mm]",
-}
 _ACTIONS = {
     "degumming": {
         "alarm": "Plan an inspection of the belt soon: the rubber is losing stiffness and dissipating more energy, "
@@ -67,90 +61,16 @@ def recommendation(level: str, cause: str | None) -> str:
     return actions.get(level) or next(iter(actions.values()), "Review the data.")
 
 
-def _times(series) -> np.ndarray:
-    return pd.to_datetime(series, utc=True).dt.tz_convert(None).to_numpy()
 
 
-def _shade_alerts(ax, belt_alerts) -> None:
-    for a in belt_alerts:
-        t0 = pd.Timestamp(a.t_first).tz_convert(None)
-        t1 = pd.Timestamp(a.t_last).tz_convert(None)
-        ax.axvspan(t0, t1, color=_LEVEL_COLOUR.get(a.level, "#999"), alpha=0.15, lw=0)
 
 
-def _values_figure(bins: pd.DataFrame, belt_alerts) -> str:
-    fig, axes = new_figure(2, 1, size=(7.2, 4.6), sharex=True)
-    t = _times(bins["bin_start"])
-    for ax, name in zip(axes, ("static_stiffness", "damping_coefficient")):
-        base = bins[f"baseline_{name}"].to_numpy(dtype=float)
-        sd = bins[f"baseline_{name}_sd"].to_numpy(dtype=float)
-        ax.fill_between(t, base * np.exp(-2 * sd), base * np.exp(2 * sd), color="#9bb8d3", alpha=0.6, lw=0,
-                        label="baseline ± 2 sd", step="mid")
-        ax.plot(t, base, color="#2f5f8a", lw=0.8, drawstyle="steps-mid", label="baseline at the same M, f, T")
-        ax.plot(t, bins[f"measured_{name}"], "o", ms=2.2, color="#222", label="identified (hourly mean)")
-        _shade_alerts(ax, belt_alerts)
-        ax.set_ylabel(_LABEL[name], fontsize=8)
-        ax.tick_params(labelsize=7)
-    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=7)
-    axes[0].set_title("Identified stiffness and damping against the belt's own baseline", fontsize=9)
-    fig.autofmt_xdate()
-    return figure_svg(fig)
 
 
-def _deviation_figure(bins: pd.DataFrame, belt_alerts) -> str:
-    fig, axes = new_figure(3, 1, size=(7.2, 5.6), sharex=True)
-    t = _times(bins["bin_start"])
-    panels = (
-        ("static stiffness\nchange [%]", bins["dev_static_stiffness"], bins["dev_static_stiffness_se"],
-         bins["ewma_static_stiffness"]),
-        ("dynamic stiffness\nchange [%]", bins["dev_dynamic_stiffness"], bins["dev_dynamic_stiffness_se"],
-         bins["ewma_dynamic_stiffness"]),
-        ("loss factor a1/b1\nchange [%]", bins["loss_factor_change"], bins["loss_factor_change_se"],
-         bins["ewma_damping_coefficient"] - bins["ewma_dynamic_stiffness"]),
-    )
-    for ax, (label, dev, se, trend) in zip(axes, panels):
-        dev, se = 100 * dev.to_numpy(dtype=float), 100 * se.to_numpy(dtype=float)
-        ax.fill_between(t, -2 * se, 2 * se, color="#cfd8e3", lw=0, step="mid", label="± 2 se (expected scatter)")
-        ax.plot(t, dev, "o", ms=2.2, color="#222", label="change in the hour")
-        ax.plot(t, 100 * trend.to_numpy(dtype=float), color="#c0392b", lw=1.2, label="trend (EWMA)")
-        ax.axhline(0, color="#666", lw=0.6)
-        _shade_alerts(ax, belt_alerts)
-        ax.set_ylabel(label, fontsize=7)
-        ax.tick_params(labelsize=7)
-    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=7)
-    axes[0].set_title("Change against the baseline (degumming: stiffness down, loss factor up)", fontsize=9)
-    fig.autofmt_xdate()
-    return figure_svg(fig)
 
 
-def _risk_figure(bins: pd.DataFrame, belt_alerts) -> str:
-    fig, ax = new_figure(1, 1, size=(7.2, 2.8))
-    t = _times(bins["bin_start"])
-    _shade_alerts(ax, belt_alerts)
-    ax.plot(t, bins["risk"], color="#222", lw=1.0, drawstyle="steps-mid", label="risk")
-    for level, y in zip(LEVELS[1:], (0.25, 0.5, 0.75)):
-        ax.axhline(y, color=_LEVEL_COLOUR[level], ls="--", lw=0.9, label=f"{level} threshold")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_ylabel("risk", fontsize=8)
-    ax.tick_params(labelsize=7)
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=4, fontsize=7)
-    ax.set_title("Risk over time (shaded: alert periods)", fontsize=9)
-    fig.autofmt_xdate()
-    return figure_svg(fig)
 
 
-def _quality_figure(bins: pd.DataFrame) -> str:
-    fig, ax = new_figure(1, 1, size=(7.2, 2.8))
-    t = _times(bins["bin_start"])
-    ax.plot(t, bins["reject_fraction"], lw=0.9, drawstyle="steps-mid", label="rejected windows (6 h)")
-    ax.plot(t, bins["out_of_domain_fraction"], lw=0.9, drawstyle="steps-mid", label="outside the baseline's domain")
-    ax.plot(t, bins["data_quality"], color="#222", lw=1.1, drawstyle="steps-mid", label="data-quality score")
-    ax.set_ylim(-0.02, 1.02)
-    ax.tick_params(labelsize=7)
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=7)
-    ax.set_title("Data quality (0 good, 1 unusable)", fontsize=9)
-    fig.autofmt_xdate()
-    return figure_svg(fig)
 
 
 def _fmt(value, digits=2, suffix="") -> str:
@@ -189,7 +109,7 @@ def _dq_reason(ev: dict) -> str:
 def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict | None) -> str:
     last = bins.iloc[-1]
     level, cause = str(last["alert_level"]), (None if pd.isna(last["cause"]) else str(last["cause"]))
-    colour = _LEVEL_COLOUR.get(level, "#1a7f37")
+    colour = LEVEL_COLOURS.get(level, "#1a7f37")
     head = (f"<h2>Belt {html.escape(belt_id)}: <span style='color:{colour}'>{level.upper()}</span>"
             + (f" ({html.escape(cause)})" if cause else "") + "</h2>")
     latest = belt_alerts[-1].evidence.get("latest", {}) if belt_alerts else {}
@@ -220,9 +140,9 @@ def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict 
                          "(static, dynamic, damping).")
     body = [head, f"<p><b>{html.escape(recommendation(level, cause))}</b></p>",
             "<ul>" + "".join(f"<li>{f}</li>" for f in facts) + "</ul>"]
-    body.append(_values_figure(bins, belt_alerts))
-    body.append(_deviation_figure(bins, belt_alerts))
-    body.append(_risk_figure(bins, belt_alerts))
+    body.append(figure_svg(values_figure(bins, belt_alerts)))
+    body.append(figure_svg(change_figure(bins, belt_alerts)))
+    body.append(figure_svg(risk_figure(bins, belt_alerts)))
     body.append("<h3>Alerts</h3>")
     if belt_alerts:
         body.append(html_table(["level", "cause", "raised (UTC)", "until", "duration", "stiffness change",
@@ -230,7 +150,7 @@ def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict 
     else:
         body.append("<p class='ok'>No alert.</p>")
     body.append("<h3>Data quality</h3>")
-    body.append(_quality_figure(bins))
+    body.append(figure_svg(quality_figure(bins)))
     return "\n".join(body)
 
 

@@ -52,7 +52,7 @@ def _body(r: dict) -> str:
     parts = [
         "<p class='note'>Source: <i>Establishment of constitutive model and dynamic parameter analysis of rubber "
         "conveyor belt</i> (ST1600). Every number below is recomputed by <code>belt-monitor reproduce-paper</code>; "
-        "the corrections follow PHYSICS.md §3.</p>",
+        "the corrections follow docs/physics.md §3.</p>",
         _section4_html(r["section4_round_trip"]),
         _simulated_html(r["simulated_test"]),
         _errata_html(r["errata"]),
@@ -75,7 +75,7 @@ def _section4_html(s: dict) -> str:
         "<p>Loading x = 1.4 sin(0.2πt) + 1.9 mm (eq. 4.1), rubber E_m1 684.6, E_m2 2059.7 MPa, η_m 5487.4 MPa·s, "
         "cords E_f 9735.3 MPa, η_f 683.9 MPa·s.</p>"
         + html_table(["steady-state force", "a0 [N]", "a1 [N]", "b1 [N]"], rows)
-        + html_table(["parameter", "given", "recovered by the inversion of PHYSICS.md §2"], rec)
+        + html_table(["parameter", "given", "recovered by the inversion of docs/physics.md §2"], rec)
         + f"<p>Largest relative error: {s['max_relative_error']:.1e} "
         + ("<span class='ok'>(below 1e-9)</span>" if ok else "<span class='bad'>(above 1e-9)</span>")
         + "</p>"
@@ -120,7 +120,7 @@ def _errata_html(e: dict) -> str:
         "<h2>3. Errata of eqs. 4.6 and 4.8, numerically</h2>"
         f"<p>Eq. 4.6 prints the cosine coefficient of the rubber force equal to ω times the sine one: "
         f"{e46['printed_cos_coefficient_N']:.2f} N instead of the correct {e46['correct_cos_coefficient_N']:.2f} N "
-        "(PHYSICS.md §3).</p>"
+        "(docs/physics.md §3).</p>"
         "<p>Eq. 4.8 applied to the exact coefficients of eq. 4.7 (section-4 parameters):</p>"
         + html_table(["parameter", "true value", "eq. 4.8 as printed"], rows)
     )
@@ -189,7 +189,7 @@ def _identifiability_html(d: dict) -> str:
     rows = [[f"{row['frequency_Hz']:g}", f"{row['accepted_fraction']:.2f}"] + [f"{100 * v:.3g}" for v in row["relative_se"]] for row in d["single_windows"]]
     rows.append(["joint, 10 windows at each", "-"] + [f"{100 * v:.3g}" for v in d["joint_50_windows"]["relative_se"]])
     return (
-        "<h2>6. Identifiability (PHYSICS.md §5)</h2>"
+        "<h2>6. Identifiability (docs/physics.md §5)</h2>"
         f"<p>Table-level rubber, {d['noise_N']:g} N noise, {d['window']}. At low ωτ the single-window inversion for "
         "E_m2 and η_m is ill-conditioned (and many windows are inadmissible); pooling windows across frequencies "
         "conditions all three.</p>"
