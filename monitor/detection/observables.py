@@ -88,9 +88,10 @@ def whole_belt_log(belt: BeltDescription, rubber: StandardLinearSolid, amplitude
 def degumming_loss_factor_ratio(log_values, frequency_Hz, belt: BeltDescription, damping_gain: float = 0.0) -> np.ndarray:
     """Rise of the whole-belt log loss factor per unit fall of the log stiffness in an early degumming.
 
-    Degumming (:class:`monitor.datasets.degumming.Degumming`, docs/physics.md §7) scales the rubber's springs by ``1 - d`` and its
-    dashpot by ``1 + g d``, i.e. ``E*(w) -> (1 - d) E*(w (1 + g d)/(1 - d))``. To first order in
-    ``d`` the relaxed modulus falls by ``d q0`` and
+    Degumming (docs/physics.md §7, :class:`monitor.datasets.degumming.Degumming`) scales the rubber's
+    springs by ``1 - d`` and its dashpot by ``1 + g d``, i.e.
+    ``E*(w) -> (1 - d) E*(w (1 + g d)/(1 - d))``. To first order in ``d`` the relaxed modulus falls
+    by ``d q0`` and
 
         dE' = -d [E' - (1 + g) w dE'/dw],     dE'' = -d [E'' - (1 + g) w dE''/dw],
 

@@ -1,15 +1,15 @@
 """Readers for the discovery workflow: lab CSV, sweep CSV, MCAP recordings, model files.
 
-Lab CSV (CONTRACT.md)
+Lab CSV (docs/contract.md)
     Header ``time_s, displacement_mm, tension_N``, optional ``temperature_C`` and ``run``, read
     with the helpers of :mod:`monitor.iotools.lab_csv` (the ``identify`` reader). Rows of one ``run``
     value form one run (in time order); without a ``run`` column the file is one run. A gap
-    longer than two sample intervals ends a run (CONTRACT.md's segment rule), so each part
+    longer than two sample intervals ends a run (the segment rule of docs/contract.md), so each part
     becomes a run of its own. Times may jitter about a uniform grid by half the resolution
     they are printed with and :data:`~monitor.discovery.data.TIME_JITTER_FRACTION` of the step
     (:class:`~monitor.discovery.data.Run`).
 
-Sweep CSV (CONTRACT.md)
+Sweep CSV (docs/contract.md)
     Header ``frequency_Hz, temperature_C, storage_MPa, loss_MPa``, optional ``amplitude_mm``;
     a second header row of units is tolerated, and converted when it names another unit
     (``Pa, kPa, MPa, GPa``; ``C, degC, K``; ``Hz, rad/s``; ``mm, m, um``). Other exports are

@@ -1,4 +1,4 @@
-"""Reading the lab CSV of CONTRACT.md: ``time_s, displacement_mm, tension_N`` [, ``temperature_C``].
+"""Reading the lab CSV of docs/contract.md: ``time_s, displacement_mm, tension_N`` [, ``temperature_C``].
 
 A second header row of units is tolerated. Every problem is one clear
 :class:`~monitor.errors.InputDataError` line naming the file, the column and the line.

@@ -15,7 +15,7 @@ and ``G``, so a batch costs one matrix product; rolling windows made of whole bl
 block projections (:func:`fit_rolling`), so each sample is read once.
 
 The parameter covariance is ``s^2 (X'X)^-1`` with ``s^2 = RSS/(m-3)``, the least-squares
-covariance under white noise (which attains the Cramer-Rao bound, PHYSICS.md section 5).
+covariance under white noise (which attains the Cramer-Rao bound, docs/physics.md §5).
 The frequency, when estimated from the displacement channel (:func:`estimate_frequency`,
 IEEE 1057 four-parameter sine fit), is then treated as known.
 """

@@ -1,6 +1,6 @@
 """From fitted Fourier coefficients to moduli and damping, with propagated covariance.
 
-The correct inversion (PHYSICS.md section 2), not the paper's eq. 4.8:
+The correct inversion (docs/physics.md §2), not the paper's eq. 4.8:
 
 1. the displacement fit gives ``x0``, ``M`` and the phase of ``x = x0 + M sin(wt + phi)``;
    the force coefficients are rotated into that phase, giving the paper's ``a0, a1, b1``;
@@ -17,7 +17,7 @@ A window is admissible only when ``E'' > 0`` and ``E' > q0``; otherwise no stand
 solid explains it and it is rejected with that reason (never returned as NaN).
 
 ``q0, E', E''`` and ``tan delta`` are well determined in every regime; ``E_m2`` and
-``eta_m`` can be very uncertain when ``w tau`` is small (PHYSICS.md section 5).
+``eta_m`` can be very uncertain when ``w tau`` is small (docs/physics.md §5).
 """
 from __future__ import annotations
 
@@ -267,7 +267,7 @@ def identify(
         Cord parameters, removed from the force before the rubber is identified.
     cord_covariance : array (2, 2), optional
         Covariance of (``E_f``, ``eta_f``); default zero (cords taken as known). A 1 % error
-        in ``E_f`` moves ``E_m1`` by about -0.6 % at table-level values (PHYSICS.md section 5).
+        in ``E_f`` moves ``E_m1`` by about -0.6 % at table-level values (docs/physics.md §5).
 
     Returns
     -------
@@ -369,7 +369,7 @@ def paper_eq_4_8(a0, a1, b1, amplitude_mm, offset_mm, geometry: BeltGeometry):
     Returns
     -------
     E_m1, E_m2, eta_m : float
-        As printed; they do not invert eq. 4.7 (PHYSICS.md section 3).
+        As printed; they do not invert eq. 4.7 (docs/physics.md §3).
     """
     L, S_m, M, x0 = geometry.gauge_length_mm, geometry.matrix_area_mm2, amplitude_mm, offset_mm
     e1 = L * (a1**2 * x0 + b1**2 * x0 + a0 * b1 * M) / (S_m * M * (x0 * b1 - a0 * M))

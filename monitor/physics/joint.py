@@ -1,6 +1,6 @@
 """Joint identification of the rubber from windows at several frequencies.
 
-One window at a low ``w tau`` hardly separates ``E_m2`` and ``eta_m`` (PHYSICS.md section 5).
+One window at a low ``w tau`` hardly separates ``E_m2`` and ``eta_m`` (docs/physics.md §5).
 Windows of one belt in one condition at *different* frequencies trace the relaxation curve
 ``E*(w)`` and condition all three parameters. The model, linear in ``(q0, Delta)`` for a
 fixed relaxation time ``tau``:

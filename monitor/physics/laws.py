@@ -4,7 +4,7 @@ The paper fits each parameter (``eta_m``, ``E_m1``, ``E_m2``) against one variab
 (Tables 1, 3, 4; eqs. 5.1-5.3). This module holds those one-variable laws, both as printed
 and as refit by least squares from the tables.
 
-Errata (PHYSICS.md sections 3-4): eq. 5.1 is not the least-squares fit of Table 1 (its R^2
+Errata (docs/physics.md §3-4): eq. 5.1 is not the least-squares fit of Table 1 (its R^2
 on the table is far below the printed one for ``E_m1`` and ``E_m2``); eq. 5.2's ``E_m1``
 constant is about 100 MPa low. Table 2's forecast (5598.40, 1692.90, 24586.00) follows from
 the printed eq. 5.1, not from the refit.
@@ -134,7 +134,7 @@ class CombinedLaw:
         P(M, f, T) = P_ref * p_M(M)/p_M(M_ref) * p_f(f)/p_f(f_ref) * p_T(T)/p_T(T_ref),
 
     with ``P_ref`` the median of the three tables at the reference point (they disagree
-    there: ``E_m1`` is 1789.69 in Table 1 and 1740.69 in Table 3, PHYSICS.md section 4).
+    there: ``E_m1`` is 1789.69 in Table 1 and 1740.69 in Table 3, docs/physics.md §4).
     Factors keep each table's *shape* while one value anchors the level. Outside
     :data:`paper.LAW_DOMAIN` a prediction is flagged as an extrapolation.
 

@@ -1,8 +1,8 @@
 """The composite belt model: Kelvin cords in parallel with a standard-linear-solid matrix.
 
-Paper eqs. 3.1-3.10, restated and corrected in PHYSICS.md section 1.
+Paper eqs. 3.1-3.10, restated and corrected in docs/physics.md §1.
 
-Errata handled here (PHYSICS.md section 3):
+Errata handled here (docs/physics.md §3):
 
 * eq. 3.1 prints the dashpot acting on ``eps_m1``; it acts on ``eps_m2`` (the strain of
   the Kelvin unit), which is what :class:`StandardLinearSolid` implements;
@@ -38,7 +38,7 @@ __all__ = [
 class BeltGeometry:
     """Cross-section and gauge length of a belt specimen.
 
-    Defaults are the paper's ST1600 test specimen (PHYSICS.md section 1).
+    Defaults are the paper's ST1600 test specimen (docs/physics.md §1).
 
     Parameters
     ----------
@@ -198,7 +198,7 @@ class FourierCoefficients:
     b1_N: np.ndarray | float
 
 
-#: ST1600 specimen of the paper (PHYSICS.md section 1).
+#: ST1600 specimen of the paper (docs/physics.md §1).
 ST1600_GEOMETRY = BeltGeometry()
 #: Cord parameters identified in the paper, eq. 4.5.
 ST1600_CORDS = KelvinCords()

@@ -1,7 +1,7 @@
 """The numbers printed in the source paper, as data (no computation here).
 
 Units: damping ``eta_m`` MPa*s, moduli MPa, frequency Hz, amplitude and offset mm, degC.
-Laws are polynomial coefficients, highest power first, as printed (PHYSICS.md section 4).
+Laws are polynomial coefficients, highest power first, as printed (docs/physics.md §4).
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@
 - the errata of eqs. 4.6 and 4.8, demonstrated numerically;
 - the refits of Tables 1, 3, 4 next to the printed coefficients and R^2;
 - Table 2's forecast from the printed eq. 5.1 and its relative errors;
-- the identifiability of PHYSICS.md section 5 (single windows against a joint fit).
+- the identifiability of docs/physics.md §5 (single windows against a joint fit).
 """
 from __future__ import annotations
 
@@ -154,7 +154,7 @@ def _table2() -> dict:
 
 
 def _identifiability(trials: int = 2000, seed: int = 17) -> dict:
-    """Relative sd of single-window estimates vs a joint multi-frequency fit (PHYSICS.md 5)."""
+    """Relative sd of single-window estimates vs a joint multi-frequency fit (docs/physics.md §5)."""
     rng = np.random.default_rng(seed)
     rubber = StandardLinearSolid(1741.0, 19332.0, 5727.0)
     belt = Belt(rubber=rubber)

@@ -1,4 +1,4 @@
-"""Reading belt recordings (MCAP, CONTRACT.md): streaming, aligned, with a report of losses.
+"""Reading belt recordings (MCAP, docs/contract.md): streaming, aligned, with a report of losses.
 
 Public API (other parts of the project rely on these names):
 

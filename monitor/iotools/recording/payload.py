@@ -1,4 +1,4 @@
-"""The three JSON message shapes of a belt recording (CONTRACT.md), decoded and encoded.
+"""The three JSON message shapes of a belt recording (docs/contract.md), decoded and encoded.
 
 * scalar: ``{"timestamp": {"sec": S, "nsec": NS}, "value": V}``
 * block: ``{"timestamp": {...}, "sample_rate_hz": FS, "values": [V0, V1, ...]}``, sample ``i``
