@@ -81,8 +81,11 @@ class DaskEngine:
         if not iterables or not iterables[0]:
             return []
         # data (frames, baselines, states) goes to the workers once, ahead of the tasks, rather
-        # than inside the task graph; file paths and belt ids travel as they are
-        iterables = [it if all(isinstance(v, str) for v in it) else self.client.scatter(it) for it in iterables]
+        # than inside the task graph; file paths and belt ids travel as they are. Scattered data
+        # is not keyed by its content (hash=False): equal values of an earlier map, released when
+        # its futures go, would otherwise take this map's inputs with them
+        iterables = [it if all(isinstance(v, str) for v in it) else self.client.scatter(it, hash=False)
+                     for it in iterables]
         futures = self.client.map(func, *iterables, pure=False)
         if progress is not None:
             for _ in as_completed(futures):

@@ -18,6 +18,7 @@ from monitor.detection.deviations import Deviations, loss_factor_change, stiffne
 from monitor.detection.evidence import BinAssessment
 from monitor.detection.hysteresis import LEVELS
 from monitor.detection.observables import OBSERVABLES
+from monitor.identification.frames import empty_rejects_frame
 
 __all__ = ["DETECTION_COLUMNS", "add_window_columns", "dropped_rows"]
 
@@ -65,8 +66,14 @@ def add_window_columns(frame: pd.DataFrame, dev: Deviations, isolation: np.ndarr
 
 
 def dropped_rows(windows: pd.DataFrame) -> pd.DataFrame:
-    """Reject rows (the columns and types of ``rejects.parquet`` the windows have) for windows detection cannot use."""
+    """Reject rows for windows detection cannot use: the columns and types of ``rejects.parquet``.
+
+    ``segment`` and ``frequency_Hz`` are there when the windows have them (a replay's always
+    do); no windows give an empty frame of every column of ``rejects.parquet``.
+    """
     n = len(windows)
+    if n == 0:
+        return empty_rejects_frame()
     out = {"belt_id": pd.Series(windows["belt_id"] if n else [], dtype="string")}
     if "segment" in windows:
         out["segment"] = windows["segment"].astype("int64")

@@ -49,6 +49,7 @@ from monitor.detection.quality import DataQualityParameters, assess_data_quality
 from monitor.detection.risk import ThresholdDetector, fuse_risk
 from monitor.detection.state import BeltState, DetectorState
 from monitor.errors import ConfigError, InputDataError
+from monitor.identification.frames import empty_rejects_frame
 from monitor.physics.description import BeltDescription
 from monitor.times import iso_utc, times_ns
 
@@ -369,7 +370,7 @@ class Detector:
         """
         new = self._rejects[self._rejects_taken:]
         self._rejects_taken = len(self._rejects)
-        return pd.concat(new, ignore_index=True) if new else dropped_rows(pd.DataFrame())
+        return pd.concat(new, ignore_index=True) if new else empty_rejects_frame()
 
     def finish(self) -> DetectionResult:
         """Alerts, bins and state of the run so far; open bins are evaluated, and stay open.
@@ -388,7 +389,7 @@ class Detector:
                 state = provisional
             if state.episode is not None:
                 alerts.append(state.episode)
-        rejects = pd.concat(self._rejects, ignore_index=True) if self._rejects else dropped_rows(pd.DataFrame())
+        rejects = pd.concat(self._rejects, ignore_index=True) if self._rejects else empty_rejects_frame()
         result = DetectionResult(None, rejects, pd.DataFrame(bins), tuple(alerts), self.state,
                                  tuple(self._notes[k] for k in sorted(self._notes)))
         self._reset_run()

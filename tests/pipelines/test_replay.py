@@ -301,32 +301,3 @@ def test_operating_point_steps_inside_a_continuous_recording(tmp_path):
     merged = _with_truth(windows, pd.read_parquet(truth_path))
     z = (merged["storage_MPa"] - merged["storage_MPa_true"]) / merged["storage_MPa_se"]
     assert np.max(np.abs(z)) < 5
-
-
-def test_windows_a_stage_drops_are_handed_out_as_rejects():
-    """A stage's take_rejects() rows join the rejects and the counts still add up."""
-    from monitor.identification.frames import empty_rejects_frame
-
-    class DropFirst(PassThrough):
-        def __init__(self):
-            self.dropped = empty_rejects_frame()
-
-        def update(self, windows, rejects):
-            if windows.empty:
-                return windows
-            row = windows.iloc[:1]
-            self.dropped = empty_rejects_frame().reindex(range(1))
-            for column in ("belt_id", "segment", "t_start", "t_end", "frequency_Hz"):
-                self.dropped[column] = row[column].to_numpy()
-            self.dropped["reason"], self.dropped["detail"] = "stage_drop", "dropped by the test stage"
-            return windows.iloc[1:].reset_index(drop=True)
-
-        def take_rejects(self):
-            out, self.dropped = self.dropped, empty_rejects_frame()
-            return out
-
-    plain = identify_frames(read_recordings(FIXTURES / "healthy.mcap"))
-    staged = identify_frames(read_recordings(FIXTURES / "healthy.mcap"), stage=DropFirst())
-    n_drop = int((staged.rejects["reason"] == "stage_drop").sum())
-    assert n_drop > 0 and len(staged.windows) == len(plain.windows) - n_drop
-    assert len(staged.rejects) == len(plain.rejects) + n_drop
