@@ -16,7 +16,7 @@ naming (the named set equals the hidden set), false discoveries (cases naming an
 was not hidden; on clean data separately), and for the cases with a hidden effect the median
 held-out gap shrink ``1 - gap_after / gap_before`` (``gap_after`` is clipped at zero when the
 noise-corrected mean square is negative), the same shrink unclipped (``gap_after`` taken as
-``sign(ms) sqrt(|ms|)``) and the median ``gap_after / noise``. Targets (issue 5): at least
+``sign(ms) sqrt(|ms|)``) and the median ``gap_after / noise``. Targets: at least
 95 % correct, no false discovery on clean data, median shrink at least 80 %.
 
 Run: ``python -m benchmarks.bench_discovery [--quick] [--jobs N]``.

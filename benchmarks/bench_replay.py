@@ -57,7 +57,7 @@ def _scenario(samples: int, message: str):
 
 
 def _bursty(days: float) -> str:
-    """Generation and replay time of the bursty scenario issue 4 evaluates on (one belt)."""
+    """Generation and replay time of a bursty scenario like the detection evaluation's (one belt)."""
     from monitor.datasets import Scenario, write_scenario
     from pipelines.replay import replay
 

@@ -87,7 +87,7 @@ def belt_report(root, belt_id: str, since: str | None = None, out: str | Path = 
     from monitor.identification.frames import empty_windows_frame
     from monitor.iotools.detection_files import read_baselines
     from monitor.physics.description import BeltDescription
-    from monitor.reports import write_maintenance_report
+    from monitor.reports.maintenance import write_maintenance_report
 
     store = _open_store(root)
     manifest = store.manifest()

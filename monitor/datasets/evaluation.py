@@ -91,7 +91,7 @@ class EvaluationScenario:
     """
 
     belt_id: str = "belt-1"
-    start: str = "2024-03-01T00:00:00+00:00"
+    start: str = "2024-03-01T00:00:00Z"
     days: float = 30.0
     burst_interval_s: float = 3600.0
     burst_duration_s: float = 300.0

@@ -16,13 +16,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_output", "atomic_write_text", "atomic_write_bytes", "PARTIAL_MARK"]
+__all__ = ["atomic_output", "atomic_write_text", "atomic_write_bytes", "fsync_path", "PARTIAL_MARK"]
 
 #: Part of every temporary name (``.<name>.<random>.partial``), e.g. to clean up after a kill.
 PARTIAL_MARK = ".partial"
 
 
-def _fsync_path(path: Path) -> None:
+def fsync_path(path: str | Path) -> None:
+    """Flush a file, or a directory's entries, to disk."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -54,13 +55,13 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}{PARTIAL_MARK}")
     try:
         yield tmp
-        _fsync_path(tmp)
+        fsync_path(tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     if hasattr(os, "O_DIRECTORY"):  # POSIX: make the rename itself durable
-        _fsync_path(path.parent)
+        fsync_path(path.parent)
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:

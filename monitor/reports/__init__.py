@@ -1,4 +1,8 @@
-"""Reports written for people: the maintenance report of detection (:mod:`.maintenance`)."""
-from monitor.reports.maintenance import render_maintenance_report, write_maintenance_report
+"""Reports written for people: figures and self-contained HTML pages (formatting only).
 
-__all__ = ["render_maintenance_report", "write_maintenance_report"]
+- :mod:`monitor.reports.condition` - a belt's condition over time, as figures;
+- :mod:`monitor.reports.maintenance` - the maintenance report of a replay or a store;
+- :mod:`monitor.reports.paper` - the paper's checkable numbers recomputed;
+- :mod:`monitor.reports.discovery` - what discovery found, before and after;
+- :mod:`monitor.reports.html` - inline SVG figures, escaped tables, one page style.
+"""

@@ -43,7 +43,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from monitor.errors import InputDataError, JobLockedError
-from monitor.iotools.files import PARTIAL_MARK, atomic_write_text
+from monitor.iotools.files import PARTIAL_MARK, atomic_write_text, fsync_path
 
 __all__ = ["ResultsStore", "StagedRun", "KINDS", "MANIFEST_VERSION", "CHECKPOINTS"]
 
@@ -56,14 +56,6 @@ CHECKPOINTS = ("staged", "complete", "published-part", "published-manifest")
 KINDS = ("windows", "rejects")
 MANIFEST_VERSION = 1
 _EMPTY_MANIFEST = {"manifest_version": MANIFEST_VERSION, "runs": 0, "files": {}, "belts": {}, "alerts": []}
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 class ResultsStore:
@@ -281,7 +273,7 @@ class StagedRun:
         atomic_write_text(self.directory / "_manifest.json", json.dumps(self.manifest, indent=1, sort_keys=True))
         if alerts_jsonl is not None:
             atomic_write_text(self.directory / "alerts.jsonl", alerts_jsonl)
-        _fsync_dir(self.directory)
+        fsync_path(self.directory)
         self.store.checkpoint("staged")
         atomic_write_text(self.directory / "_COMPLETE", "")
         self.store.checkpoint("complete")
@@ -317,7 +309,7 @@ def _publish(store: ResultsStore, run_dir: Path) -> None:
     if (run_dir / "alerts.jsonl").exists():
         os.replace(run_dir / "alerts.jsonl", root / "alerts.jsonl")
     os.replace(run_dir / "_manifest.json", store.manifest_path)
-    _fsync_dir(root)
+    fsync_path(root)
     store.checkpoint("published-manifest")
     shutil.rmtree(run_dir)
     with contextlib.suppress(OSError):

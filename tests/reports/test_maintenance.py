@@ -4,7 +4,7 @@ import pytest
 
 from monitor.datasets import DAY_S, Degumming, EvaluationScenario, Fault, generate
 from monitor.detection import Detector, fit_baseline
-from monitor.reports import render_maintenance_report, write_maintenance_report
+from monitor.reports.maintenance import render_maintenance_report, write_maintenance_report
 from monitor.reports.maintenance import recommendation
 
 EXTERNAL = ("<script src", "<link", 'src="http', "src='http", "url(http", "@import", 'href="http')
