@@ -372,22 +372,7 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         notes = tuple(n for d in detections for n in d.notes)
 
         run = store.begin()
-        for o in outcomes:
-            resolved = str(Path(o.path).resolve())
-            parts = []
-            for kind, frame in (("windows", windows), ("rejects", rejects)):
-                if not len(frame):
-                    continue
-                mine = frame[frame["_source"] == o.key]
-                for belt_id, part in mine.groupby("belt_id", sort=True):
-                    parts += run.write_parts(kind, str(belt_id), part.drop(columns=["_source"]), key=o.key)
-            old = manifest["files"].get(resolved, {}).get("parts", [])
-            run.retire(set(old) - set(parts))
-            run.manifest["files"][resolved] = {
-                "size": o.size, "mtime_ns": o.mtime_ns, "sha256": o.sha256, "key": o.key,
-                "parts": parts, "error": o.error, "lost": list(o.lost), "run": manifest["runs"] + 1,
-                "windows": int((windows["_source"] == o.key).sum()) if len(windows) else 0,
-            }
+        _stage_files(run, outcomes, windows, rejects, manifest)
         for belt_id, text in baseline_texts.items():
             run.write_side_file(f"baselines/{belt_id}.json", text)
         previous = [Alert.from_record(r) for r in manifest.get("alerts", [])]
@@ -397,33 +382,10 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         run.manifest["alerts"] = [a.to_record() for a in merged]
         run.manifest["pending_notifications"] = list(manifest.get("pending_notifications", [])) + new
         run.manifest["detector_state"] = _combined_state(manifest, detections)
-        belts = dict(manifest.get("belts", {}))
-        for belt_id in sorted(set(descriptions) | set(belts)):
-            entry = dict(belts.get(belt_id, {}))
-            mine = windows[windows["belt_id"] == belt_id] if len(windows) else windows
-            if len(mine):
-                entry["last_data"] = iso_utc(mine["t_end"].max())
-            if belt_id in descriptions:
-                entry["description"] = descriptions[belt_id]
-            entry["baseline"] = "learned" if belt_id in baselines else "paper"
-            mine_bins = bins[bins["belt_id"] == belt_id] if len(bins) else bins
-            if len(mine_bins):
-                last = mine_bins.iloc[-1]
-                entry["level"] = str(last["alert_level"])
-                entry["cause"] = None if pd.isna(last["cause"]) else str(last["cause"])
-            entry.setdefault("level", "ok")
-            belts[belt_id] = entry
+        belts = _belt_entries(manifest.get("belts", {}), descriptions, baselines, windows, bins)
         run.manifest["belts"] = belts
         run.commit(alerts_jsonl=alerts_to_jsonl(merged))
-
-        pending = store.manifest().get("pending_notifications", [])
-        sent = notify(spec, pending, stream) if pending else []
-        if sent:
-            done = {alert_key(a) for a in sent}
-            run = store.begin()
-            run.manifest["pending_notifications"] = [
-                a for a in pending if alert_key(a) not in done]
-            run.commit(alerts_jsonl=alerts_to_jsonl(merged), count_as_run=False)
+        _send_pending(store, spec, stream, alerts_to_jsonl(merged))
     unusable = {o.path: o.error for o in outcomes if o.error}
     return JobRunReport(
         processed=tuple(o.path for o in outcomes), skipped_unsettled=tuple(map(str, unsettled)), unusable=unusable,
@@ -433,6 +395,60 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
                for b, e in belts.items()},
         elapsed_s=time.perf_counter() - started, notes=notes,
     )
+
+
+def _stage_files(run, outcomes, windows: pd.DataFrame, rejects: pd.DataFrame, manifest: dict) -> None:
+    """Stage each processed file's parts (per belt and day) and its manifest entry; retire the parts
+    an earlier processing of the same file wrote that this one does not overwrite."""
+    for o in outcomes:
+        resolved = str(Path(o.path).resolve())
+        parts = []
+        for kind, frame in (("windows", windows), ("rejects", rejects)):
+            if not len(frame):
+                continue
+            mine = frame[frame["_source"] == o.key]
+            for belt_id, part in mine.groupby("belt_id", sort=True):
+                parts += run.write_parts(kind, str(belt_id), part.drop(columns=["_source"]), key=o.key)
+        old = manifest["files"].get(resolved, {}).get("parts", [])
+        run.retire(set(old) - set(parts))
+        run.manifest["files"][resolved] = {
+            "size": o.size, "mtime_ns": o.mtime_ns, "sha256": o.sha256, "key": o.key,
+            "parts": parts, "error": o.error, "lost": list(o.lost), "run": manifest["runs"] + 1,
+            "windows": int((windows["_source"] == o.key).sum()) if len(windows) else 0,
+        }
+
+
+def _belt_entries(previous: dict, descriptions: dict, baselines: dict, windows: pd.DataFrame,
+                  bins: pd.DataFrame) -> dict:
+    """Each belt's entry of the manifest: last data, description, baseline source, level and cause now."""
+    belts = dict(previous)
+    for belt_id in sorted(set(descriptions) | set(belts)):
+        entry = dict(belts.get(belt_id, {}))
+        mine = windows[windows["belt_id"] == belt_id] if len(windows) else windows
+        if len(mine):
+            entry["last_data"] = iso_utc(mine["t_end"].max())
+        if belt_id in descriptions:
+            entry["description"] = descriptions[belt_id]
+        entry["baseline"] = "learned" if belt_id in baselines else "paper"
+        mine_bins = bins[bins["belt_id"] == belt_id] if len(bins) else bins
+        if len(mine_bins):
+            last = mine_bins.iloc[-1]
+            entry["level"] = str(last["alert_level"])
+            entry["cause"] = None if pd.isna(last["cause"]) else str(last["cause"])
+        entry.setdefault("level", "ok")
+        belts[belt_id] = entry
+    return belts
+
+
+def _send_pending(store: ResultsStore, spec: JobSpec, stream, alerts_jsonl: str) -> None:
+    """Notify the committed pending alerts; commit those sent as no longer pending."""
+    pending = store.manifest().get("pending_notifications", [])
+    sent = notify(spec, pending, stream) if pending else []
+    if sent:
+        done = {alert_key(a) for a in sent}
+        run = store.begin()
+        run.manifest["pending_notifications"] = [a for a in pending if alert_key(a) not in done]
+        run.commit(alerts_jsonl=alerts_jsonl, count_as_run=False)
 
 
 def _progress(total: int, show: bool | None):
