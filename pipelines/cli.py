@@ -1,7 +1,9 @@
 """Command line: ``belt-monitor`` (also ``python -m monitor``, which finds this through the entry point).
 
 Each subcommand lives in a module of :mod:`pipelines.commands` that defines
-``register(subparsers)``; the parser it adds carries ``func(args) -> int``.
+``register(subparsers)``; the parser it adds carries ``func(args) -> int``. Only the module of
+the command being run is imported (:data:`pipelines.commands.COMMANDS` lists the others with
+their help), so that ``belt-monitor --help`` and the start of every command stay fast.
 
 Exit status (docs/contract.md): 0 success; 2 usage error; 3 input data that cannot be used (one
 line on stderr, no traceback); 1 anything else.
@@ -10,18 +12,16 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import pkgutil
 import sys
 
 from monitor.errors import ConfigError, InputDataError, MonitorError
+from pipelines.commands import COMMANDS
 
 EXIT_FAILURE, EXIT_USAGE, EXIT_BAD_INPUT = 1, 2, 3
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The parser with every subcommand of :mod:`pipelines.commands`."""
-    import pipelines.commands as commands
-
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser: every subcommand listed, ``command``'s (when given) with all its options."""
     parser = argparse.ArgumentParser(
         prog="belt-monitor",
         description="Condition monitoring of steel-cord rubber conveyor belts.",
@@ -29,15 +29,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks of unexpected errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
-        module = importlib.import_module(f"{commands.__name__}.{info.name}")
-        module.register(sub)
+    for name, entry in COMMANDS.items():
+        if name == command:
+            importlib.import_module(entry.module).register(sub)
+        else:
+            sub.add_parser(name, help=entry.help)
     return parser
+
+
+def _command(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is not an option), if any."""
+    return next((word for word in argv if not word.startswith("-")), None)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit status."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -23,12 +23,13 @@ from monitor.iotools.config import load_belt_file
 from monitor.iotools.detection_files import write_baselines
 from monitor.physics.description import BeltDescription
 from pipelines.baselines import fit_baselines, fit_baselines_from_recordings
+from pipelines.commands import COMMANDS
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "baseline",
-        help="learn a belt's own baseline from healthy commissioning data",
+        help=COMMANDS["baseline"].help,
         description="Baselines of whole-belt stiffness and damping against load amplitude, frequency and temperature.",
     )
     sub = p.add_subparsers(dest="baseline_command", metavar="ACTION")

@@ -7,12 +7,13 @@ from monitor.iotools.discovery import load_input, load_model, parse_column_mappi
 from monitor.physics.description import BeltDescription
 from monitor.reports.discovery import write_discovery
 from pipelines.belt_options import add_belt_options, belt_from_args
+from pipelines.commands import COMMANDS
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "discover",
-        help="find the effects the model lacks (recording or sweep CSV)",
+        help=COMMANDS["discover"].help,
         description=(
             "Fit the base model (Kelvin cords and one standard linear solid with constant parameters, "
             "or a law given with --model) to a recording or a sweep of moduli, measure its disagreement "

@@ -12,6 +12,7 @@ from monitor.identification.lab import identify_cord_record, identify_record
 from monitor.iotools.lab_csv import read_lab_csv
 from monitor.times import iso_utc
 from pipelines.belt_options import add_belt_options, belt_from_args
+from pipelines.commands import COMMANDS
 
 _TABLE = [
     # column, heading, format
@@ -34,7 +35,7 @@ _WITH_SE = {"relaxed_MPa", "storage_MPa", "loss_MPa", "tan_delta", "E_m1_MPa", "
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "identify",
-        help="identify moduli and damping of a lab test (CSV)",
+        help=COMMANDS["identify"].help,
         description=(
             "Identify the rubber matrix of a belt specimen from a sinusoidal test: estimates the "
             "loading frequency, skips the start-up transient, fits every window of K periods and "

@@ -3,11 +3,13 @@ from __future__ import annotations
 
 import sys
 
+from pipelines.commands import COMMANDS
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "job",
-        help="scheduled monitoring: process new recordings into the results store",
+        help=COMMANDS["job"].help,
         description="Scheduled monitoring jobs (spec format: pipelines/jobspec.py, examples in pipelines/examples/).",
     )
     sub = p.add_subparsers(dest="job_command", metavar="ACTION")

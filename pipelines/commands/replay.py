@@ -9,13 +9,14 @@ from monitor.errors import ConfigError
 from monitor.identification.settings import WindowSettings
 from monitor.iotools.config import read_toml
 from monitor.iotools.recording import load_topic_map
+from pipelines.commands import COMMANDS
 
 
 def register(subparsers) -> None:
     """Add the ``replay`` subcommand."""
     parser = subparsers.add_parser(
         "replay",
-        help="replay MCAP recordings: windows.parquet, rejects.parquet, summary.json, results.mcap",
+        help=COMMANDS["replay"].help,
         description=(
             "Replay one or several MCAP recordings (several files of one logger replay as one "
             "time-ordered stream): rolling windows of whole periods, quality gates, identification "

@@ -4,11 +4,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from pipelines.commands import COMMANDS
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "report",
-        help="regenerate a belt's maintenance report from a results store",
+        help=COMMANDS["report"].help,
         description="Re-runs detection over everything the store holds for the belt (the same results as the "
         "runs that wrote it) and writes the self-contained maintenance report.",
     )

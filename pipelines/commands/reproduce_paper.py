@@ -3,11 +3,13 @@ from __future__ import annotations
 
 import sys
 
+from pipelines.commands import COMMANDS
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "reproduce-paper",
-        help="recompute the paper's checkable numbers (paper.json + report.html)",
+        help=COMMANDS["reproduce-paper"].help,
         description="Round trip of section 4, errata of eqs. 4.6 and 4.8, refits of Tables 1, 3, 4, "
         "the Table 2 forecast and the identifiability analysis, with plots.",
     )

@@ -5,12 +5,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from pipelines.commands import COMMANDS
+
 
 def register(subparsers) -> None:
     """Add the ``simulate`` subcommand."""
     parser = subparsers.add_parser(
         "simulate",
-        help="simulate a scenario: an MCAP recording and its truth (<stem>.truth.parquet)",
+        help=COMMANDS["simulate"].help,
         description=(
             "Simulate the belts of a scenario (TOML; format in monitor.datasets.scenario) with the exact "
             "time-domain model and write them as an MCAP recording in the contract's format, with "

@@ -3,11 +3,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pipelines.commands import COMMANDS
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "status",
-        help="per belt: last data, risk, alert level, data quality (from a results store)",
+        help=COMMANDS["status"].help,
         description="The fleet at a glance, from a job's results store.",
     )
     p.add_argument("store", metavar="STORE", type=Path)
