@@ -1,26 +1,31 @@
-"""Replay throughput and memory: bare MCAP read + decode against the full replay.
+"""Replay at the speed of reading: whole ``belt-monitor replay`` processes against the bare read.
 
-For each message shape (packed blocks, JSON blocks, scalars) a continuous recording of one belt
-is simulated (``monitor.datasets.scenario``, 20 Hz, 1 s blocks, zstd), then measured in fresh processes:
+Recordings of one belt at 20 Hz, zstd, packed blocks, as loggers write them (simulated with
+``monitor.datasets``):
 
-* **bare**: ``mcap.reader.make_reader(...).iter_messages(log_time_order=False)``, ``json.loads``
-  of each payload and, for packed blocks, ``base64`` decoding into ``np.frombuffer`` - the least a
-  reader must do, nothing else;
+* **continuous**: 10 days of continuous logging in 10 s blocks, the operating point (M, f)
+  changing every hour (17 M samples per channel); also 5 days, to show memory flat in length;
+* **bursty**: 30 days of 10-minute bursts every 2 hours in 10 s blocks, M and f new per burst
+  (360 bursts, 4.3 M samples per channel);
+* **1 s blocks**: 20 M samples per channel of continuous logging in 1 s blocks at one operating
+  point (many small messages: the per-message cost of the bare read).
+
+Each is measured in fresh processes:
+
+* **bare**: in-process ``mcap.reader.make_reader(...).iter_messages(log_time_order=False)``,
+  ``json.loads`` of each payload and ``base64`` decoding into ``np.frombuffer`` - the least a
+  reader must do, nothing else (start-up excluded);
 * **read**: :func:`monitor.iotools.recording.read_recordings` alone (aligned chunks), for context;
-* **replay**: :func:`pipelines.replay.replay` - reading, alignment, windows, quality gates,
-  identification, ``windows.parquet``, ``rejects.parquet``, ``results.mcap``, ``summary.json``;
-* **+detect**: the same with the detection stage, as ``belt-monitor replay`` runs by default
-  (the paper's laws: deviations, drift, risk, alerts, the report).
+* **replay**: the whole process ``belt-monitor replay FILE --out DIR`` with default options
+  (detection with the paper's laws, report, results.mcap), wall time including start-up;
+* **no detection**: the same with ``--no-detection``, for context.
 
 Each measurement runs ``--repeat`` times (default 2; the machine may be shared) and the fastest
-run is shown. Throughputs are samples per channel per second; the ratio is replay / bare (target: at least
-0.5 on packed blocks). Peak memory is the high-water mark of the measuring process's resident set; packed
-blocks are measured at two recording lengths to show that it does not grow with the length
-(target: under 500 MB at both). The full run uses 20 million samples per channel for packed
-blocks (11.6 days at 20 Hz); JSON blocks and scalars, much bigger and slower per sample, are
-measured on shorter recordings (printed).
+run is shown. Ratios are bare seconds / replay seconds (targets: at least 0.5 continuous, 0.3
+bursty, 1.0 with 1 s blocks). Peak memory is the high-water mark of the measured process's
+resident set (target under 500 MB, flat in the recording's length).
 
-Run: ``python -m benchmarks.bench_replay [--quick] [--keep DIR]``.
+Run: ``python -m benchmarks.bench_replay [--quick] [--keep DIR] [--repeat N]``.
 """
 from __future__ import annotations
 
@@ -36,58 +41,42 @@ from pathlib import Path
 FS = 20.0
 
 
-def _scenario(samples: int, message: str):
-    from monitor.datasets import Scenario
-
-    return Scenario.from_mapping({
-        "name": f"bench-{message}-{samples}",
-        "start": "2024-01-01T00:00:00Z",
-        "duration": samples / FS,
-        "seed": 11,
-        "recording": {"sample_rate_hz": FS, "message": message, "block_s": 1.0, "compression": "zstd"},
-        "logging": {"mode": "continuous"},
-        "belts": [{
-            "belt_id": "bench",
-            "schedule": {
-                "amplitude_mm": 1.25, "frequency_Hz": 0.1, "offset_mm": 1.9,
-                "temperature_C": {"daily": {"mean": 20.0, "amplitude": 15.0, "peak": "15:00"}},
-            },
-        }],
-    })
+def _belt(schedule: dict) -> list:
+    return [{"belt_id": "bench", "schedule": {
+        "offset_mm": 1.9, "temperature_C": {"daily": {"mean": 20.0, "amplitude": 15.0, "peak": "15:00"}}, **schedule}}]
 
 
-def _bursty(days: float) -> str:
-    """Generation and replay time of a bursty scenario like the detection evaluation's (one belt)."""
+def _cases(quick: bool) -> list[tuple[str, dict]]:
+    """The recordings measured: ``(name, scenario mapping)``; a tenth as long with ``quick``."""
+    scale = 0.1 if quick else 1.0
+    moving = {"amplitude_mm": {"random": [0.75, 1.5], "per": "1h"}, "frequency_Hz": {"random": [0.02, 0.12], "per": "1h"}}
+    per_burst = {"amplitude_mm": {"random": [0.75, 1.5]}, "frequency_Hz": {"random": [0.02, 0.12]}}
+    packed = {"sample_rate_hz": FS, "message": "packed", "compression": "zstd"}
+    cases = []
+    for days in (10 * scale, 5 * scale):
+        cases.append((f"continuous {days:g} d", {
+            "name": f"continuous-{days:g}d", "start": "2024-01-01T00:00:00Z", "duration": f"{days * 24:g}h",
+            "seed": 11, "recording": {**packed, "block_s": 10.0}, "logging": {"mode": "continuous"},
+            "belts": _belt(moving)}))
+    cases.append((f"bursty {30 * scale:g} d", {
+        "name": f"bursty-{30 * scale:g}d", "start": "2024-01-01T00:00:00Z", "duration": f"{30 * scale * 24:g}h",
+        "seed": 12, "recording": {**packed, "block_s": 10.0},
+        "logging": {"mode": "bursts", "every": "2h", "burst": "10min"}, "belts": _belt(per_burst)}))
+    samples = int(20_000_000 * scale)
+    cases.append(("1 s blocks", {
+        "name": f"blocks-1s-{samples}", "start": "2024-01-01T00:00:00Z", "duration": samples / FS, "seed": 13,
+        "recording": {**packed, "block_s": 1.0}, "logging": {"mode": "continuous"},
+        "belts": _belt({"amplitude_mm": 1.25, "frequency_Hz": 0.1})}))
+    return cases
+
+
+def _generate(directory: Path, mapping: dict) -> Path:
     from monitor.datasets import Scenario, write_scenario
-    from pipelines.replay import replay
 
-    scenario = Scenario.from_mapping({
-        "name": "bursty", "start": "2024-01-01T00:00:00Z", "duration": f"{days}d", "seed": 12,
-        "recording": {"sample_rate_hz": FS, "message": "packed"},
-        "logging": {"mode": "bursts", "every": "1h", "burst": "5min"},
-        "belts": [{"belt_id": "b1", "schedule": {
-            "amplitude_mm": {"random": [0.75, 1.5]}, "frequency_Hz": {"random": [0.02, 0.12]}, "offset_mm": 1.9,
-            "temperature_C": {"daily": {"mean": 20.0, "amplitude": 20.0, "peak": "15:00"}}}}],
-    })
-    with tempfile.TemporaryDirectory(prefix="bench-bursty-") as tmp:
-        start = time.perf_counter()
-        path, _ = write_scenario(scenario, Path(tmp) / "bursty.mcap")
-        generated = time.perf_counter() - start
-        start = time.perf_counter()
-        result = replay(path, Path(tmp) / "out", progress=False)
-        replayed = time.perf_counter() - start
-    return (f"{days:g}-day bursty scenario (5 min every hour, {FS:g} Hz, M and f random, T daily 0-40 degC): "
-            f"generation {generated:.1f} s, replay {replayed:.1f} s, {result.windows:,d} windows, "
-            f"{result.rejects:,d} rejects")
-
-
-def _generate(directory: Path, samples: int, message: str) -> Path:
-    from monitor.datasets import write_scenario
-
-    path = directory / f"bench-{message}-{samples}.mcap"
+    path = directory / f"{mapping['name']}.mcap"
     if not path.exists():
         start = time.perf_counter()
-        write_scenario(_scenario(samples, message), path)
+        write_scenario(Scenario.from_mapping(mapping), path)
         print(f"  generated {path.name}: {path.stat().st_size / 1e6:.1f} MB in {time.perf_counter() - start:.0f} s",
               flush=True)
     return path
@@ -125,24 +114,12 @@ def _child_read(path: str) -> dict:
     return {"seconds": time.perf_counter() - start, "samples": reader.report.belts["bench"].samples["tension"]}
 
 
-def _child_replay(path: str, out: str) -> dict:
-    from pipelines.replay import replay
+def _child_cli(*argv: str) -> dict:
+    """``belt-monitor ARGV`` in this process (its peak memory is the command's); the parent times it."""
+    from pipelines.cli import main as belt_monitor
 
-    start = time.perf_counter()
-    result = replay(path, out, progress=False)
-    elapsed = time.perf_counter() - start
-    belt = result.report.belts["bench"]
-    return {"seconds": elapsed, "samples": belt.samples["tension"], "windows": result.windows,
-            "rejects": result.rejects, "peak_buffered_samples": belt.peak_buffered_samples}
-
-
-def _child_replay_detect(path: str, out: str) -> dict:
-    from monitor.detection import Detector
-    from pipelines.replay import replay
-
-    start = time.perf_counter()
-    result = replay(path, out, progress=False, detector=Detector())
-    return {"seconds": time.perf_counter() - start, "samples": result.report.belts["bench"].samples["tension"]}
+    code = belt_monitor(list(argv))
+    return {"exit": code}
 
 
 def _peak_rss_MB() -> float:
@@ -158,83 +135,82 @@ def _peak_rss_MB() -> float:
 
 
 def _run_child(*args: str) -> dict:
+    """A measurement in a fresh process: its result, wall time (start-up included) and peak memory."""
+    start = time.perf_counter()
     out = subprocess.run([sys.executable, "-m", "benchmarks.bench_replay", "--child", *args],
                          capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result["wall_s"] = time.perf_counter() - start
+    return result
 
 
 def _measure(path: Path, out_dir: Path, repeat: int) -> dict:
     """Each measurement ``repeat`` times in turn (the machine is shared): the fastest run, the largest peak."""
-    runs = {"bare": [], "read": [], "replay": [], "detect": []}
+    commands = {
+        "bare": ("bare", str(path)),
+        "read": ("read", str(path)),
+        "replay": ("cli", "replay", str(path), "--out", str(out_dir), "--quiet"),
+        "no_detection": ("cli", "replay", str(path), "--out", str(out_dir), "--quiet", "--no-detection"),
+    }
+    runs = {kind: [] for kind in commands}
     for _ in range(repeat):
-        runs["bare"].append(_run_child("bare", str(path)))
-        runs["read"].append(_run_child("read", str(path)))
-        runs["replay"].append(_run_child("replay", str(path), str(out_dir)))
-        runs["detect"].append(_run_child("detect", str(path), str(out_dir)))
+        for kind, args in commands.items():
+            runs[kind].append(_run_child(*args))
     out = {}
     for kind, results in runs.items():
-        best = dict(min(results, key=lambda r: r["seconds"]))
+        best = dict(min(results, key=lambda r: r.get("seconds", r["wall_s"])))
+        best["seconds"] = best.get("seconds", best["wall_s"])
         best["peak_MB"] = max(r["peak_MB"] for r in results)
         out[kind] = best
+    summary = json.loads((out_dir / "summary.json").read_text())
+    out["windows"] = summary["totals"]["windows"]
     return out
 
 
-def _row(shape: str, m: dict) -> str:
-    n = m["replay"]["samples"]
-    rate = {kind: m[kind]["samples"] / m[kind]["seconds"] for kind in ("bare", "read", "replay", "detect")}
-    return (f"{shape:<7} {n:>11,d} {m['bare']['seconds']:>7.1f} {rate['bare']:>10,.0f} {rate['read']:>10,.0f} "
-            f"{m['replay']['seconds']:>7.1f} {rate['replay']:>10,.0f} {rate['replay'] / rate['bare']:>6.2f} "
-            f"{rate['detect']:>10,.0f} {rate['detect'] / rate['bare']:>6.2f} "
-            f"{m['bare']['peak_MB']:>7.0f} {m['replay']['peak_MB']:>7.0f} {m['detect']['peak_MB']:>7.0f} "
-            f"{m['replay']['windows']:>8,d}")
+def _row(name: str, m: dict) -> str:
+    bare = m["bare"]["seconds"]
+    return (f"{name:<15} {m['bare']['samples']:>11,d} {m['bytes'] / 1e6:>7.1f} {bare:>7.2f} {m['read']['seconds']:>7.2f} "
+            f"{m['no_detection']['seconds']:>8.2f} {m['replay']['seconds']:>8.2f} {bare / m['replay']['seconds']:>6.2f} "
+            f"{m['bare']['peak_MB']:>7.0f} {m['replay']['peak_MB']:>7.0f} {m['windows']:>8,d}")
 
 
 def main(argv: list[str]) -> int:
     if argv and argv[0] == "--child":
         kind, *rest = argv[1:]
-        result = {"bare": _child_bare, "read": _child_read, "replay": _child_replay,
-                  "detect": _child_replay_detect}[kind](*rest)
+        result = {"bare": _child_bare, "read": _child_read, "cli": _child_cli}[kind](*rest)
         result["peak_MB"] = _peak_rss_MB()
         print(json.dumps(result))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="smaller recordings (2M packed samples)")
+    parser.add_argument("--quick", action="store_true", help="recordings a tenth as long")
     parser.add_argument("--keep", type=Path, help="keep (and reuse) the generated recordings in this directory")
     parser.add_argument("--repeat", type=int, default=2, help="runs of each measurement; the fastest is shown")
     args = parser.parse_args(argv)
-    packed = 2_000_000 if args.quick else 20_000_000
-    cases = [
-        ("packed", "packed", packed),
-        ("packed", "packed", packed // 2),
-        ("block", "block", packed // 10),
-        ("scalar", "scalar", packed // 100),
-    ]
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
         directory = args.keep or Path(tmp)
         directory.mkdir(parents=True, exist_ok=True)
-        print(f"recordings: 1 belt, {FS:g} Hz, 1 s blocks, zstd, continuous; in {directory}", flush=True)
+        print(f"recordings: 1 belt, {FS:g} Hz, packed blocks, zstd; in {directory}", flush=True)
         results = []
-        for shape, message, samples in cases:
-            path = _generate(directory, samples, message)
-            results.append((shape, _measure(path, Path(tmp) / f"out-{message}-{samples}", max(args.repeat, 1))))
+        for name, mapping in _cases(args.quick):
+            path = _generate(directory, mapping)
+            m = _measure(path, Path(tmp) / f"out-{mapping['name']}", max(args.repeat, 1))
+            m["bytes"] = path.stat().st_size
+            results.append((name, m))
         print()
-        print("samples per channel; rates in samples per channel per second; MB: peak resident memory")
-        print("bare: mcap reader + json + base64; read: monitor.iotools.recording alone (aligned chunks); replay: everything;")
-        print("+det: replay with detection (the CLI's default); ratios against bare")
-        print(f"{'shape':<7} {'samples':>11} {'bare s':>7} {'bare/s':>10} {'read/s':>10} {'replay s':>7} {'replay/s':>10} "
-              f"{'ratio':>6} {'+det/s':>10} {'ratio':>6} {'bare MB':>7} {'rep. MB':>7} {'det. MB':>7} {'windows':>8}")
-        for shape, m in results:
-            print(_row(shape, m))
-        long, short = results[0][1], results[1][1]
+        print("bare: in-process mcap read + json + base64 (s); read: monitor.iotools.recording alone;")
+        print("replay: the whole process `belt-monitor replay FILE --out DIR` (detection, report, results.mcap);")
+        print("no det.: the same with --no-detection; ratio: bare s / replay s; MB: peak resident memory")
+        print(f"{'recording':<15} {'samples':>11} {'MB':>7} {'bare s':>7} {'read s':>7} {'no det. s':>8} {'replay s':>8} "
+              f"{'ratio':>6} {'bare MB':>7} {'rep. MB':>7} {'windows':>8}")
+        for name, m in results:
+            print(_row(name, m))
         print()
-        bare_rate = long['bare']['samples'] / long['bare']['seconds']
-        print(f"packed ratio replay/bare: {long['replay']['samples'] / long['replay']['seconds'] / bare_rate:.2f} (target >= 0.5); "
-              f"with detection {long['detect']['samples'] / long['detect']['seconds'] / bare_rate:.2f}")
-        print(f"replay peak memory: {long['replay']['peak_MB']:.0f} MB at {long['replay']['samples']:,d} samples, "
-              f"{short['replay']['peak_MB']:.0f} MB at {short['replay']['samples']:,d} (target < 500 MB, flat)")
-        print(f"samples buffered at most by the reader: {long['replay']['peak_buffered_samples']:,d} and "
-              f"{short['replay']['peak_buffered_samples']:,d}")
-        print(_bursty(7 if args.quick else 30))
+        targets = {"continuous": 0.5, "bursty": 0.3, "1 s blocks": 1.0}
+        for name, m in results:
+            target = next(v for k, v in targets.items() if name.startswith(k))
+            ratio = m["bare"]["seconds"] / m["replay"]["seconds"]
+            print(f"{name}: ratio {ratio:.2f} (target >= {target}), peak memory {m['replay']['peak_MB']:.0f} MB "
+                  f"(target < 500 MB)")
     return 0
 
 

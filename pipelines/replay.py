@@ -24,8 +24,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Iterable
 
+import pyarrow as pa
+import pyarrow.compute as pc
+
 from monitor import __version__
-from monitor.identification.frames import empty_rejects_frame, empty_windows_frame
+from monitor.detection.columns import detected_windows_schema
+from monitor.identification.frames import column, rejects_schema, windows_schema
 from monitor.identification.settings import WindowSettings
 from monitor.identification.stream import StreamIdentifier
 from monitor.iotools.files import atomic_output
@@ -91,15 +95,21 @@ class _Tally:
     def __post_init__(self) -> None:
         self.reasons, self.temperature_flags = Counter(), Counter()
 
-    def add(self, windows, rejects) -> None:
-        if len(windows):
-            self.windows += len(windows)
-            self.temperature_flags.update(windows["temperature_flag"].astype(str))
-            self.first = windows["t_start"].iloc[0] if self.first is None else self.first
-            self.last = windows["t_end"].iloc[-1]
-        if len(rejects):
-            self.rejects += len(rejects)
-            self.reasons.update(rejects["reason"].astype(str))
+    def add(self, windows: pa.Table, rejects: pa.Table) -> None:
+        if windows.num_rows:
+            self.windows += windows.num_rows
+            self.temperature_flags.update(_counts(windows.column("temperature_flag")))
+            t_start = column(windows, "t_start")
+            self.first = int(t_start[0]) if self.first is None else self.first
+            self.last = int(column(windows, "t_end")[-1])
+        if rejects.num_rows:
+            self.rejects += rejects.num_rows
+            self.reasons.update(_counts(rejects.column("reason")))
+
+
+def _counts(values) -> dict:
+    """``{value: count}`` of a string column."""
+    return {str(row["values"]): int(row["counts"]) for row in pc.value_counts(values).to_pylist()}
 
 
 def replay(
@@ -164,8 +174,8 @@ def replay(
     try:
         with ExitStack() as files:
             temp = {name: files.enter_context(atomic_output(path)) for name, path in final.items()}
-            windows_out = ParquetStream(temp["windows"], empty_windows_frame())
-            rejects_out = ParquetStream(temp["rejects"], empty_rejects_frame())
+            windows_out = ParquetStream(temp["windows"], detected_windows_schema() if detector else windows_schema())
+            rejects_out = ParquetStream(temp["rejects"], rejects_schema())
             results_out = ResultsWriter(temp["results"]) if results_mcap else None
             try:
                 for batch in identifier:

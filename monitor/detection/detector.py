@@ -32,12 +32,20 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from monitor.detection.alerts import Alert
 from monitor.detection.baseline import Baseline
 from monitor.detection.bins import BinAccumulator, BinBatch
 from monitor.detection.cause import CauseRule, Diagnosis, diagnose
-from monitor.detection.columns import add_window_columns, dropped_rows
+from monitor.detection.columns import (
+    detected_windows_schema,
+    detection_columns,
+    dropped_rows,
+    with_detection_columns,
+    with_outcome,
+)
 from monitor.detection.deviations import Deviations, compute_deviations
 from monitor.detection.drift import DriftParameters, update_drift
 from monitor.detection.evidence import BinAssessment, bin_record, evidence
@@ -49,9 +57,18 @@ from monitor.detection.quality import DataQualityParameters, assess_data_quality
 from monitor.detection.risk import ThresholdDetector, fuse_risk
 from monitor.detection.state import BeltState, DetectorState
 from monitor.errors import ConfigError, InputDataError
-from monitor.identification.frames import empty_rejects_frame
+from monitor.identification.frames import (
+    as_table,
+    column,
+    column_names,
+    concat_tables,
+    empty_rejects_frame,
+    empty_table,
+    rejects_schema,
+    to_pandas,
+)
 from monitor.physics.description import BeltDescription
-from monitor.times import iso_utc, times_ns
+from monitor.times import iso_utc
 
 __all__ = ["DetectionParameters", "DetectionResult", "Detector"]
 
@@ -90,7 +107,7 @@ class DetectionResult:
         observable (``dev_<observable>`` and ``_se``, log units), ``stiffness_change``,
         ``loss_factor_change`` (with ``_se``), ``in_baseline_domain`` and ``isolation_risk``
         (from :meth:`Detector.process`; None from :meth:`Detector.finish`, since
-        :meth:`Detector.update` returned them batch by batch).
+        :meth:`Detector.update` and :meth:`Detector.flush` handed them out).
     rejects : DataFrame
         Windows the detector could not use (``reason`` ``non_positive_stiffness``: a stiffness
         or the damping is not positive), removed from the windows; add them to the rejects.
@@ -207,11 +224,11 @@ def _next_episode(episode: Alert | None, a: BinAssessment, ev: dict) -> tuple[Al
     return episode, closed
 
 
-def _log_noise(windows: pd.DataFrame, noise_reference: float | None) -> np.ndarray:
+def _log_noise(windows: pa.Table, noise_reference: float | None) -> np.ndarray:
     """``log(force residual / commissioning noise)`` of each window; NaN where either is unknown."""
     out = np.full(len(windows), np.nan)
-    if noise_reference and "force_residual_N" in windows:
-        residual = windows["force_residual_N"].to_numpy(dtype=float)
+    if noise_reference and "force_residual_N" in windows.column_names:
+        residual = column(windows, "force_residual_N", float)
         known = np.isfinite(residual) & (residual > 0)
         out[known] = np.log(residual[known] / noise_reference)
     return out
@@ -259,8 +276,9 @@ class Detector:
         self.baselines = dict(baselines or {})
         self.parameters = parameters or DetectionParameters()
         self.default_baseline = default_baseline or PaperBaseline.from_paper()
-        self.state = state or DetectorState(parameters=self.parameters.to_dict())
-        if self.state.parameters and self.state.parameters != self.parameters.to_dict():
+        self._parameters_dict = self.parameters.to_dict()
+        self.state = state or DetectorState(parameters=self._parameters_dict)
+        if self.state.parameters and self.state.parameters != self._parameters_dict:
             raise ConfigError("the detector state was made with other detection parameters; resume with the same")
         bin_s = self.parameters.drift.bin_s
         for belt_id, baseline in sorted(self.baselines.items()):
@@ -273,6 +291,8 @@ class Detector:
         self._reset_run()
 
     def _reset_run(self) -> None:
+        self._pandas = False  # the kind of the last batch (tables or pandas frames): what take_rejects hands out
+        self._held: dict = {}  # belt_id -> (bin, windows of that open bin not yet handed out)
         self._alerts: list = []
         self._bins: list = []
         self._rejects: list = []
@@ -315,62 +335,71 @@ class Detector:
             reject_ref = self.parameters.quality.default_reject_fraction
         return _Context(belt_id, baseline, self.parameters, reject_ref, noise_ref)
 
-    def update(self, windows: pd.DataFrame, rejects: pd.DataFrame | None = None) -> pd.DataFrame:
+    def update(self, windows, rejects=None):
         """Process one batch; return its windows with the detection columns.
 
         Parameters
         ----------
-        windows : DataFrame
+        windows : pyarrow.Table or DataFrame
             Accepted windows (``windows.parquet`` columns), of one or several belts.
-        rejects : DataFrame, optional
+        rejects : pyarrow.Table or DataFrame, optional
             ``belt_id, t_start, t_end, reason``.
 
         Returns
         -------
-        DataFrame
-            The usable windows, in time order per belt, with the detection columns.
+        pyarrow.Table or DataFrame
+            The usable windows, in time order per belt, with the detection columns; a table for
+            tables (the replay's columnar path), a pandas frame for a pandas frame.
 
         Raises
         ------
         InputDataError
             Missing columns, or data older than what the state has already seen.
         """
+        given = windows if windows is not None else rejects
+        self._pandas = given is not None and not isinstance(given, pa.Table)
+        tables = []
         for frame, name in ((windows, "windows"), (rejects, "rejects")):
-            if frame is not None and len(frame):
-                missing = [c for c in ("belt_id", "t_start", "t_end") if c not in frame.columns]
-                if missing:
-                    raise InputDataError(f"{name} lack column(s) {', '.join(missing)}")
-        windows = windows if windows is not None and len(windows) else None
-        rejects = rejects if rejects is not None and len(rejects) else None
-        ids = set() if windows is None else set(windows["belt_id"].astype(str))
-        ids |= set() if rejects is None else set(rejects["belt_id"].astype(str))
+            if frame is None or not len(frame):
+                tables.append(None)
+                continue
+            missing = [c for c in ("belt_id", "t_start", "t_end") if c not in column_names(frame)]
+            if missing:
+                raise InputDataError(f"{name} lack column(s) {', '.join(missing)}")
+            tables.append(as_table(frame))
+        w_all, r_all = tables
+        ids = {belt for table in tables if table is not None for belt in pc.unique(table.column("belt_id")).to_pylist()}
         out = []
         belts = dict(self.state.belts)
-        for belt_id in sorted(ids):
-            w = windows[windows["belt_id"].astype(str) == belt_id] if windows is not None else None
-            r = rejects[rejects["belt_id"].astype(str) == belt_id] if rejects is not None else None
+        for belt_id in sorted(map(str, ids)):
+            w, r = (_of_belt(table, belt_id, len(ids)) for table in (w_all, r_all))
             state, w_out = self._update_belt(belt_id, w, r, belts.get(belt_id, BeltState()))
             belts[belt_id] = state
             if w_out is not None:
                 out.append(w_out)
-        self.state = DetectorState(belts, self.parameters.to_dict())
+        self.state = DetectorState(belts, self._parameters_dict)
         if not out:
-            return windows.iloc[0:0].copy() if windows is not None else pd.DataFrame()
-        return pd.concat(out, ignore_index=True)
+            if windows is None:
+                return pd.DataFrame() if self._pandas else empty_table(detected_windows_schema())
+            return windows.iloc[0:0].copy() if self._pandas else windows.slice(0, 0)
+        table = pa.concat_tables(out) if len(out) > 1 else out[0]
+        return to_pandas(table) if self._pandas else table
 
-    def take_rejects(self) -> pd.DataFrame:
+    def take_rejects(self):
         """The windows :meth:`update` dropped since the last call (or the start of the run), as rejects.
 
         :meth:`update` leaves out of what it returns the windows it cannot use (reason
         ``non_positive_stiffness``: a whole-belt stiffness or the damping is not positive); a
         caller that writes rejects as it goes (the replay) takes them after each batch. They
         carry ``belt_id, t_start, t_end, reason, detail``, and ``segment`` and ``frequency_Hz``
-        when the windows had them (the columns of ``rejects.parquet``). :meth:`finish` still
-        returns every one of the run.
+        when the windows had them (the columns of ``rejects.parquet``), as a table after a batch
+        of tables and a pandas frame after one of frames. :meth:`finish` still returns every one
+        of the run.
         """
         new = self._rejects[self._rejects_taken:]
         self._rejects_taken = len(self._rejects)
-        return pd.concat(new, ignore_index=True) if new else empty_rejects_frame()
+        table = concat_tables(new, rejects_schema()) if new else empty_table(rejects_schema())
+        return to_pandas(table) if self._pandas else table
 
     def finish(self) -> DetectionResult:
         """Alerts, bins and state of the run so far; open bins are evaluated, and stay open.
@@ -389,25 +418,30 @@ class Detector:
                 state = provisional
             if state.episode is not None:
                 alerts.append(state.episode)
-        rejects = pd.concat(self._rejects, ignore_index=True) if self._rejects else empty_rejects_frame()
+        rejects = to_pandas(concat_tables(self._rejects, rejects_schema())) if self._rejects else empty_rejects_frame()
         result = DetectionResult(None, rejects, pd.DataFrame(bins), tuple(alerts), self.state,
                                  tuple(self._notes[k] for k in sorted(self._notes)))
         self._reset_run()
         return result
 
-    def process(self, windows: pd.DataFrame, rejects: pd.DataFrame | None = None) -> DetectionResult:
-        """:meth:`update` with one batch, then :meth:`finish`."""
+    def process(self, windows, rejects=None) -> DetectionResult:
+        """:meth:`update` with one batch, :meth:`flush`, then :meth:`finish`; ``windows`` of the result set."""
         w = self.update(windows, rejects)
+        rest = self.flush()
+        if len(rest):
+            w = pd.concat([w, rest], ignore_index=True) if self._pandas else pa.concat_tables([w, rest])
         return replace(self.finish(), windows=w)
 
-    def _update_belt(self, belt_id: str, w, r, state: BeltState):
+    def _update_belt(self, belt_id: str, w: pa.Table | None, r: pa.Table | None, state: BeltState):
         """One belt's batch: its bins in time order, each a contiguous slice of the sorted windows and rejects."""
         ctx = self._context(belt_id)
         bin_ns = self.parameters.drift.bin_s * 1e9
-        w = None if w is None or not len(w) else w.iloc[np.argsort(times_ns(w["t_start"]), kind="stable")]
-        tw0 = times_ns(w["t_start"]) if w is not None else np.zeros(0, np.int64)
-        tr0 = times_ns(r["t_start"]) if r is not None else np.zeros(0, np.int64)
-        tr1 = times_ns(r["t_end"]) if r is not None else np.zeros(0, np.int64)
+        tw0 = column(w, "t_start") if w is not None else np.zeros(0, np.int64)
+        if tw0.size > 1 and np.any(np.diff(tw0) < 0):
+            order = np.argsort(tw0, kind="stable")
+            w, tw0 = w.take(pa.array(order)), tw0[order]
+        tr0 = column(r, "t_start") if r is not None else np.zeros(0, np.int64)
+        tr1 = column(r, "t_end") if r is not None else np.zeros(0, np.int64)
         order = np.argsort(tr0, kind="stable")
         tr0, tr1 = tr0[order], tr1[order]
         bw = np.floor(tw0 / bin_ns).astype(np.int64)  # non-decreasing: the windows are sorted
@@ -435,20 +469,50 @@ class Detector:
                 self._bins.append(bin_record(assessments[completed]) | {"complete": True})
             acc = state.open_bin if state.open_bin is not None else BinAccumulator(b)
             state = replace(state, open_bin=acc.added(part))
+        held = self._held.pop(belt_id, None)
+        if held is not None and held[0] in assessments and held[0] != state.open_bin.bin:
+            ready, held = [with_outcome(held[1], assessments[held[0]])], None  # its bin is complete now
+        else:
+            ready = []
         if dev is None:
-            return state, None
-        if bw[-1] == state.open_bin.bin:  # windows of the bin still open: its result with the data so far
-            assessments[state.open_bin.bin] = _commit(state, state.open_bin, ctx)[1]
-        w_out = w.copy().reset_index(drop=True)
+            if held is not None:
+                self._held[belt_id] = held
+            return state, (concat_tables(ready, ready[0].schema) if ready else None)
+        open_bin = state.open_bin.bin
+        if bw[-1] == open_bin:  # the bin still open: its result with the data so far, until it completes
+            assessments[open_bin] = _commit(state, state.open_bin, ctx)[1]
         window_bins, index = np.unique(bw, return_inverse=True)
-        add_window_columns(w_out, dev, iso, [assessments[b] for b in window_bins.tolist()], index)
+        w_out = with_detection_columns(w, detection_columns(dev, iso, [assessments[b] for b in window_bins.tolist()],
+                                                            index))
         unusable = ~dev.valid
         if np.any(unusable):
-            self._rejects.append(dropped_rows(w_out[unusable]))
-            w_out = w_out[~unusable].reset_index(drop=True)
-        return state, w_out
+            self._rejects.append(dropped_rows(w_out.filter(pa.array(unusable))))
+        in_open = pa.array(dev.valid & (bw == open_bin))
+        ready.append(w_out.filter(pa.array(dev.valid & (bw != open_bin))))
+        waiting = w_out.filter(in_open)
+        if held is not None:
+            waiting = pa.concat_tables([held[1], waiting])
+        if waiting.num_rows:
+            self._held[belt_id] = (open_bin, waiting)
+        return state, concat_tables(ready, w_out.schema)
 
-    def _window_batch(self, w: pd.DataFrame, t_start_ns: np.ndarray,
+    def flush(self):
+        """The windows held back in the bins still open, with those bins' result with the data so far.
+
+        :meth:`update` hands out a window once its bin is complete (so that its risk, level and
+        cause are its bin's, however the data was cut into batches); the windows of each belt's
+        last, still open bin wait for data of a later bin, or for this call at the end of the
+        input. A table after batches of tables, a pandas frame after frames.
+        """
+        out = []
+        for belt_id, (b, waiting) in sorted(self._held.items()):
+            state = self.state.belts[belt_id]
+            out.append(with_outcome(waiting, _commit(state, state.open_bin, self._context(belt_id))[1]))
+        self._held = {}
+        table = concat_tables(out, out[0].schema) if out else empty_table(detected_windows_schema())
+        return to_pandas(table) if self._pandas else table
+
+    def _window_batch(self, w: pa.Table, t_start_ns: np.ndarray,
                       ctx: _Context) -> tuple[Deviations, np.ndarray, BinBatch]:
         """The deviations and isolation risks of a belt's windows (sorted by start), and the batch they make."""
         dev = compute_deviations(w, ctx.baseline)
@@ -456,9 +520,17 @@ class Detector:
         scorer = self._scorer(ctx.belt_id, ctx.baseline)
         if scorer is not None and np.any(dev.usable):
             iso[dev.usable] = scorer.risk(dev.standardized[dev.usable])
-        frequency = w["frequency_Hz"].to_numpy(dtype=float)
+        frequency = column(w, "frequency_Hz", float)
         ratio = degumming_loss_factor_ratio(dev.baseline_log_values, frequency, ctx.baseline.belt)
-        operating = np.stack([w[c].to_numpy(dtype=float) for c in _OPERATING], axis=1)
-        batch = BinBatch.of_windows(dev, t_start_ns, times_ns(w["t_end"]), iso, _log_noise(w, ctx.noise_reference),
+        operating = np.stack([column(w, c, float) for c in _OPERATING], axis=1)
+        batch = BinBatch.of_windows(dev, t_start_ns, column(w, "t_end"), iso, _log_noise(w, ctx.noise_reference),
                                     operating, ratio)
         return dev, iso, batch
+
+
+def _of_belt(table: pa.Table | None, belt_id: str, n_belts: int) -> pa.Table | None:
+    """The rows of one belt (all of them when the table holds only that belt)."""
+    if table is None or n_belts == 1:
+        return table
+    rows = table.filter(pc.equal(pc.cast(table.column("belt_id"), pa.large_string()), belt_id))
+    return rows if rows.num_rows else None

@@ -31,9 +31,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
 from monitor.errors import InputDataError
+from monitor.identification.frames import column, column_names
 from monitor.physics.description import BeltDescription
 from monitor.physics.model import BeltGeometry, StandardLinearSolid
 
@@ -140,8 +140,9 @@ def degumming_loss_factor_ratio(log_values, frequency_Hz, belt: BeltDescription,
     return np.where(np.isfinite(ratio) & (stiffness < 0), ratio, 1.0)
 
 
-def _require(frame: pd.DataFrame, columns) -> None:
-    missing = [c for c in columns if c not in frame.columns]
+def _require(frame, columns) -> None:
+    present = set(column_names(frame))
+    missing = [c for c in columns if c not in present]
     if missing:
         raise InputDataError(f"windows lack column(s) {', '.join(missing)} needed for detection")
 
@@ -178,12 +179,12 @@ class Observations:
         return self.log_values.shape[0]
 
 
-def observe(windows: pd.DataFrame, geometry: BeltGeometry) -> Observations:
+def observe(windows, geometry: BeltGeometry) -> Observations:
     """Whole-belt observables of every window, with their covariance.
 
     Parameters
     ----------
-    windows : DataFrame
+    windows : DataFrame or pyarrow.Table
         Accepted windows (columns of :meth:`monitor.physics.inversion.Identification.to_frame`).
     geometry : BeltGeometry
         The belt's section, for the factor ``S_m / L`` between the rubber observables and
@@ -194,8 +195,9 @@ def observe(windows: pd.DataFrame, geometry: BeltGeometry) -> Observations:
     Observations
     """
     _require(windows, [c for c in REQUIRED_COLUMNS if c not in ("belt_id", "t_start", "t_end")])
-    col = {name: windows[name].to_numpy(dtype=float) for name in REQUIRED_COLUMNS[3:]}
-    relaxed = windows["relaxed_MPa"].to_numpy(dtype=float) if "relaxed_MPa" in windows else np.full(len(windows), np.nan)
+    col = {name: column(windows, name, float) for name in REQUIRED_COLUMNS[3:]}
+    relaxed = (column(windows, "relaxed_MPa", float) if "relaxed_MPa" in column_names(windows)
+               else np.full(len(windows), np.nan))
     omega = 2 * np.pi * col["frequency_Hz"]
     M, x0 = col["amplitude_mm"], col["offset_mm"]
     with np.errstate(divide="ignore", invalid="ignore"):

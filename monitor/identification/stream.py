@@ -9,17 +9,27 @@ gives each belt its own :class:`~monitor.identification.windower.BeltWindower` a
 
     source -> AlignedChunk -> BeltWindower -> (windows, rejects) -> stage.update -> BeltBatch
 
-Nothing is written: the replay (:func:`pipelines.replay.replay`) adds the writers, scheduled
-jobs and baseline fitting take the frames directly (:func:`identify_frames`).
+Windows and rejects travel as Arrow tables (columnar, one per chunk; :mod:`monitor.identification.frames`),
+which is what a stage receives and returns. Nothing is written: the replay (:func:`pipelines.replay.replay`)
+adds the writers, scheduled jobs and baseline fitting take pandas frames directly (:func:`identify_frames`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Iterator, Protocol, runtime_checkable
+from typing import Iterator, Protocol, runtime_checkable
 
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 
-from monitor.identification.frames import empty_rejects_frame, empty_windows_frame
+from monitor.identification.frames import (
+    as_table,
+    concat_tables,
+    empty_table,
+    rejects_schema,
+    to_pandas,
+    windows_schema,
+)
 from monitor.identification.samples import AlignedChunk
 from monitor.identification.settings import WindowSettings
 from monitor.identification.windower import BeltWindower
@@ -46,17 +56,21 @@ class WindowStage(Protocol):
 
     The identifier calls :meth:`describe` once per belt before its first batch, :meth:`update`
     with the batches of one belt in time order (belts interleave), :meth:`take_rejects` after
-    each :meth:`update`, and :meth:`finish` once at the end of the stream.
+    each :meth:`update`, :meth:`flush` once the input has ended (for windows a stage holds back,
+    e.g. until a time bin is complete) and then :meth:`finish`.
     """
 
     def describe(self, belt_id: str, description: BeltDescription) -> None:
         """The description the belt's windows were identified with (geometry and cords)."""
 
-    def update(self, windows: pd.DataFrame, rejects: pd.DataFrame) -> pd.DataFrame:
+    def update(self, windows: pa.Table, rejects: pa.Table) -> pa.Table:
         """The windows to hand out (columns may be added, windows dropped)."""
 
-    def take_rejects(self) -> pd.DataFrame:
+    def take_rejects(self) -> pa.Table:
         """Windows the stage dropped since the last call, as rows of ``rejects.parquet``."""
+
+    def flush(self) -> pa.Table:
+        """The windows the stage still holds, handed out at the end of the input."""
 
     def finish(self) -> object:
         """The stage's result for the whole stream."""
@@ -68,13 +82,17 @@ class PassThrough:
     def describe(self, belt_id: str, description: BeltDescription) -> None:
         """Nothing to remember."""
 
-    def update(self, windows: pd.DataFrame, rejects: pd.DataFrame) -> pd.DataFrame:
+    def update(self, windows: pa.Table, rejects: pa.Table) -> pa.Table:
         """The windows as they are."""
         return windows
 
-    def take_rejects(self) -> pd.DataFrame:
+    def take_rejects(self) -> pa.Table:
         """Nothing is dropped."""
-        return empty_rejects_frame()
+        return empty_table(rejects_schema())
+
+    def flush(self) -> pa.Table:
+        """Nothing is held."""
+        return empty_table(windows_schema())
 
     def finish(self) -> None:
         """No result."""
@@ -82,7 +100,7 @@ class PassThrough:
 
 
 class MapStage(PassThrough):
-    """A stage from a function ``func(windows, rejects) -> windows`` (it drops no window).
+    """A stage from a function ``func(windows, rejects) -> windows`` of pandas frames (it drops no window).
 
     Parameters
     ----------
@@ -92,9 +110,9 @@ class MapStage(PassThrough):
     def __init__(self, func):
         self.func = func
 
-    def update(self, windows: pd.DataFrame, rejects: pd.DataFrame) -> pd.DataFrame:
-        """``func(windows, rejects)``."""
-        return self.func(windows, rejects)
+    def update(self, windows: pa.Table, rejects: pa.Table) -> pa.Table:
+        """``func(windows, rejects)`` on the pandas frames of the tables."""
+        return as_table(self.func(to_pandas(windows), to_pandas(rejects)))
 
 
 @dataclass(frozen=True)
@@ -104,22 +122,26 @@ class BeltBatch:
     Attributes
     ----------
     belt_id : str
-    windows, rejects : DataFrame
+    windows, rejects : pyarrow.Table
         Columns of ``windows.parquet`` and ``rejects.parquet``; the rejects include the windows
         the stage dropped.
     """
 
     belt_id: str
-    windows: pd.DataFrame
-    rejects: pd.DataFrame
+    windows: pa.Table
+    rejects: pa.Table
 
     @property
     def empty(self) -> bool:
-        return self.windows.empty and self.rejects.empty
+        return self.windows.num_rows == 0 and self.rejects.num_rows == 0
 
 
 class StreamIdentifier:
     """Iterate for the :class:`BeltBatch` values of a :class:`ChunkSource` (module docstring).
+
+    The windows of a belt are given to the stage in batches of about ``batch_windows`` windows
+    (a stage's work per call is then spread over many chunks and segments of a bursty logger);
+    a stage's results must not depend on where batches are cut (detection's do not).
 
     Parameters
     ----------
@@ -127,6 +149,8 @@ class StreamIdentifier:
     settings : WindowSettings, optional
     stage : WindowStage, optional
         Default :class:`PassThrough`.
+    batch_windows : int
+        Windows gathered per belt before the stage is called (1: every chunk on its own).
 
     Attributes
     ----------
@@ -136,12 +160,15 @@ class StreamIdentifier:
         ``{belt_id: n}``: the most samples a belt's windower held at once.
     """
 
-    def __init__(self, source: ChunkSource, settings: WindowSettings | None = None, stage: WindowStage | None = None):
+    def __init__(self, source: ChunkSource, settings: WindowSettings | None = None, stage: WindowStage | None = None,
+                 batch_windows: int = 20_000):
         self.source = source
         self.settings = settings or WindowSettings()
         self.stage = stage if stage is not None else PassThrough()
+        self.batch_windows = max(int(batch_windows), 1)
         self.descriptions: dict[str, BeltDescription] = {}
         self._windowers: dict[str, BeltWindower] = {}
+        self._pending: dict[str, list] = {}
 
     @property
     def peak_buffered_samples(self) -> dict[str, int]:
@@ -155,22 +182,32 @@ class StreamIdentifier:
                 self.descriptions[chunk.belt_id] = description
                 windower = self._windowers[chunk.belt_id] = BeltWindower(description, self.settings)
                 self.stage.describe(chunk.belt_id, description)
-            batch = self._staged(chunk.belt_id, windower.process(chunk))
-            if not batch.empty:
+            batch = self._gathered(chunk.belt_id, windower.process(chunk), final=False)
+            if batch is not None:
                 yield batch
         for belt_id, windower in self._windowers.items():
-            batch = self._staged(belt_id, windower.finish())
-            if not batch.empty:
+            batch = self._gathered(belt_id, windower.finish(), final=True)
+            if batch is not None:
                 yield batch
+        held = self.stage.flush()
+        for belt_id in sorted(pc.unique(held.column("belt_id")).to_pylist()) if len(held) else ():
+            yield BeltBatch(belt_id, held.filter(pc.equal(held.column("belt_id"), belt_id)),
+                            empty_table(rejects_schema()))
 
-    def _staged(self, belt_id: str, batch) -> BeltBatch:
-        windows, rejects = batch.windows, batch.rejects
-        if windows.empty and rejects.empty:
-            return BeltBatch(belt_id, windows, rejects)
+    def _gathered(self, belt_id: str, batch, final: bool) -> BeltBatch | None:
+        """The belt's batches gathered so far, through the stage, once enough (or the last) have come."""
+        pending = self._pending.setdefault(belt_id, [])
+        if not batch.empty:
+            pending.append(batch)
+        if not pending or not (final or sum(b.windows.num_rows for b in pending) >= self.batch_windows):
+            return None
+        del self._pending[belt_id]
+        windows = concat_tables([b.windows for b in pending], windows_schema())
+        rejects = concat_tables([b.rejects for b in pending], rejects_schema())
         windows = self.stage.update(windows, rejects)
         dropped = self.stage.take_rejects()
         if len(dropped):
-            rejects = pd.concat([rejects, dropped], ignore_index=True) if len(rejects) else dropped
+            rejects = concat_tables([rejects, as_table(dropped, rejects_schema())], rejects_schema())
         return BeltBatch(belt_id, windows, rejects)
 
 
@@ -195,7 +232,7 @@ class IdentifiedFrames:
 
 
 def identify_frames(source: ChunkSource, settings: WindowSettings | None = None,
-                    stage: WindowStage | None = None) -> IdentifiedFrames:
+                    stage: WindowStage | None = None, batch_windows: int = 20_000) -> IdentifiedFrames:
     """Identify a whole stream into two frames (see :class:`StreamIdentifier`).
 
     Parameters
@@ -204,22 +241,19 @@ def identify_frames(source: ChunkSource, settings: WindowSettings | None = None,
         E.g. ``monitor.read_recordings("log.mcap")``.
     settings : WindowSettings, optional
     stage : WindowStage, optional
+    batch_windows : int
+        Windows per call of the stage (see :class:`StreamIdentifier`).
 
     Returns
     -------
     IdentifiedFrames
     """
-    identifier = StreamIdentifier(source, settings, stage)
+    identifier = StreamIdentifier(source, settings, stage, batch_windows)
     windows, rejects = [], []
     for batch in identifier:
-        if len(batch.windows):
-            windows.append(batch.windows)
-        if len(batch.rejects):
-            rejects.append(batch.rejects)
-    return IdentifiedFrames(_concat(windows, empty_windows_frame), _concat(rejects, empty_rejects_frame),
+        windows.append(batch.windows)
+        rejects.append(batch.rejects)
+    windows = [w for w in windows if w.num_rows]
+    schema = windows[0].schema if windows else windows_schema()
+    return IdentifiedFrames(to_pandas(concat_tables(windows, schema)), to_pandas(concat_tables(rejects, rejects_schema())),
                             dict(identifier.descriptions), identifier.stage.finish())
-
-
-def _concat(frames: Iterable[pd.DataFrame], empty) -> pd.DataFrame:
-    frames = list(frames)
-    return pd.concat(frames, ignore_index=True) if frames else empty()

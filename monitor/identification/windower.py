@@ -39,19 +39,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pandas as pd
+import pyarrow as pa
 
 from monitor.errors import InputDataError
-from monitor.identification.frames import (
-    REJECT_COLUMNS,
-    REJECT_TYPES,
-    WINDOW_DIAGNOSTIC_TYPES,
-    WINDOW_HEAD_TYPES,
-    WindowBatch,
-    empty_rejects_frame,
-    empty_windows_frame,
-    typed_frame,
-)
+from monitor.identification.frames import WindowBatch, columns_table, empty_table, rejects_schema, windows_schema
 from monitor.identification.gates import BlockStats, wrap_angle
 from monitor.identification.samples import AlignedChunk, TemperatureSamples, join_temperature, sample_times_ns
 from monitor.identification.settings import WindowSettings
@@ -141,7 +132,7 @@ class BeltWindower:
         self._segment: _Segment | None = None
         self._temperature = TemperatureSamples.empty()
         self.peak_buffered_samples = 0
-        self._windows: list[pd.DataFrame] = []
+        self._windows: list[dict] = []  # columns of the windows of each epoch pass
         self._rejects: list[tuple] = []  # rows of rejects.parquet, in the order of REJECT_COLUMNS
 
     # -- public ------------------------------------------------------------------------------
@@ -185,15 +176,31 @@ class BeltWindower:
 
     # -- bookkeeping ----------------------------------------------------------------------------
     def _take(self) -> WindowBatch:
-        windows = pd.concat(self._windows, ignore_index=True) if self._windows else None
-        rejects = self._rejects
+        """What the work so far completed, as tables (columns built once, not per epoch)."""
+        windows, rejects = self._windows, self._rejects
         self._windows, self._rejects = [], []
-        if rejects:
-            frame = typed_frame(REJECT_TYPES, dict(zip(REJECT_COLUMNS, map(list, zip(*rejects)))))
-            frame = frame.sort_values("t_start", kind="stable", ignore_index=True)
-        else:
-            frame = empty_rejects_frame()
-        return WindowBatch(windows if windows is not None else empty_windows_frame(), frame)
+        return WindowBatch(self._windows_table(windows), self._rejects_table(rejects))
+
+    def _windows_table(self, parts: list[dict]) -> pa.Table:
+        schema = windows_schema()
+        if not parts:
+            return empty_table(schema)
+        columns = {name: np.concatenate([part[name] for part in parts]) for name in schema.names if name != "belt_id"}
+        return columns_table(schema, {"belt_id": self.description.belt_id} | columns)
+
+    def _rejects_table(self, rows: list[tuple]) -> pa.Table:
+        schema = rejects_schema()
+        if not rows:
+            return empty_table(schema)
+        belt, segment, t0, t1, reason, detail, frequency = zip(*rows)
+        order = np.argsort(np.asarray(t0, dtype=np.int64), kind="stable")
+        pick = order.tolist()
+        return columns_table(schema, {
+            "belt_id": self.description.belt_id, "segment": np.asarray(segment, dtype=np.int64)[order],
+            "t_start": np.asarray(t0, dtype=np.int64)[order], "t_end": np.asarray(t1, dtype=np.int64)[order],
+            "reason": [reason[i] for i in pick], "detail": [detail[i] for i in pick],
+            "frequency_Hz": [frequency[i] for i in pick],
+        })
 
     def _reject(self, seg: _Segment, start: int, stop: int, reason: str, detail: str, frequency=None) -> None:
         """Reject the samples ``[start, stop)`` of the segment."""
@@ -383,22 +390,19 @@ class BeltWindower:
         if not np.any(accepted):
             return
         keep = index[accepted]
-        frame = ident.to_frame()
         mid = (t_start[keep] + t_end[keep]) // 2
         temperature, age, flag = join_temperature(self._temperature, mid, int(s.temperature_max_age_s * _NS))
         n = keep.size
-        head = typed_frame(WINDOW_HEAD_TYPES, {
-            "belt_id": [self.description.belt_id] * n, "segment": np.full(n, seg.number),
-            "epoch": np.full(n, epoch.number), "t_start": t_start[keep], "t_end": t_end[keep],
-            "n_samples": np.full(n, K * L), "sample_rate_Hz": np.full(n, fs), "temperature_C": temperature,
-            "temperature_flag": flag, "temperature_age_s": age,
-        })
-        extra = typed_frame(WINDOW_DIAGNOSTIC_TYPES, {
+        self._windows.append({
+            "segment": np.full(n, seg.number, dtype=np.int64), "epoch": np.full(n, epoch.number, dtype=np.int64),
+            "t_start": t_start[keep], "t_end": t_end[keep], "n_samples": np.full(n, K * L, dtype=np.int64),
+            "sample_rate_Hz": np.full(n, fs), "temperature_C": temperature, "temperature_flag": flag,
+            "temperature_age_s": age,
+            **ident.to_columns(),
             "frequency_se_Hz": np.full(n, epoch.frequency_se_Hz), "timing_jitter": gates.jitter[keep],
             "amplitude_spread": gates.amplitude_spread[keep], "offset_spread": gates.offset_spread[keep],
             "phase_spread_rad": gates.phase_spread[keep], "spike_score": gates.spike_score[keep],
         })
-        self._windows.append(pd.concat([head, frame.reset_index(drop=True), extra], axis=1))
 
 
 

@@ -6,26 +6,28 @@ error beside the value: ``{"timestamp": {...}, "value": V, "se": SE}``. The time
 ``log_time``) is the window's midpoint. In Foxglove, plot ``/belt/b1/identified/E_m1_MPa.value``.
 
 The file is a standard chunked MCAP (zstd chunks with CRCs, summary with schemas, channels,
-statistics and chunk indexes; no message indexes). Message records are packed here directly
-into the chunk buffer - seven messages per window would otherwise cost as much as reading the
-recording - and every other record is serialised by the ``mcap`` library's record classes.
+statistics and chunk indexes; no message indexes). Message records are built column-wise for a
+whole batch of windows - the JSON text of every value in one Arrow cast (the shortest text that
+reads back as the same float), the records laid out with numpy - so that seven messages per
+window cost little beside reading the recording; every other record is serialised by the
+``mcap`` library's record classes.
 """
 from __future__ import annotations
 
-import struct
 import zlib
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics, SummaryOffset
 
+from monitor.identification.frames import as_table, column
 from monitor.iotools.recording.container import MAGIC
-from monitor.iotools.recording.payload import SCHEMAS, json_number
-from monitor.times import times_ns
+from monitor.iotools.recording.payload import SCHEMAS
 
 __all__ = ["RESULT_QUANTITIES", "ResultsWriter"]
 
@@ -33,7 +35,9 @@ __all__ = ["RESULT_QUANTITIES", "ResultsWriter"]
 RESULT_QUANTITIES = (
     "E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s", "relaxed_MPa", "storage_MPa", "loss_MPa", "tan_delta",
 )
-_MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
+#: A message record's fixed part: opcode, record length, channel, sequence, log time, publish time.
+_HEAD = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                  ("log_time", "<u8"), ("publish_time", "<u8")])
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
 
 
@@ -78,37 +82,61 @@ class ResultsWriter:
             self._chunk += _serialise(channel)
         return channel.id
 
-    def write(self, windows: pd.DataFrame) -> None:
-        """Publish the windows of a frame (columns ``belt_id``, ``t_start``, ``t_end`` and the quantities)."""
-        if windows.empty:
+    def write(self, windows) -> None:
+        """Publish the windows of a table or frame (columns ``belt_id``, ``t_start``, ``t_end`` and the quantities)."""
+        table = as_table(windows)
+        if table.num_rows == 0:
             return
-        mid = ((times_ns(windows["t_start"]) + times_ns(windows["t_end"])) // 2).tolist()
-        belts = windows["belt_id"].astype(str).tolist()
-        columns = []
-        for quantity in self.quantities:
-            if quantity in windows:
-                se_column = f"{quantity}_se"
-                values = windows[quantity].to_numpy(dtype=np.float64).tolist()
-                se = windows[se_column].to_numpy(dtype=np.float64).tolist() if se_column in windows else None
-                columns.append((quantity, values, se))
-        chunk = self._chunk
-        pack = _MESSAGE.pack
-        counts = self._counts
-        for i, t in enumerate(mid):
-            sec, nsec = divmod(t, 1_000_000_000)
-            stamp = f'{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"value":'
-            for quantity, values, se in columns:
-                channel = self._channel(belts[i], quantity)
-                text = stamp + json_number(values[i]) + (f',"se":{json_number(se[i])}}}' if se is not None else "}")
-                payload = text.encode()
-                chunk += pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(payload), channel, 0, t, t)
-                chunk += payload
-                counts[channel] = counts.get(channel, 0) + 1
-            self._chunk_times.append(t)
-            self.messages += len(columns)
-            if len(chunk) >= self.chunk_bytes:
+        belts = pc.unique(table.column("belt_id")).to_pylist()
+        for belt_id in belts:
+            rows = table if len(belts) == 1 else table.filter(pc.equal(table.column("belt_id"), belt_id))
+            self._write_belt(str(belt_id), rows)
+
+    def _write_belt(self, belt_id: str, table: pa.Table) -> None:
+        t0, t1 = column(table, "t_start"), column(table, "t_end")
+        mid = t0 + (t1 - t0) // 2  # the midpoint, without the overflow of (t0 + t1) // 2
+        quantities = [q for q in self.quantities if q in table.column_names]
+        if not quantities:
+            return
+        channels = [self._channel(belt_id, q) for q in quantities]
+        sec, nsec = np.divmod(mid, 1_000_000_000)
+        stamp = pc.binary_join_element_wise(
+            '{"timestamp":{"sec":', pc.cast(pa.array(sec), pa.string()), ',"nsec":',
+            pc.cast(pa.array(nsec), pa.string()), '},"value":', "")
+        payloads = []
+        for q in quantities:
+            value = _json_numbers(column(table, q, float))
+            se_name = f"{q}_se"
+            if se_name in table.column_names:
+                payloads.append(pc.binary_join_element_wise(stamp, value, ',"se":', _json_numbers(
+                    column(table, se_name, float)), "}", ""))
+            else:
+                payloads.append(pc.binary_join_element_wise(stamp, value, "}", ""))
+        n, k = table.num_rows, len(quantities)
+        order = np.arange(n * k).reshape(k, n).T.ravel()  # window by window, the quantities in turn
+        text = pa.concat_arrays(payloads).take(pa.array(order))
+        times = np.repeat(mid, k)
+        records = _message_records(np.tile(np.asarray(channels, dtype=np.uint16), n), times, text)
+        for ch in channels:
+            self._counts[ch] = self._counts.get(ch, 0) + n
+        self.messages += n * k
+        self._append(records, times, k)
+
+    def _append(self, records: tuple[np.ndarray, np.ndarray], times: np.ndarray, per_window: int) -> None:
+        """Add message records to chunks, closing a chunk after the window that fills it."""
+        data, ends = records  # the bytes of all records, and where each ends
+        start = 0
+        while start < ends.size:
+            room = self.chunk_bytes - len(self._chunk)
+            base = ends[start - 1] if start else 0
+            # the first window boundary at or past the room left, so that a window stays in one chunk
+            reach = int(np.searchsorted(ends, base + room, side="left"))
+            stop = min(ends.size, (reach // per_window + 1) * per_window)
+            self._chunk += data[base:ends[stop - 1]].tobytes()
+            self._chunk_times.extend((int(times[start:stop].min()), int(times[start:stop].max())))
+            start = stop
+            if len(self._chunk) >= self.chunk_bytes:
                 self._finish_chunk()
-                chunk = self._chunk
 
     def _finish_chunk(self) -> None:
         if not self._chunk_times:
@@ -166,6 +194,41 @@ class ResultsWriter:
         """Close without finishing (the file is then to be discarded)."""
         if not self._file.closed:
             self._file.close()
+
+
+def _json_numbers(values: np.ndarray) -> pa.Array:
+    """JSON text of floats: the shortest that reads back as the same value, ``null`` when not finite."""
+    text = pc.cast(pa.array(values), pa.string())
+    return pc.if_else(pa.array(np.isfinite(values)), text, "null")
+
+
+def _message_records(channels: np.ndarray, times: np.ndarray, payloads: pa.Array) -> tuple[np.ndarray, np.ndarray]:
+    """MCAP message records (opcode, length, channel, sequence 0, log and publish time, payload) laid end to end.
+
+    Returns
+    -------
+    data : ndarray of uint8
+    ends : ndarray of int64
+        The offset after each record.
+    """
+    offsets = np.frombuffer(payloads.buffers()[1], dtype=np.int32, count=len(payloads) + 1, offset=payloads.offset * 4)
+    body = np.frombuffer(payloads.buffers()[2], dtype=np.uint8)[offsets[0]:offsets[-1]]
+    lengths = np.diff(offsets).astype(np.int64)
+    n = lengths.size
+    head = np.zeros(n, dtype=_HEAD)
+    head["opcode"] = int(Opcode.MESSAGE)
+    head["length"] = _MESSAGE_FIXED + lengths
+    head["channel"] = channels
+    head["log_time"] = head["publish_time"] = times
+    sizes = _HEAD.itemsize + lengths
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    data = np.empty(int(ends[-1]) if n else 0, dtype=np.uint8)
+    data[(starts[:, None] + np.arange(_HEAD.itemsize)).ravel()] = head.view(np.uint8)
+    body_at = np.arange(body.size, dtype=np.int64) + np.repeat(starts + _HEAD.itemsize - (offsets[:-1] - offsets[0]),
+                                                               lengths)
+    data[body_at] = body
+    return data, ends
 
 
 def _serialise(record) -> bytes:

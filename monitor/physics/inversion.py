@@ -200,6 +200,10 @@ class Identification:
         )
 
     def to_frame(self) -> pd.DataFrame:
+        """Accepted windows as columns of the contract, each quantity with ``<name>_se`` (:meth:`to_columns`)."""
+        return pd.DataFrame(self.to_columns())
+
+    def to_columns(self) -> dict[str, np.ndarray]:
         """Accepted windows as columns of the contract, each quantity with ``<name>_se``.
 
         Also carries fit diagnostics and the correlations among ``relaxed``, ``storage`` and
@@ -222,7 +226,7 @@ class Identification:
                 cols[f"corr_{obs[a][:-4]}_{obs[b][:-4]}"] = corr  # 0 for noiseless data, never NaN
         cols.update(_fit_diagnostics(sub.force_fit, "force", "N"))
         cols.update(_fit_diagnostics(sub.displacement_fit, "displacement", "mm"))
-        return pd.DataFrame(cols)
+        return cols
 
     def rejections(self) -> pd.DataFrame:
         """Rejected windows: ``reason`` and ``detail``, with the frequency."""

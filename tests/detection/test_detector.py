@@ -162,20 +162,25 @@ def assert_nested_close(a, b, rtol=1e-9):
         assert a == b
 
 
-def test_streamed_batches_split_mid_bin_give_the_same_state_and_alerts(baseline, degumming):
-    # the replay streams batches that may end inside a bin: the open bin is carried as sums,
-    # so neither the state nor the alerts depend on where the batches were cut
+def test_streamed_batches_split_mid_bin_give_the_same_windows_state_and_alerts(baseline, degumming):
+    # the replay streams batches that may end inside a bin: the open bin is carried as sums and
+    # its windows wait until it completes, so neither the windows' columns, nor the state, nor the
+    # alerts depend on where the batches were cut
     _, data, whole = degumming
     det = Detector({"belt-t": baseline})
     tr = times_ns(data.rejects.t_start)
     cuts = list(range(0, len(data.windows), 777)) + [len(data.windows)]
     t = times_ns(data.windows.t_start)
+    handed_out = []
     for lo, hi in zip(cuts[:-1], cuts[1:]):
         r_lo = t[lo] if lo else -np.inf
         r_hi = t[hi] if hi < len(t) else np.inf
-        det.update(data.windows.iloc[lo:hi], data.rejects[(tr >= r_lo) & (tr < r_hi)])
+        handed_out.append(det.update(data.windows.iloc[lo:hi], data.rejects[(tr >= r_lo) & (tr < r_hi)]))
+    handed_out.append(det.flush())
     streamed = det.finish()
     assert streamed.windows is None
+    windows = pd.concat([w for w in handed_out if len(w)], ignore_index=True)
+    pd.testing.assert_frame_equal(windows, whole.windows, check_exact=False, rtol=1e-12)
     # sums grouped differently agree to rounding (1e-15 relative); everything discrete is equal
     assert_nested_close(streamed.state.to_dict(), whole.state.to_dict())
     assert [a.to_record() for a in streamed.alerts] == [a.to_record() for a in whole.alerts]

@@ -6,6 +6,7 @@ import pandas as pd
 import pytest
 
 from monitor.errors import ConfigError
+from monitor.identification.frames import concat_tables, rejects_schema, to_pandas, windows_schema
 from monitor.identification.gates import GATE_REASONS
 from monitor.identification.settings import WindowSettings
 from monitor.identification.windower import BeltWindower
@@ -52,9 +53,8 @@ def chunks(x, force, size=None, jitter=None, temperature=None, segment=0):
 def run(parts, settings=None):
     windower = BeltWindower(DESCRIPTION, settings)
     batches = [windower.process(c) for c in parts] + [windower.finish()]
-    windows = pd.concat([b.windows for b in batches if not b.windows.empty], ignore_index=True) if any(
-        not b.windows.empty for b in batches) else batches[-1].windows
-    rejects = pd.concat([b.rejects for b in batches], ignore_index=True)
+    windows = to_pandas(concat_tables([b.windows for b in batches], windows_schema()))
+    rejects = to_pandas(concat_tables([b.rejects for b in batches], rejects_schema()))
     return windows, rejects
 
 

@@ -54,6 +54,7 @@ def test_windows_detection_cannot_use_are_handed_out_as_rejects(tmp_path, health
     stage = Detector(read_baselines(DEMO["baseline"]))
     kept = stage.update(windows, empty_rejects_frame())
     dropped = stage.take_rejects()
+    kept = pd.concat([kept, stage.flush()], ignore_index=True)  # with the windows of the last, open bin
     assert len(kept) == len(windows) - len(bad) and len(dropped) == len(bad)
     assert set(dropped.reason) == {"non_positive_stiffness"}
     pd.testing.assert_series_equal(dropped.t_start, windows.loc[bad, "t_start"].reset_index(drop=True))
