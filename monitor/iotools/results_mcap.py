@@ -39,6 +39,8 @@ RESULT_QUANTITIES = (
 _HEAD = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
                   ("log_time", "<u8"), ("publish_time", "<u8")])
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
+#: Records copied at once (keeps the index arrays of the copy to a few MB).
+_RECORDS_PER_COPY = 8192
 
 
 class ResultsWriter:
@@ -212,7 +214,7 @@ def _message_records(channels: np.ndarray, times: np.ndarray, payloads: pa.Array
         The offset after each record.
     """
     offsets = np.frombuffer(payloads.buffers()[1], dtype=np.int32, count=len(payloads) + 1, offset=payloads.offset * 4)
-    body = np.frombuffer(payloads.buffers()[2], dtype=np.uint8)[offsets[0]:offsets[-1]]
+    body = np.frombuffer(payloads.buffers()[2], dtype=np.uint8)
     lengths = np.diff(offsets).astype(np.int64)
     n = lengths.size
     head = np.zeros(n, dtype=_HEAD)
@@ -222,12 +224,19 @@ def _message_records(channels: np.ndarray, times: np.ndarray, payloads: pa.Array
     head["log_time"] = head["publish_time"] = times
     sizes = _HEAD.itemsize + lengths
     ends = np.cumsum(sizes)
-    starts = ends - sizes
     data = np.empty(int(ends[-1]) if n else 0, dtype=np.uint8)
-    data[(starts[:, None] + np.arange(_HEAD.itemsize)).ravel()] = head.view(np.uint8)
-    body_at = np.arange(body.size, dtype=np.int64) + np.repeat(starts + _HEAD.itemsize - (offsets[:-1] - offsets[0]),
-                                                               lengths)
-    data[body_at] = body
+    # each record is its fixed part then its payload: copy both in blocks of records, so that the
+    # index arrays stay small whatever the batch
+    for a in range(0, n, _RECORDS_PER_COPY):
+        b = min(a + _RECORDS_PER_COPY, n)
+        start = ends[a] - sizes[a]
+        block = np.zeros(int(ends[b - 1] - start), dtype=np.uint8)
+        rel = (ends[a:b] - sizes[a:b] - start).astype(np.int32)
+        block[(rel[:, None] + np.arange(_HEAD.itemsize, dtype=np.int32)).ravel()] = head[a:b].view(np.uint8)
+        src = body[offsets[a]:offsets[b]]
+        block[np.arange(src.size, dtype=np.int32) + np.repeat(rel + _HEAD.itemsize - (offsets[a:b] - offsets[a]),
+                                                              lengths[a:b])] = src
+        data[start:ends[b - 1]] = block
     return data, ends
 
 

@@ -17,7 +17,7 @@ import pandas as pd
 from monitor.detection import CAUSES
 from monitor.iotools.files import atomic_write_text
 from monitor.reports.condition import LEVEL_COLOURS, change_figure, quality_figure, risk_figure, values_figure
-from monitor.reports.html import figure_svg, html_page, html_table
+from monitor.reports.html import html_page, html_table
 
 __all__ = ["render_maintenance_report", "write_maintenance_report", "recommendation"]
 
@@ -140,9 +140,9 @@ def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict 
                          "(static, dynamic, damping).")
     body = [head, f"<p><b>{html.escape(recommendation(level, cause))}</b></p>",
             "<ul>" + "".join(f"<li>{f}</li>" for f in facts) + "</ul>"]
-    body.append(figure_svg(values_figure(bins, belt_alerts)))
-    body.append(figure_svg(change_figure(bins, belt_alerts)))
-    body.append(figure_svg(risk_figure(bins, belt_alerts)))
+    body.append(values_figure(bins, belt_alerts).svg())
+    body.append(change_figure(bins, belt_alerts).svg())
+    body.append(risk_figure(bins, belt_alerts).svg())
     body.append("<h3>Alerts</h3>")
     if belt_alerts:
         body.append(html_table(["level", "cause", "raised (UTC)", "until", "duration", "stiffness change",
@@ -150,7 +150,7 @@ def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict 
     else:
         body.append("<p class='ok'>No alert.</p>")
     body.append("<h3>Data quality</h3>")
-    body.append(figure_svg(quality_figure(bins)))
+    body.append(quality_figure(bins).svg())
     return "\n".join(body)
 
 

@@ -4,12 +4,15 @@ import math
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
 
 from monitor.datasets import write_scenario
 from monitor.errors import InputDataError
+from monitor.identification.frames import column
 from monitor.identification.stream import MapStage, PassThrough, identify_frames
 from monitor.iotools.recording import read_recordings
 from monitor.iotools.recording.container import scan_file
@@ -80,8 +83,8 @@ def test_output_files_and_columns(round_trip):
     assert [c for c in CONTRACT_COLUMNS if c not in windows] == []
     for name in ("windows", "rejects"):
         schema = pq.read_schema(out / f"{name}.parquet")
-        for column in ("t_start", "t_end"):
-            assert str(schema.field(column).type) == "timestamp[ns, tz=UTC]"
+        for field_name in ("t_start", "t_end"):
+            assert str(schema.field(field_name).type) == "timestamp[ns, tz=UTC]"
     assert windows["t_start"].is_monotonic_increasing
     assert not windows[[c for c in CONTRACT_COLUMNS if c != "temperature_C"]].isna().any().any()
     rejects = pd.read_parquet(out / "rejects.parquet")
@@ -121,10 +124,10 @@ class Stage(PassThrough):
         self.described[belt_id] = description
 
     def update(self, windows, rejects):
-        belts = windows["belt_id"].unique().tolist()
+        belts = pc.unique(windows.column("belt_id")).to_pylist()
         assert set(belts) <= set(self.described)  # each belt described before its first batch
-        self.calls.append((belts, windows["t_start"].tolist(), len(rejects)))
-        return windows.assign(risk=0.25)
+        self.calls.append((belts, column(windows, "t_start").tolist(), len(rejects)))
+        return windows.append_column("risk", pa.array(np.full(windows.num_rows, 0.25)))
 
     def finish(self):
         return {"calls": len(self.calls)}
@@ -134,7 +137,7 @@ def test_a_stage_sees_each_belt_in_time_order_and_adds_columns(tmp_path):
     sc = scenario({"belts": [{"belt_id": "b1"}, {"belt_id": "b2", "schedule": {"frequency_Hz": 0.05}}]})
     recording, _ = write_scenario(sc, tmp_path / "two.mcap")
     stage = Stage()
-    frames = identify_frames(read_recordings(recording, chunk_samples=500), stage=stage)
+    frames = identify_frames(read_recordings(recording, chunk_samples=500), stage=stage, batch_windows=1)
     plain = replay(recording, tmp_path / "plain", chunk_samples=500)
     assert len(stage.calls) > 4 and frames.stage_result == {"calls": len(stage.calls)}
     assert {b: d.belt_id for b, d in stage.described.items()} == {"b1": "b1", "b2": "b2"}
