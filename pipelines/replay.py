@@ -35,6 +35,7 @@ from monitor.identification.stream import StreamIdentifier
 from monitor.iotools.files import atomic_output
 from monitor.iotools.parquet import ParquetStream
 from monitor.iotools.recording import RecordingReport, TopicMap, read_recordings
+from monitor.iotools.recording.prefetch import PrefetchingReader
 from monitor.iotools.results_mcap import ResultsWriter
 from monitor.times import iso_utc
 from pipelines.outputs import DETECTION_OUTPUTS, REPLAY_OUTPUTS, write_detection_outputs
@@ -124,6 +125,7 @@ def replay(
     results_mcap: bool = True,
     chunk_samples: int = 1 << 18,
     progress: bool | None = None,
+    prefetch: bool = True,
 ) -> ReplayResult:
     """Replay recordings into ``out_dir`` (the work of ``belt-monitor replay``).
 
@@ -150,6 +152,9 @@ def replay(
         Samples per aligned chunk (memory per belt and channel: 8 bytes each).
     progress : bool, optional
         Show a progress bar on stderr; default when stderr is a terminal.
+    prefetch : bool
+        Read the recordings in a child process while this one identifies (both cores;
+        :class:`monitor.iotools.recording.prefetch.PrefetchingReader`); the outputs are the same.
 
     Returns
     -------
@@ -164,6 +169,8 @@ def replay(
     settings = settings or WindowSettings()
     reader = read_recordings(paths, topic_map=topic_map, belt_file=belt_file, belt_config=belt_config,
                              chunk_samples=chunk_samples, temperature_lookahead_s=settings.temperature_max_age_s)
+    if prefetch:
+        reader = PrefetchingReader(reader)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     final = {name: out_dir / file for name, file in REPLAY_OUTPUTS.items() if results_mcap or name != "results"}

@@ -10,7 +10,7 @@ as a numpy array.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 
 import numpy as np
 import pandas as pd
@@ -57,22 +57,59 @@ REJECT_COLUMNS = tuple(REJECT_TYPES)
 
 @dataclass(frozen=True)
 class WindowBatch:
-    """Windows of one belt from one chunk.
+    """Windows and rejects of one belt, as the windower made them: columns of numpy arrays.
+
+    The tables are built when first asked for, once for however many passes and chunks the
+    batch gathers (:meth:`merge`), so that a stream of short segments does not pay for a table
+    per segment.
 
     Attributes
     ----------
-    windows : pyarrow.Table
-        Accepted windows, time ordered (:func:`windows_schema`).
-    rejects : pyarrow.Table
-        Rejected windows and stretches, time ordered (:func:`rejects_schema`).
+    belt_id : str
+    window_parts : tuple of dict
+        ``{column: ndarray}`` of every column of :func:`windows_schema` but ``belt_id``, per pass.
+    reject_parts : tuple of tuple
+        Rows of ``rejects.parquet`` (without ``belt_id``), each part in time order.
     """
 
-    windows: pa.Table
-    rejects: pa.Table
+    belt_id: str
+    window_parts: tuple = ()
+    reject_parts: tuple = ()
 
     @property
     def empty(self) -> bool:
-        return self.windows.num_rows == 0 and self.rejects.num_rows == 0
+        return not any(len(p["t_start"]) for p in self.window_parts) and not any(self.reject_parts)
+
+    @cached_property
+    def windows(self) -> pa.Table:
+        """Accepted windows, time ordered (:func:`windows_schema`)."""
+        schema = windows_schema()
+        parts = [p for p in self.window_parts if len(p["t_start"])]
+        if not parts:
+            return empty_table(schema)
+        columns = {name: np.concatenate([p[name] for p in parts]) for name in schema.names if name != "belt_id"}
+        return columns_table(schema, {"belt_id": self.belt_id} | columns)
+
+    @cached_property
+    def rejects(self) -> pa.Table:
+        """Rejected windows and stretches, time ordered within each chunk (:func:`rejects_schema`)."""
+        schema = rejects_schema()
+        rows = [row for part in self.reject_parts for row in part]
+        if not rows:
+            return empty_table(schema)
+        segment, t0, t1, reason, detail, frequency = zip(*rows)
+        return columns_table(schema, {
+            "belt_id": self.belt_id, "segment": np.asarray(segment, dtype=np.int64),
+            "t_start": np.asarray(t0, dtype=np.int64), "t_end": np.asarray(t1, dtype=np.int64),
+            "reason": list(reason), "detail": list(detail), "frequency_Hz": list(frequency),
+        })
+
+    @classmethod
+    def merge(cls, batches) -> "WindowBatch":
+        """One batch holding the windows and rejects of several of one belt, in order."""
+        batches = list(batches)
+        return cls(batches[0].belt_id, tuple(p for b in batches for p in b.window_parts),
+                   tuple(p for b in batches for p in b.reject_parts))
 
 
 def _time_column(values_ns) -> pd.Series:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from monitor.identification.settings import WindowSettings
-from monitor.physics.fourier import HarmonicFit, fit_rolling
+from monitor.physics.fourier import BlockProjections, HarmonicFit, fit_blocks
 
 __all__ = ["GATE_REASONS", "Gates", "BlockStats", "wrap_angle"]
 
@@ -69,15 +69,17 @@ class BlockStats:
     jitter: np.ndarray
 
     @classmethod
-    def compute(cls, clean_d, clean_f, finite, jitter, fs, block_len: int, frequency_Hz: float, first_block: int,
+    def compute(cls, clean_d, clean_f, finite, jitter, displacement_blocks: BlockProjections, first_block: int,
                 s: WindowSettings) -> "BlockStats":
-        """From the displacement and force with non-finite samples set to 0, and where both were finite."""
-        L = block_len
+        """From the displacement and force with non-finite samples set to 0, where both were finite, and the
+        displacement's block projections (each block fitted alone from them)."""
+        L = displacement_blocks.block_len
+        fs, frequency_Hz = displacement_blocks.basis.sample_rate_Hz, displacement_blocks.basis.frequency_Hz
         n = clean_d.size // L
         omega = 2 * np.pi * frequency_Hz
         non_finite = ~finite.reshape(n, L).all(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            block_fit = fit_rolling(clean_d, fs, frequency_Hz, L, 1)
+            block_fit = fit_blocks(displacement_blocks, 1)
         c0, c1, s1 = block_fit.coefficients.T
         absolute = first_block + np.arange(n)
         phase = np.arctan2(c1, s1) - omega * absolute * L / fs
@@ -192,5 +194,10 @@ def _runs(y: np.ndarray, L: int, n: int, s: WindowSettings):
 def _second_differences(y: np.ndarray, L: int, n: int):
     """Per block: largest |second difference| inside the block and its RMS."""
     blocks = y[: n * L].reshape(n, L)
-    d2 = np.abs(blocks[:, 2:] - 2.0 * blocks[:, 1:-1] + blocks[:, :-2])
-    return d2.max(axis=1), np.sqrt(np.mean(d2**2, axis=1))
+    d2 = blocks[:, 1:-1] * -2.0  # (a - 2 b + c) in place, without the temporaries of the expression
+    d2 += blocks[:, 2:]
+    d2 += blocks[:, :-2]
+    np.abs(d2, out=d2)
+    peak = d2.max(axis=1)
+    np.square(d2, out=d2)
+    return peak, np.sqrt(np.mean(d2, axis=1))

@@ -23,6 +23,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from monitor.identification.frames import (
+    WindowBatch,
     as_table,
     concat_tables,
     empty_table,
@@ -202,8 +203,8 @@ class StreamIdentifier:
         if not pending or not (final or sum(b.windows.num_rows for b in pending) >= self.batch_windows):
             return None
         del self._pending[belt_id]
-        windows = concat_tables([b.windows for b in pending], windows_schema())
-        rejects = concat_tables([b.rejects for b in pending], rejects_schema())
+        merged = WindowBatch.merge(pending)
+        windows, rejects = merged.windows, merged.rejects
         windows = self.stage.update(windows, rejects)
         dropped = self.stage.take_rejects()
         if len(dropped):

@@ -39,15 +39,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pyarrow as pa
 
 from monitor.errors import InputDataError
-from monitor.identification.frames import WindowBatch, columns_table, empty_table, rejects_schema, windows_schema
+from monitor.identification.frames import WindowBatch
 from monitor.identification.gates import BlockStats, wrap_angle
 from monitor.identification.samples import AlignedChunk, TemperatureSamples, join_temperature, sample_times_ns
 from monitor.identification.settings import WindowSettings
 from monitor.physics.description import BeltDescription
-from monitor.physics.fourier import estimate_frequency, fit_rolling
+from monitor.physics.fourier import HarmonicBasis, estimate_frequency, fit_blocks, project_blocks
 from monitor.physics.inversion import identify
 
 __all__ = ["BeltWindower", "SEGMENT_REASONS"]
@@ -87,6 +86,13 @@ class _Epoch:
     number: int
     phase_ref: float | None = None
     next_window: int = 0
+    _basis: HarmonicBasis | None = None
+
+    def basis(self, sample_rate_Hz: float, periods: int) -> HarmonicBasis:
+        """The design of the epoch's windows (made once, for every pass over the epoch)."""
+        if self._basis is None:
+            self._basis = HarmonicBasis(self.block_len * periods, sample_rate_Hz, self.frequency_Hz)
+        return self._basis
 
 
 @dataclass
@@ -133,7 +139,7 @@ class BeltWindower:
         self._temperature = TemperatureSamples.empty()
         self.peak_buffered_samples = 0
         self._windows: list[dict] = []  # columns of the windows of each epoch pass
-        self._rejects: list[tuple] = []  # rows of rejects.parquet, in the order of REJECT_COLUMNS
+        self._rejects: list[tuple] = []  # rows of rejects.parquet (without belt_id), in the order of REJECT_COLUMNS
 
     # -- public ------------------------------------------------------------------------------
     def process(self, chunk: AlignedChunk) -> WindowBatch:
@@ -176,31 +182,11 @@ class BeltWindower:
 
     # -- bookkeeping ----------------------------------------------------------------------------
     def _take(self) -> WindowBatch:
-        """What the work so far completed, as tables (columns built once, not per epoch)."""
+        """What the work so far completed (rejects in time order)."""
         windows, rejects = self._windows, self._rejects
         self._windows, self._rejects = [], []
-        return WindowBatch(self._windows_table(windows), self._rejects_table(rejects))
-
-    def _windows_table(self, parts: list[dict]) -> pa.Table:
-        schema = windows_schema()
-        if not parts:
-            return empty_table(schema)
-        columns = {name: np.concatenate([part[name] for part in parts]) for name in schema.names if name != "belt_id"}
-        return columns_table(schema, {"belt_id": self.description.belt_id} | columns)
-
-    def _rejects_table(self, rows: list[tuple]) -> pa.Table:
-        schema = rejects_schema()
-        if not rows:
-            return empty_table(schema)
-        belt, segment, t0, t1, reason, detail, frequency = zip(*rows)
-        order = np.argsort(np.asarray(t0, dtype=np.int64), kind="stable")
-        pick = order.tolist()
-        return columns_table(schema, {
-            "belt_id": self.description.belt_id, "segment": np.asarray(segment, dtype=np.int64)[order],
-            "t_start": np.asarray(t0, dtype=np.int64)[order], "t_end": np.asarray(t1, dtype=np.int64)[order],
-            "reason": [reason[i] for i in pick], "detail": [detail[i] for i in pick],
-            "frequency_Hz": [frequency[i] for i in pick],
-        })
+        rejects = tuple(sorted(rejects, key=lambda row: row[1]))  # by t_start, stable
+        return WindowBatch(self.description.belt_id, tuple(windows), (rejects,) if rejects else ())
 
     def _reject(self, seg: _Segment, start: int, stop: int, reason: str, detail: str, frequency=None) -> None:
         """Reject the samples ``[start, stop)`` of the segment."""
@@ -210,7 +196,7 @@ class BeltWindower:
     def _reject_span(self, seg: _Segment, t_start_ns, t_end_ns, reason, detail, frequency=None) -> None:
         """Add a row to ``rejects.parquet`` (times in ns since the epoch)."""
         self._rejects.append((
-            self.description.belt_id, seg.number, int(t_start_ns), int(t_end_ns), str(reason), str(detail),
+            seg.number, int(t_start_ns), int(t_end_ns), str(reason), str(detail),
             None if frequency is None else float(frequency),
         ))
 
@@ -332,9 +318,10 @@ class BeltWindower:
         # non-finite samples as 0 for the fits: the non_finite_samples gate rejects their windows
         disp, force = np.where(finite_disp, disp, 0.0), np.where(finite_force, force, 0.0)
         jitter = None if seg.jitter is None else seg.jitter[span]
-        blocks = BlockStats.compute(disp, force, finite_disp & finite_force, jitter, seg.sample_rate_Hz, epoch.block_len,
-                                    epoch.frequency_Hz,
-                                     first_block, s)
+        basis = epoch.basis(seg.sample_rate_Hz, K)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            disp_blocks, force_blocks = project_blocks(disp, basis, L), project_blocks(force, basis, L)
+        blocks = BlockStats.compute(disp, force, finite_disp & finite_force, jitter, disp_blocks, first_block, s)
         if epoch.phase_ref is None:
             epoch.phase_ref = float(blocks.phase[0])
         drift = wrap_angle(blocks.phase - epoch.phase_ref)
@@ -347,7 +334,8 @@ class BeltWindower:
             usable = n_blocks
         n_windows = usable - K + 1
         if n_windows > 0:
-            self._emit_windows(seg, epoch, disp[: usable * L], force[: usable * L], blocks, first_block, n_windows)
+            self._emit_windows(seg, epoch, disp_blocks.head(usable), force_blocks.head(usable), blocks, first_block,
+                               n_windows)
             epoch.next_window = first_block + n_windows
         if b_star is None:
             self._drop_before(seg, epoch.origin + epoch.next_window * L)
@@ -364,13 +352,13 @@ class BeltWindower:
         self._drop_before(seg, seg.next_epoch_start)
         return True
 
-    def _emit_windows(self, seg, epoch, disp, force, blocks, first_block, n_windows) -> None:
-        """Gate, identify and record ``n_windows`` windows (``disp``, ``force``: finite samples)."""
+    def _emit_windows(self, seg, epoch, disp_blocks, force_blocks, blocks, first_block, n_windows) -> None:
+        """Gate, identify and record ``n_windows`` windows (from the block projections of the finite samples)."""
         s = self.settings
         fs, f, L, K = seg.sample_rate_Hz, epoch.frequency_Hz, epoch.block_len, s.periods
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            disp_fit = fit_rolling(disp, fs, f, L, K)
-            force_fit = fit_rolling(force, fs, f, L, K)
+            disp_fit = fit_blocks(disp_blocks, K)
+            force_fit = fit_blocks(force_blocks, K)
         gates = blocks.window_gates(K, n_windows, disp_fit, force_fit, s)
         j = first_block + np.arange(n_windows)
         starts = epoch.origin + j * L

@@ -33,6 +33,9 @@ __all__ = [
     "FrequencyEstimate",
     "fit_harmonic",
     "fit_rolling",
+    "BlockProjections",
+    "project_blocks",
+    "fit_blocks",
     "estimate_frequency",
     "N_DESIGN",
 ]
@@ -330,6 +333,69 @@ def _block_rotation(omega: float, shift_s: float) -> np.ndarray:
     return R
 
 
+@dataclass(frozen=True)
+class BlockProjections:
+    """Projections of consecutive blocks of one channel on a block-local harmonic basis.
+
+    The sufficient statistics from which :func:`fit_blocks` fits rolling windows of any number
+    of blocks (and ``K = 1``: each block alone); computed once per channel, they serve both.
+
+    Attributes
+    ----------
+    projections : ndarray, (n_blocks, 7)
+        ``y_b @ X_L`` of each block, ``X_L`` the first ``block_len`` rows of the window design.
+    sum_squares : ndarray, (n_blocks,)
+    basis : HarmonicBasis
+        Of the windows (``block_len * blocks_per_window`` samples).
+    block_len : int
+    """
+
+    projections: np.ndarray
+    sum_squares: np.ndarray
+    basis: HarmonicBasis
+    block_len: int
+
+    def __len__(self) -> int:
+        return self.projections.shape[0]
+
+    def head(self, n_blocks: int) -> "BlockProjections":
+        """The first ``n_blocks`` blocks."""
+        return BlockProjections(self.projections[:n_blocks], self.sum_squares[:n_blocks], self.basis, self.block_len)
+
+
+def project_blocks(samples, basis: HarmonicBasis, block_len: int) -> BlockProjections:
+    """Project consecutive blocks of ``block_len`` samples (a trailing partial block is dropped)."""
+    y = np.asarray(samples, dtype=float)
+    n_blocks = y.size // block_len
+    blocks = y[: n_blocks * block_len].reshape(n_blocks, block_len)
+    return BlockProjections(blocks @ basis.design[:block_len], np.einsum("ij,ij->i", blocks, blocks), basis, block_len)
+
+
+def fit_blocks(blocks: BlockProjections, blocks_per_window: int) -> HarmonicFit:
+    """Fit rolling windows of ``blocks_per_window`` blocks, stepping one block, from block projections.
+
+    Block projections are rotated into each window's own time frame and summed: the result
+    equals fitting each window separately. ``blocks_per_window = 1`` fits each block alone
+    (the basis of the window is then not used beyond its first ``block_len`` rows).
+    """
+    L, K = blocks.block_len, blocks_per_window
+    n_windows = len(blocks) - K + 1
+    if n_windows <= 0:
+        return _empty_fit()
+    basis = blocks.basis
+    if K == 1:
+        design = basis.design[:L]
+        return fit_from_statistics(blocks.projections, blocks.sum_squares, design.T @ design, L, basis.frequency_Hz)
+    omega = 2 * np.pi * basis.frequency_Hz
+    P = np.zeros((n_windows, N_DESIGN))
+    yy = np.zeros(n_windows)
+    for i in range(K):
+        R = _block_rotation(omega, i * L / basis.sample_rate_Hz)
+        P += blocks.projections[i : i + n_windows] @ R.T
+        yy += blocks.sum_squares[i : i + n_windows]
+    return fit_from_statistics(P, yy, basis.gram, basis.n_samples, basis.frequency_Hz)
+
+
 def fit_rolling(
     samples, sample_rate_Hz: float, frequency_Hz: float, block_len: int, blocks_per_window: int
 ) -> HarmonicFit:
@@ -337,8 +403,9 @@ def fit_rolling(
 
     The series is cut into consecutive blocks of ``block_len`` samples (a trailing partial
     block is dropped); window ``j`` is blocks ``j .. j+K-1``. Each sample is projected once,
-    on a block-local basis, and block projections are rotated into each window's own time
-    frame and summed. The result equals fitting each window separately.
+    on a block-local basis (:func:`project_blocks`), and block projections are rotated into each
+    window's own time frame and summed (:func:`fit_blocks`). The result equals fitting each
+    window separately.
 
     Parameters
     ----------
@@ -355,24 +422,10 @@ def fit_rolling(
     HarmonicFit
         One fit per window, ``N // block_len - K + 1`` of them (possibly zero).
     """
-    y = np.asarray(samples, dtype=float)
-    n_blocks = y.size // block_len
-    n_windows = n_blocks - blocks_per_window + 1
-    window_basis = HarmonicBasis(block_len * blocks_per_window, sample_rate_Hz, frequency_Hz)
-    if n_windows <= 0:
+    basis = HarmonicBasis(block_len * blocks_per_window, sample_rate_Hz, frequency_Hz)
+    if np.asarray(samples).size // block_len - blocks_per_window + 1 <= 0:
         return _empty_fit()
-    blocks = y[: n_blocks * block_len].reshape(n_blocks, block_len)
-    block_design = window_basis.design[:block_len]
-    P_block = blocks @ block_design
-    yy_block = np.einsum("ij,ij->i", blocks, blocks)
-    omega = 2 * np.pi * frequency_Hz
-    P = np.zeros((n_windows, N_DESIGN))
-    yy = np.zeros(n_windows)
-    for i in range(blocks_per_window):
-        R = _block_rotation(omega, i * block_len / sample_rate_Hz)
-        P += P_block[i : i + n_windows] @ R.T
-        yy += yy_block[i : i + n_windows]
-    return fit_from_statistics(P, yy, window_basis.gram, window_basis.n_samples, frequency_Hz)
+    return fit_blocks(project_blocks(samples, basis, block_len), blocks_per_window)
 
 
 def _empty_fit() -> HarmonicFit:
