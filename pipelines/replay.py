@@ -26,6 +26,7 @@ from typing import Iterable
 
 import pyarrow as pa
 import pyarrow.compute as pc
+from threadpoolctl import threadpool_limits
 
 from monitor import __version__
 from monitor.detection.columns import detected_windows_schema
@@ -180,6 +181,9 @@ def replay(
     reader.on_progress = bar.update if bar is not None else None
     try:
         with ExitStack() as files:
+            # the matrix products here are many and small: one BLAS thread each is faster, and the
+            # second core reads (prefetch)
+            files.enter_context(threadpool_limits(limits=1, user_api="blas"))
             temp = {name: files.enter_context(atomic_output(path)) for name, path in final.items()}
             windows_out = ParquetStream(temp["windows"], detected_windows_schema() if detector else windows_schema())
             rejects_out = ParquetStream(temp["rejects"], rejects_schema())
