@@ -9,11 +9,25 @@ usable windows. It reacts to anything unlike commissioning, in any direction.
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from monitor.errors import InputDataError, NotFittedError
 
 __all__ = ["IsolationScorer"]
+
+#: Fewest rows per thread worth a thread of their own.
+_ROWS_PER_THREAD = 4096
+
+
+def _cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
 
 
 class IsolationScorer:
@@ -59,6 +73,20 @@ class IsolationScorer:
         self.training_scores_ = np.sort(-self.forest_.score_samples(X))
         return self
 
+    def _score_samples(self, X: np.ndarray) -> np.ndarray:
+        """The forest's ``score_samples``, its rows shared between threads when there are many.
+
+        Each row's score is summed over the trees in their order whichever thread computes it
+        (the same numbers as one call); the trees' traversal releases the GIL, so the threads
+        run on the machine's cores.
+        """
+        threads = min(_cores(), X.shape[0] // _ROWS_PER_THREAD)
+        if threads <= 1:
+            return self.forest_.score_samples(X)
+        parts = np.array_split(X, threads)
+        with ThreadPoolExecutor(threads) as pool:
+            return np.concatenate(list(pool.map(self.forest_.score_samples, parts)))
+
     def risk(self, features) -> np.ndarray:
         """Risk of each row of ``features`` (see the class docstring)."""
         if not hasattr(self, "forest_"):
@@ -66,7 +94,7 @@ class IsolationScorer:
         X = np.asarray(features, dtype=float)
         if X.shape[0] == 0:
             return np.zeros(0)
-        a = -self.forest_.score_samples(X)
+        a = -self._score_samples(X)
         ref = self.training_scores_
         cdf = np.interp(a, ref, np.arange(1, ref.size + 1) / ref.size, left=0.0, right=1.0)
         return np.clip((cdf - self.quantile) / (1.0 - self.quantile), 0.0, 1.0)

@@ -72,28 +72,42 @@ class PolynomialModel:
     leverage_share: float = 0.0
     leverage_mean: float = 0.0
 
-    def terms(self, z: np.ndarray) -> np.ndarray:
-        """The regression terms ``prod_j z_j^p_kj``, (n, k)."""
+    @property
+    def max_power(self) -> int:
+        """The highest power of a feature in a term."""
+        return max((max(p) for p in self.powers), default=0)
+
+    def terms(self, z: np.ndarray, power_table: np.ndarray | None = None) -> np.ndarray:
+        """The regression terms ``prod_j z_j^p_kj``, (n, k).
+
+        ``power_table`` (``z ** p`` for ``p = 0 ..`` at least :attr:`max_power`, (n, features,
+        powers)) may be given when several models are evaluated at the same points.
+        """
         P = np.asarray(self.powers, dtype=int).reshape(-1, z.shape[1])
-        powers = z[:, :, None] ** np.arange(P.max(initial=0) + 1, dtype=float)  # (n, 3, degree + 1)
+        powers = power_table if power_table is not None else _power_table(z, int(P.max(initial=0)))
         out = np.ones((z.shape[0], P.shape[0]))
         for j in range(P.shape[1]):
             out *= powers[:, j, P[:, j]]
         return out
 
-    def __call__(self, z: np.ndarray) -> np.ndarray:
-        return self.terms(z) @ np.asarray(self.coefficients) + self.intercept
+    def __call__(self, z: np.ndarray, terms: np.ndarray | None = None) -> np.ndarray:
+        """The fitted value at ``z`` (from its :meth:`terms` when given)."""
+        terms = self.terms(z) if terms is None else terms
+        return terms @ np.asarray(self.coefficients) + self.intercept
 
-    def leverage(self, z: np.ndarray) -> np.ndarray:
+    def leverage(self, z: np.ndarray, terms: np.ndarray | None = None) -> np.ndarray:
         """``f(z)' (F'WF)^-1 f(z)`` with ``f = (1, terms)``: the fit's variance at ``z`` in bins."""
-        F = np.column_stack([np.ones(len(z)), self.terms(z)])
+        terms = self.terms(z) if terms is None else terms
+        F = np.column_stack([np.ones(len(z)), terms])
+        # per row, so that a window's value does not depend on the batch it comes in (a matrix
+        # product's blocking would make it so)
         return np.einsum("ij,jk,ik->i", F, self.information_inverse, F)
 
-    def spread_factor(self, z: np.ndarray) -> np.ndarray:
+    def spread_factor(self, z: np.ndarray, terms: np.ndarray | None = None) -> np.ndarray:
         """Factor on the spread's variance at ``z``: ``(1 - phi) + phi h / h_mean`` (1 without leverage data)."""
         if self.information_inverse is None or self.leverage_mean <= 0:
             return np.ones(len(z))
-        return (1.0 - self.leverage_share) + self.leverage_share * self.leverage(z) / self.leverage_mean
+        return (1.0 - self.leverage_share) + self.leverage_share * self.leverage(z, terms) / self.leverage_mean
 
     def to_dict(self) -> dict:
         """Plain data."""
@@ -121,6 +135,11 @@ class PolynomialModel:
         return cls(int(data["degree"]), tuple(tuple(int(v) for v in p) for p in data["powers"]),
                    tuple(float(c) for c in data["coefficients"]), float(data["intercept"]),
                    None if inverse is None else np.asarray(inverse, dtype=float), share, h_mean)
+
+
+def _power_table(z: np.ndarray, max_power: int) -> np.ndarray:
+    """``z ** p`` for ``p = 0 .. max_power``, (n, features, max_power + 1)."""
+    return z[:, :, None] ** np.arange(max_power + 1, dtype=float)
 
 
 #: Input features of a learned baseline, in order.
@@ -168,6 +187,10 @@ class LearnedBaseline:
 
     kind: ClassVar[str] = "learned"
     is_fallback: ClassVar[bool] = False
+    _last_terms: tuple | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        return self.__dict__ | {"_last_terms": None}  # the reused terms do not travel
 
     @property
     def geometry(self) -> BeltGeometry:
@@ -187,9 +210,20 @@ class LearnedBaseline:
     def _standardise(self, M, f, T) -> np.ndarray:
         return (np.stack([M, f, T], axis=1) - np.asarray(self.feature_mean)) / np.asarray(self.feature_scale)
 
+    def _terms(self, z: np.ndarray) -> list[np.ndarray]:
+        """Every model's terms at ``z``; the last are reused for the same points (a prediction
+        evaluates the models and their spread at the same points)."""
+        last = self._last_terms
+        if last is not None and last[0].shape == z.shape and np.array_equal(last[0], z):
+            return last[1]
+        table = _power_table(z, max(model.max_power for model in self.models))
+        terms = [model.terms(z, table) for model in self.models]
+        object.__setattr__(self, "_last_terms", (z, terms))
+        return terms
+
     def _predict_log(self, M, f, T) -> np.ndarray:
         z = self._standardise(M, f, T)
-        return np.stack([model(z) for model in self.models], axis=1)
+        return np.stack([model(z, terms) for model, terms in zip(self.models, self._terms(z))], axis=1)
 
     def spread_at(self, amplitude_mm, frequency_Hz, temperature_C) -> np.ndarray:
         """The spread at each operating point, (n, 3, 3): larger where commissioning was sparse.
@@ -201,7 +235,8 @@ class LearnedBaseline:
         M, f, T = (np.asarray(a, dtype=float) for a in np.broadcast_arrays(amplitude_mm, frequency_Hz, temperature_C))
         T = np.where(np.isfinite(T), T, np.mean(self.domain.temperature_C))
         z = self._standardise(M, f, T)
-        scale = np.sqrt(np.stack([model.spread_factor(z) for model in self.models], axis=1))
+        scale = np.sqrt(np.stack([model.spread_factor(z, terms) for model, terms in zip(self.models, self._terms(z))],
+                                 axis=1))
         return self.spread[None] * scale[:, :, None] * scale[:, None, :]
 
     def predict(self, amplitude_mm, frequency_Hz, temperature_C) -> BaselinePrediction:

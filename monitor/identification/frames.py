@@ -77,8 +77,13 @@ class WindowBatch:
     reject_parts: tuple = ()
 
     @property
+    def n_windows(self) -> int:
+        """Accepted windows in the batch (without building its table)."""
+        return sum(len(p["t_start"]) for p in self.window_parts)
+
+    @property
     def empty(self) -> bool:
-        return not any(len(p["t_start"]) for p in self.window_parts) and not any(self.reject_parts)
+        return not self.n_windows and not any(self.reject_parts)
 
     @cached_property
     def windows(self) -> pa.Table:

@@ -96,23 +96,19 @@ class BlockStats:
         )
 
     def window_gates(self, K: int, n_windows: int, disp_fit: HarmonicFit, force_fit: HarmonicFit, s: WindowSettings) -> Gates:
-        def rolling(values, how):
-            view = np.lib.stride_tricks.sliding_window_view(values[..., : n_windows + K - 1], K, axis=-1)
-            return how(view, axis=-1)
+        def view(values):
+            return _rolling_view(values[..., : n_windows + K - 1], K)
 
-        non_finite = rolling(self.non_finite, np.any)
-        stuck = rolling(self.stuck_fraction, np.mean)
-        flat = rolling(self.flat_run, np.any) | (stuck >= 0.5)
-        clipped = rolling(self.clipped, np.any)
-        d2_max = rolling(self.d2_max, np.max)  # (2, n)
-        d2_ref = rolling(self.d2_rms, np.median)
+        non_finite = view(self.non_finite).any(axis=-1)
+        stuck = view(self.stuck_fraction).mean(axis=-1)
+        flat = view(self.flat_run).any(axis=-1) | (stuck >= 0.5)
+        clipped = view(self.clipped).any(axis=-1)
+        d2_max = view(self.d2_max).max(axis=-1)  # (2, n)
+        d2_ref = np.median(view(self.d2_rms), axis=-1)
         with np.errstate(invalid="ignore", divide="ignore"):
             spike_score = np.max(np.where(d2_ref > 0, d2_max / d2_ref, np.where(d2_max > 0, np.inf, 0.0)), axis=0)
-        jitter = rolling(self.jitter, np.max)
-        amp = np.lib.stride_tricks.sliding_window_view(self.amplitude[: n_windows + K - 1], K)
-        off = np.lib.stride_tricks.sliding_window_view(self.offset[: n_windows + K - 1], K)
-        ph = np.lib.stride_tricks.sliding_window_view(self.phase[: n_windows + K - 1], K)
-        res = np.lib.stride_tricks.sliding_window_view(self.residual[: n_windows + K - 1], K)
+        jitter = view(self.jitter).max(axis=-1)
+        amp, off, ph, res = view(self.amplitude), view(self.offset), view(self.phase), view(self.residual)
         with np.errstate(invalid="ignore", divide="ignore"):
             mean_amp = amp.mean(axis=1)
             amplitude_spread = np.max(np.abs(amp - mean_amp[:, None]), axis=1) / mean_amp
@@ -154,6 +150,18 @@ class BlockStats:
         for channel in ("force", "displacement"):
             mark(~(snr[channel] >= s.min_snr), "low_snr", lambda i, c=channel: f"{c} SNR {snr[c][i]:.1f} < {s.min_snr}")
         return Gates(reason, detail, jitter, amplitude_spread, offset_spread, phase_spread, spike_score)
+
+
+def _rolling_view(values: np.ndarray, K: int) -> np.ndarray:
+    """Read-only view of the windows of ``K`` consecutive values along the last axis.
+
+    What :func:`numpy.lib.stride_tricks.sliding_window_view` gives, without its checks (called
+    for every gate of every epoch).
+    """
+    values = np.asarray(values)
+    shape = values.shape[:-1] + (values.shape[-1] - K + 1, K)
+    strides = values.strides + values.strides[-1:]
+    return np.lib.stride_tricks.as_strided(values, shape, strides, writeable=False)
 
 
 def _runs(y: np.ndarray, L: int, n: int, s: WindowSettings):

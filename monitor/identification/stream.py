@@ -170,6 +170,7 @@ class StreamIdentifier:
         self.descriptions: dict[str, BeltDescription] = {}
         self._windowers: dict[str, BeltWindower] = {}
         self._pending: dict[str, list] = {}
+        self._pending_windows: dict[str, int] = {}
 
     @property
     def peak_buffered_samples(self) -> dict[str, int]:
@@ -200,9 +201,10 @@ class StreamIdentifier:
         pending = self._pending.setdefault(belt_id, [])
         if not batch.empty:
             pending.append(batch)
-        if not pending or not (final or sum(b.windows.num_rows for b in pending) >= self.batch_windows):
+            self._pending_windows[belt_id] = self._pending_windows.get(belt_id, 0) + batch.n_windows
+        if not pending or not (final or self._pending_windows[belt_id] >= self.batch_windows):
             return None
-        del self._pending[belt_id]
+        del self._pending[belt_id], self._pending_windows[belt_id]
         merged = WindowBatch.merge(pending)
         windows, rejects = merged.windows, merged.rejects
         windows = self.stage.update(windows, rejects)

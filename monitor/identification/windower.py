@@ -316,7 +316,10 @@ class BeltWindower:
         disp, force = seg.displacement[span], seg.tension[span]
         finite_disp, finite_force = np.isfinite(disp), np.isfinite(force)
         # non-finite samples as 0 for the fits: the non_finite_samples gate rejects their windows
-        disp, force = np.where(finite_disp, disp, 0.0), np.where(finite_force, force, 0.0)
+        if not finite_disp.all():
+            disp = np.where(finite_disp, disp, 0.0)
+        if not finite_force.all():
+            force = np.where(finite_force, force, 0.0)
         jitter = None if seg.jitter is None else seg.jitter[span]
         basis = epoch.basis(seg.sample_rate_Hz, K)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):

@@ -22,6 +22,7 @@ IEEE 1057 four-parameter sine fit), is then treated as known.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -457,12 +458,19 @@ class FrequencyEstimate:
     iterations: int
 
 
+@lru_cache(maxsize=64)
+def _hanning(n: int) -> np.ndarray:
+    window = np.hanning(n)
+    window.flags.writeable = False
+    return window
+
+
 def _peak_frequency(t: np.ndarray, x: np.ndarray) -> float:
     """Coarse frequency from the zero-padded spectrum, refined by a parabola on its peak."""
     dt = float(np.median(np.diff(t)))
     xc = x - x.mean()
     nfft = 1 << int(np.ceil(np.log2(len(xc) * 8)))
-    spec = np.abs(np.fft.rfft(xc * np.hanning(len(xc)), nfft))
+    spec = np.abs(np.fft.rfft(xc * _hanning(len(xc)), nfft))
     spec[0] = 0.0
     k = int(np.argmax(spec))
     if 0 < k < len(spec) - 1:
@@ -477,10 +485,14 @@ def _sine4_linearisation(t: np.ndarray, x: np.ndarray, omega: float) -> tuple[np
 
     Returns ``(c0, c1, s1)`` and the columns ``[1, cos wt, sin wt, d x/d w]``.
     """
-    c, s = np.cos(omega * t), np.sin(omega * t)
-    A3 = np.column_stack([np.ones_like(t), c, s])
-    p, *_ = np.linalg.lstsq(A3, x, rcond=None)
-    return p, np.column_stack([A3, t * (-p[1] * s + p[2] * c)])
+    A4 = np.empty((t.size, 4))
+    wt = omega * t
+    A4[:, 0] = 1.0
+    c, s = np.cos(wt), np.sin(wt)
+    A4[:, 1], A4[:, 2] = c, s
+    p, *_ = np.linalg.lstsq(A4[:, :3], x, rcond=None)
+    A4[:, 3] = t * (-p[1] * s + p[2] * c)
+    return p, A4
 
 
 def estimate_frequency(t_s, x, initial_Hz: float | None = None, max_iter: int = 30) -> FrequencyEstimate:
