@@ -11,6 +11,7 @@ import numpy as np
 
 from monitor.iotools.files import atomic_write_text
 from monitor.reports.html import figure_svg, html_page, html_table, new_figure
+from monitor.reports.svgchart import HLine, Line, Panel, Points, XYChart
 
 __all__ = ["write_paper_report"]
 
@@ -86,10 +87,10 @@ def _simulated_html(s: dict) -> str:
     c = s["curves"]
     fig, (ax1, ax2, ax3) = new_figure(1, 3, size=(10, 3))
     t = np.array(c["t_s"])
-    ax1.plot(t, c["measured_N"], ".", ms=2, color="0.5", label="simulated test")
-    ax1.plot(t, c["model_N"], "-", color="C0", label="model")
+    ax1.plot(t, c["measured_N"], ".", ms=2, color="0.5", label="simulated test (force with noise)")
+    ax1.plot(t, c["model_N"], "-", color="C0", label="model identified from the window")
     ax1.set(xlabel="t [s]", ylabel="force [N]", title="curves (cf. Fig. 5)")
-    ax1.legend(fontsize=8)
+    fig.legend(loc="outside upper center", ncol=2, fontsize=9, frameon=False, markerscale=4)  # above the axes, not over the data
     ax2.plot(t, np.array(c["measured_N"]) - np.array(c["model_N"]), color="C3", lw=0.8)
     ax2.set(xlabel="t [s]", ylabel="error [N]", title="curve error (cf. Fig. 6)")
     tt, tr = np.array(c["transient_t_s"]), np.abs(np.array(c["transient_N"]))
@@ -104,7 +105,7 @@ def _simulated_html(s: dict) -> str:
         + figure_svg(fig)
         + html_table(["identified", "value ± se"], rows)
         + html_table(
-            ["", "coefficient of coincidence", "maximum error [N]"],
+            ["curves compared", "coefficient of coincidence", "maximum error [N]"],
             [["this simulation", f"{s['coincidence']:.4f}", f"{s['max_error_N']:.0f}"],
              ["paper (measured data)", f"{s['paper_coincidence']:.2f}", f"{s['paper_max_error_N']:.0f}"]],
         )
@@ -134,12 +135,12 @@ def _laws_html(laws: dict) -> str:
             ax = axes[i, j]
             x, y = np.array(entry["table"]["x"]), np.array(entry["table"]["y"])
             grid = np.linspace(x.min(), x.max(), 100)
-            ax.plot(x, y, "ko", ms=4, label="table")
+            ax.plot(x, y, "ko", ms=4, label="table (printed values)")
             ax.plot(grid, np.polyval(entry["printed"]["coefficients"], grid), "--", color="C3", label="printed law")
-            ax.plot(grid, np.polyval(entry["refit"]["coefficients"], grid), "-", color="C0", label="refit")
+            ax.plot(grid, np.polyval(entry["refit"]["coefficients"], grid), "-", color="C0", label="refit of the table")
             ax.set(xlabel=_VAR_LABEL[var], ylabel=_PAR_LABEL[par])
-            if i == 0 and j == 0:
-                ax.legend(fontsize=7)
+            if i == 0 and j == 0:  # one legend for the nine axes, above them (never over the data)
+                fig.legend(loc="outside upper center", ncol=3, fontsize=9, frameon=False)
             scale = 1.0 if var == "temperature_C" else 1e3
             fmt = (lambda cs: ", ".join(f"{c / scale:.6g}" for c in cs))
             rows.append([
@@ -150,7 +151,8 @@ def _laws_html(laws: dict) -> str:
         "<h2>4. The M, f, T laws: printed and refit</h2>"
         "<p>Coefficients highest power first, in units of 1e3 (M and f laws) or plain MPa (T laws). "
         "“R² on table” is the printed law evaluated on its own table.</p>"
-        + html_table(["law", "parameter", "printed", "R² printed", "R² on table", "refit", "R² refit"], rows)
+        + html_table(["law", "parameter", "printed", "R² printed", "R² on table", "refit", "R² refit"], rows,
+                     nowrap=[True, False, False, False, False, False, False])
         + figure_svg(fig)
         + "<p class='note'>Eq. 5.1 is not the least-squares fit of Table 1 (its E_m1 law scores R² below 0); "
         "eq. 5.2's E_m1 constant is about 100 MPa low; the text's “equation (5.9)” is eq. 5.3.</p>"
@@ -162,15 +164,18 @@ def _table2_html(t: dict) -> str:
     rows = [
         ["identification (printed)"] + [f"{t['identification'][p]:.2f}" for p in pars],
         ["forecast (printed)"] + [f"{t['forecast_printed'][p]:.2f}" for p in pars],
-        ["forecast from printed eq. 5.1"] + [f"{t['forecast_from_printed_eq_5_1'][p]:.2f}" for p in pars],
-        ["forecast from the refit"] + [f"{t['forecast_from_refit'][p]:.2f}" for p in pars],
-        ["relative error, printed [%]"] + [f"{t['relative_error_percent_printed'][p]:.2f}" for p in pars],
-        ["relative error of printed forecast [%]"] + [f"{t['relative_error_percent_from_printed_forecast'][p]:.2f}" for p in pars],
-        ["relative error of eq. 5.1 forecast [%]"] + [f"{t['relative_error_percent_from_computed_forecast'][p]:.2f}" for p in pars],
+        ["forecast recomputed from the printed eq. 5.1"] + [f"{t['forecast_from_printed_eq_5_1'][p]:.2f}" for p in pars],
+        ["forecast from the refit law"] + [f"{t['forecast_from_refit'][p]:.2f}" for p in pars],
+        ["relative error of the printed forecast [%], as printed (recomputed)"]
+        + [f"{t['relative_error_percent_printed'][p]:.2f} ({t['relative_error_percent_from_printed_forecast'][p]:.3f})"
+           for p in pars],
+        ["relative error of the recomputed eq. 5.1 forecast [%]"]
+        + [f"{t['relative_error_percent_from_computed_forecast'][p]:.3f}" for p in pars],
     ]
     return (
         f"<h2>5. Table 2: forecast at M = {t['point']['amplitude_mm']} mm</h2>"
-        + html_table(["", "η_m [MPa·s]", "E_m1 [MPa]", "E_m2 [MPa]"], rows)
+        + html_table(["Table 2, M = 1.45 mm", "η_m [MPa·s]", "E_m1 [MPa]", "E_m2 [MPa]"], rows,
+                     numeric=[False, True, True, True])
         + "<p class='note'>The printed forecast follows from the printed eq. 5.1 within the rounding of its "
         "coefficients (printed to 0.01e3); recomputed from those rounded coefficients, η_m is 5598.45 and E_m2 "
         "24586.30, which moves the η_m error from 3.76 % to 3.75 %. The refit law gives a different forecast.</p>"
@@ -178,21 +183,26 @@ def _table2_html(t: dict) -> str:
 
 
 def _identifiability_html(d: dict) -> str:
-    fig, ax = new_figure(size=(7, 3.4))
-    f = [row["frequency_Hz"] for row in d["single_windows"]]
-    names = (r"$E_{m1}$", r"$E_{m2}$", r"$\eta_m$")
-    for k, name in enumerate(names):
-        ax.semilogy(f, [100 * row["relative_se"][k] for row in d["single_windows"]], "o-", color=f"C{k}", label=f"{name}, one window")
-        ax.axhline(100 * d["joint_50_windows"]["relative_se"][k], color=f"C{k}", ls=":", label=f"{name}, joint fit of 50")
-    ax.set(xlabel="frequency [Hz]", ylabel="relative standard error [%]")
-    ax.legend(fontsize=7, ncol=2)
+    f = np.array([row["frequency_Hz"] for row in d["single_windows"]], dtype=float)
+    layers = []
+    for k, (name, colour) in enumerate((("E_m1", "#1f77b4"), ("E_m2", "#ff7f0e"), ("η_m", "#2ca02c"))):
+        se = np.array([100 * row["relative_se"][k] for row in d["single_windows"]], dtype=float)
+        layers += [Line(f, se, None, colour, 1.4), Points(f, se, f"{name}, one window", colour, 3.0),
+                   HLine(100 * d["joint_50_windows"]["relative_se"][k], f"{name}, joint fit of 50 windows", colour, "2 3",
+                         1.4)]
+    chart = XYChart((Panel(tuple(layers), "relative standard error [%] (log scale)", ylog=True),),
+                    "Single windows against a joint fit across frequencies", "loading frequency f [Hz]",
+                    caption="Markers: the relative standard error of one window of 3 periods at each frequency; "
+                            "dotted lines: the same parameter from one joint fit of 10 windows at each of the five "
+                            "frequencies.")
     rows = [[f"{row['frequency_Hz']:g}", f"{row['accepted_fraction']:.2f}"] + [f"{100 * v:.3g}" for v in row["relative_se"]] for row in d["single_windows"]]
-    rows.append(["joint, 10 windows at each", "-"] + [f"{100 * v:.3g}" for v in d["joint_50_windows"]["relative_se"]])
+    rows.append(["joint, 10 windows at each", "–"] + [f"{100 * v:.3g}" for v in d["joint_50_windows"]["relative_se"]])
     return (
         "<h2>6. Identifiability (docs/physics.md §5)</h2>"
         f"<p>Table-level rubber, {d['noise_N']:g} N noise, {d['window']}. At low ωτ the single-window inversion for "
         "E_m2 and η_m is ill-conditioned (and many windows are inadmissible); pooling windows across frequencies "
         "conditions all three.</p>"
-        + html_table(["f [Hz]", "admissible", "E_m1 se [%]", "E_m2 se [%]", "η_m se [%]"], rows)
-        + figure_svg(fig)
+        + html_table(["f [Hz]", "admissible", "E_m1 se [%]", "E_m2 se [%]", "η_m se [%]"], rows,
+                     numeric=[False, True, True, True, True])
+        + chart.html()
     )

@@ -1,0 +1,228 @@
+"""The reports in a real browser: Debian's chromium driven by Playwright.
+
+Each kind of report is generated once per session by the real command line (``belt-monitor
+replay``, ``reproduce-paper``, ``discover``), then opened at 1366 x 768 and at 420 px wide:
+
+- it loads offline (every request that is not a ``file:`` URL is blocked, and none is made)
+  with no console error;
+- the verdict (``.verdict .headline`` and ``.verdict .action``; the belt's ``h2`` if a report
+  has no verdict block) or, for the paper and discovery reports, the title and the first
+  section are on the first 1366 x 768 screen;
+- the page never scrolls sideways, at either width;
+- no element sticks out of its container (an element of an SVG out of its ``<svg>``, any
+  other element out of its parent unless the parent scrolls sideways by design);
+- full-page screenshots at both widths go to ``reports/screenshots/<kind>-<width>.png``, with
+  ``reports/screenshots/summary.json`` saying which headline element each page was checked by.
+
+Without chromium (``/usr/bin/chromium`` or ``chromium`` on the PATH) these tests skip, saying
+so; CI installs it (``.ci/run``). Playwright's own browser download is never used.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.helpers import BASELINE_B1, DMA_SWEEP, RECORDINGS, REPO
+
+CHROMIUM = next((p for p in ("/usr/bin/chromium", shutil.which("chromium")) if p and os.access(p, os.X_OK)), None)
+pytestmark = pytest.mark.skipif(
+    CHROMIUM is None, reason="browser tests need chromium (/usr/bin/chromium or chromium on the PATH); "
+                             "install it with `apt-get install chromium` (.ci/run does)")
+
+SCREENSHOTS = REPO / "reports" / "screenshots"
+DESKTOP, PHONE = {"width": 1366, "height": 768}, {"width": 420, "height": 900}
+
+#: kind -> (command line after ``belt-monitor``, with {out} for the output directory; report kind)
+KINDS = {
+    "replay-baseline": (["replay", str(RECORDINGS / "degumming.mcap"), "--baseline", str(BASELINE_B1), "--out", "{out}"],
+                        "maintenance"),
+    "replay-no-baseline": (["replay", str(RECORDINGS / "degumming.mcap"), "--out", "{out}"], "maintenance"),
+    "replay-short": (["replay", str(RECORDINGS / "sensor_fault.mcap"), "--out", "{out}"], "maintenance"),
+    "replay-truncated": (["replay", str(RECORDINGS / "truncated.mcap"), "--out", "{out}"], "maintenance"),
+    "paper": (["reproduce-paper", "--out", "{out}"], "paper"),
+    "discovery": (["discover", str(DMA_SWEEP), "--out", "{out}"], "discovery"),
+}
+
+#: Checked by script in the page: every element against its container (see the module docstring).
+OVERFLOW_JS = """() => {
+  const name = el => {
+    let s = el.tagName.toLowerCase();
+    if (el.id) s += '#' + el.id;
+    const c = el.getAttribute('class');
+    if (c) s += '.' + c.trim().split(/\\s+/).join('.');
+    return s;
+  };
+  const path = el => {
+    const parts = [];
+    for (let e = el; e && e.nodeType === 1 && parts.length < 5; e = e.parentElement) parts.unshift(name(e));
+    return parts.join(' > ');
+  };
+  const scrolls = el => ['auto', 'scroll'].includes(getComputedStyle(el).overflowX);
+  const bad = [];
+  for (const el of document.body.querySelectorAll('*')) {
+    if (el.closest('clipPath, defs, title, mask, marker, pattern, symbol')) continue;
+    const r = el.getBoundingClientRect();
+    if (r.width === 0 && r.height === 0) continue;
+    let box, what;
+    if (el instanceof SVGElement && el.ownerSVGElement) {
+      box = el.ownerSVGElement.getBoundingClientRect(); what = 'its <svg>';
+    } else {
+      const parent = el.parentElement;
+      if (!parent || scrolls(parent)) continue;
+      box = parent.getBoundingClientRect(); what = 'its parent ' + name(parent);
+    }
+    if (r.right > box.right + 1 || r.left < box.left - 1) {
+      const text = (el.textContent || '').trim().replace(/\\s+/g, ' ').slice(0, 50);
+      bad.push(`${path(el)} "${text}" spans x ${r.left.toFixed(1)}..${r.right.toFixed(1)}, ` +
+               `outside ${what} at ${box.left.toFixed(1)}..${box.right.toFixed(1)}`);
+    }
+  }
+  return bad;
+}"""
+
+
+def _belt_monitor() -> list[str]:
+    script = Path(sys.executable).with_name("belt-monitor")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "monitor"]
+
+
+@pytest.fixture(scope="session")
+def generated(tmp_path_factory):
+    """kind -> path of its report.html, each generated on first use by the real command line."""
+    root = tmp_path_factory.mktemp("browser-reports")
+    cache = {}
+
+    def get(kind: str) -> Path:
+        if kind not in cache:
+            out = root / kind
+            args = [a.replace("{out}", str(out)) for a in KINDS[kind][0]]
+            done = subprocess.run(_belt_monitor() + ["--debug"] + args, cwd=REPO, capture_output=True, text=True,
+                                  timeout=600, check=False)
+            assert done.returncode == 0, f"belt-monitor {' '.join(args)} failed:\n{done.stderr[-3000:]}"
+            cache[kind] = out / "report.html"
+        return cache[kind]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-dev-shm-usage"])
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="session")
+def summary():
+    entries = {}
+    yield entries
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    path = SCREENSHOTS / "summary.json"
+    old = json.loads(path.read_text()) if path.exists() else {}
+    path.write_text(json.dumps(old | entries, indent=2, sort_keys=True) + "\n")
+
+
+def _open(browser, path: Path, viewport: dict):
+    """A page showing ``path`` offline; returns the page, the blocked requests and the console errors."""
+    context = browser.new_context(viewport=viewport, device_scale_factor=1)
+    blocked, errors = [], []
+
+    def route(r):
+        if r.request.url.startswith("file:"):
+            r.continue_()
+        else:
+            blocked.append(r.request.url)
+            r.abort()
+
+    context.route("**/*", route)
+    page = context.new_page()
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(path.as_uri(), wait_until="load")
+    return page, blocked, errors
+
+
+def _headline_selectors(kind: str) -> list[tuple[str, str]]:
+    """(label, CSS selector) of what must be on the first screen, best first."""
+    if KINDS[kind][1] == "maintenance":
+        return [("verdict", ".verdict .headline"), ("verdict", ".verdict .action")]
+    return [("title", "h1"), ("first section", "h2")]
+
+
+def _in_first_screen(page, selector: str) -> tuple[bool, dict | None, str]:
+    element = page.locator(selector).first
+    if element.count() == 0:
+        return False, None, ""
+    box = element.bounding_box()
+    inside = (box is not None and box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["width"] <= DESKTOP["width"]
+              and box["y"] + box["height"] <= DESKTOP["height"])
+    return inside, box, element.inner_text().strip()
+
+
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_report_in_the_browser(kind, generated, browser, summary):
+    path = generated(kind)
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    page, blocked, errors = _open(browser, path, DESKTOP)
+    try:
+        assert not blocked, f"{kind}: the page asked for {blocked}"
+        assert not errors, f"{kind}: console errors {errors}"
+        checked = []
+        selectors = _headline_selectors(kind)
+        if KINDS[kind][1] == "maintenance" and page.locator(".verdict .headline").count() == 0:
+            selectors = [("belt heading (no verdict block)", "section.belt h2, h2")]
+        for label, selector in selectors:
+            inside, box, text = _in_first_screen(page, selector)
+            assert box is not None, f"{kind}: no {selector} on the page"
+            assert inside, f"{kind}: {selector} ({text!r}) at {box} is not on the first 1366x768 screen"
+            checked.append({"what": label, "selector": selector, "text": text[:160]})
+        source = page.locator(".verdict").first.get_attribute("data-source") if page.locator(".verdict").count() else None
+        summary[kind] = {"report": str(path.name), "first_screen": checked, "verdict_source": source}
+        _layout_holds(page, kind, DESKTOP["width"])
+        page.screenshot(path=str(SCREENSHOTS / f"{kind}-1366.png"), full_page=True)
+    finally:
+        page.context.close()
+    page, blocked, errors = _open(browser, path, PHONE)
+    try:
+        assert not blocked and not errors, f"{kind} at 420 px: requests {blocked}, console errors {errors}"
+        _layout_holds(page, kind, PHONE["width"])
+        page.screenshot(path=str(SCREENSHOTS / f"{kind}-420.png"), full_page=True)
+    finally:
+        page.context.close()
+
+
+def _layout_holds(page, kind: str, width: int) -> None:
+    scroll, client = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth]")
+    assert scroll <= client, f"{kind} at {width} px: the page scrolls sideways ({scroll} > {client} px)"
+    bad = page.evaluate(OVERFLOW_JS)
+    assert not bad, f"{kind} at {width} px: {len(bad)} element(s) overflow their container:\n" + "\n".join(bad[:15])
+
+
+def test_the_overflow_check_finds_what_sticks_out(browser, tmp_path):
+    """The check above is not vacuous: a wide block, an unwrapped line and an SVG label past its edge are caught."""
+    from monitor.reports.html import html_page
+
+    body = ("<div style='width:300px'><div style='width:500px' id='wide'>x</div></div>"
+            "<p style='width:200px;white-space:nowrap'><span id='line'>" + "a line that never wraps " * 4 + "</span></p>"
+            "<svg viewBox='0 0 100 20' width='100' height='20'><text id='label' x='90' y='15'>far too long</text></svg>"
+            "<div class='table-wrap' style='width:100px'><table><tr><td>" + "z " * 80 + "</td></tr></table></div>")
+    path = tmp_path / "bad.html"
+    path.write_text(html_page("bad", body))
+    page, blocked, errors = _open(browser, path, PHONE)
+    try:
+        assert not blocked and not errors, (blocked, errors)
+        bad = page.evaluate(OVERFLOW_JS)
+        for culprit in ("div#wide", "span#line", "text#label"):
+            assert any(culprit in b for b in bad), (culprit, bad)
+        assert not any("table" in b or "td" in b for b in bad), bad  # a table scrolling in its container is fine
+    finally:
+        page.context.close()
