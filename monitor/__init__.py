@@ -41,6 +41,8 @@ _NAMES = {
     "DetectionParameters": "monitor.detection",
     "PaperBaseline": "monitor.detection",
     "fit_baseline": "monitor.detection",
+    "SelfCommissioning": "monitor.detection",
+    "belt_verdict": "monitor.detection",
     "read_baselines": "monitor.iotools.detection_files",
     "write_baselines": "monitor.iotools.detection_files",
     "change_figure": "monitor.reports.condition",

@@ -19,6 +19,7 @@ import json
 import sys
 import time
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -30,16 +31,18 @@ from threadpoolctl import threadpool_limits
 
 from monitor import __version__
 from monitor.detection.columns import detected_windows_schema
+from monitor.detection.rubber_drift import RubberDriftTracker
+from monitor.detection.self_commissioning import SelfCommissioning, SelfCommissioningStage
 from monitor.identification.frames import column, rejects_schema, windows_schema
 from monitor.identification.settings import WindowSettings
 from monitor.identification.stream import StreamIdentifier
-from monitor.iotools.files import atomic_output
+from monitor.iotools.files import atomic_output, file_sha256
 from monitor.iotools.parquet import ParquetStream
 from monitor.iotools.recording import RecordingReport, TopicMap, read_recordings
 from monitor.iotools.recording.prefetch import PrefetchingReader
-from monitor.iotools.results_mcap import ResultsWriter
+from monitor.iotools.results_mcap import DRIFT_TOPICS, ResultsWriter
 from monitor.times import iso_utc
-from pipelines.outputs import DETECTION_OUTPUTS, REPLAY_OUTPUTS, write_detection_outputs
+from pipelines.outputs import REPLAY_OUTPUTS, belt_verdicts, write_detection_outputs
 
 __all__ = ["ReplayResult", "replay", "format_summary", "SUMMARY_SCHEMA_VERSION"]
 
@@ -127,6 +130,8 @@ def replay(
     chunk_samples: int = 1 << 18,
     progress: bool | None = None,
     prefetch: bool = True,
+    self_commissioning: SelfCommissioning | None = None,
+    options: dict | None = None,
 ) -> ReplayResult:
     """Replay recordings into ``out_dir`` (the work of ``belt-monitor replay``).
 
@@ -156,6 +161,12 @@ def replay(
     prefetch : bool
         Read the recordings in a child process while this one identifies (both cores;
         :class:`monitor.iotools.recording.prefetch.PrefetchingReader`); the outputs are the same.
+    self_commissioning : SelfCommissioning, optional
+        With a detector: belts without a baseline of their own are judged against their own
+        first days (:mod:`monitor.detection.self_commissioning`; the baselines learned are
+        written to ``baseline.json``); without it they keep the paper's laws.
+    options : dict, optional
+        The options of the run as the report's provenance names them (``{name: text}``).
 
     Returns
     -------
@@ -175,7 +186,16 @@ def replay(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     final = {name: out_dir / file for name, file in REPLAY_OUTPUTS.items() if results_mcap or name != "results"}
-    identifier = StreamIdentifier(reader, settings, detector)
+    stage = detector
+    if detector is not None and self_commissioning is not None:
+        stage = SelfCommissioningStage(detector, self_commissioning)
+    identifier = StreamIdentifier(reader, settings, stage)
+    drift = RubberDriftTracker()
+    digests = None
+    if detector is not None:  # the report's provenance names the inputs by digest: computed beside the replay
+        pool = ThreadPoolExecutor(1)
+        digests = pool.submit(lambda: [file_sha256(p) for p in reader.paths])
+        pool.shutdown(wait=False)  # the digest runs on; its result is awaited at the end
     tallies: dict[str, _Tally] = {}
     bar = _progress_bar(sum(u.data_length for scan in reader.scans for u in scan.units), progress)
     reader.on_progress = bar.update if bar is not None else None
@@ -187,10 +207,14 @@ def replay(
             temp = {name: files.enter_context(atomic_output(path)) for name, path in final.items()}
             windows_out = ParquetStream(temp["windows"], detected_windows_schema() if detector else windows_schema())
             rejects_out = ParquetStream(temp["rejects"], rejects_schema())
-            results_out = ResultsWriter(temp["results"]) if results_mcap else None
+            results_out = ResultsWriter(temp["results"], metadata=_results_metadata(reader.paths, stage, options)) \
+                if results_mcap else None
             try:
                 for batch in identifier:
+                    if batch.belt_id not in tallies:
+                        drift.references[batch.belt_id] = _rubber_reference(stage, batch.belt_id)
                     tallies.setdefault(batch.belt_id, _Tally()).add(batch.windows, batch.rejects)
+                    drift.add(batch.windows)
                     windows_out.add(batch.windows)
                     rejects_out.add(batch.rejects)
                     if results_out is not None:
@@ -202,17 +226,29 @@ def replay(
                 raise
             windows_out.close()
             rejects_out.close()
+            rubber = drift.finish()
+            rubber.to_parquet(temp["drift"], index=False)
             if results_out is not None:
+                results_out.write(rubber.rename(columns={"period_start": "t_start", "period_end": "t_end"}),
+                                  DRIFT_TOPICS)
                 results_out.close()
-            detection = stage_entry = None
-            if detector is not None:
-                detection = detector.finish()
-                described = {b: detector.baseline_for(b).describe() for b in identifier.descriptions}
-                stage_entry = write_detection_outputs(out_dir, detection, described)
-                final.update({name: out_dir / file for name, file in DETECTION_OUTPUTS.items()})
+            detection = stage_entry = verdicts = None
             report = reader.report
+            if detector is not None:
+                detection = stage.finish()
+                described = {b: stage.baseline_for(b).describe() for b in identifier.descriptions}
+                counts = {b: {"windows": t.windows, "rejects": t.rejects, "reject_reasons": dict(t.reasons)}
+                          for b, t in tallies.items()}
+                verdicts = belt_verdicts(detection, described, counts, bin_s=detector.parameters.drift.bin_s,
+                                         data_lost=report.data_lost, lost_lines=report.lost_lines())
+                learned = stage.baselines if isinstance(stage, SelfCommissioningStage) else None
+                provenance = _provenance(reader.paths, digests.result(), described, options)
+                stage_entry = write_detection_outputs(out_dir, detection, described, verdicts, provenance, learned)
+                final.update({name: out_dir / file for name, file in stage_entry["files"].items()})
+                if isinstance(stage, SelfCommissioningStage):
+                    stage_entry["self_commissioning"] = {b: asdict(o) for b, o in sorted(stage.outcomes.items())}
             summary = _summary(reader.paths, report, tallies, settings, identifier.peak_buffered_samples,
-                               stage_entry, final, time.perf_counter() - started)
+                               stage_entry, verdicts, final, time.perf_counter() - started)
             temp["summary"].write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     finally:
         if bar is not None:
@@ -226,10 +262,38 @@ def _progress_bar(total: int, show: bool | None):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="B", unit_scale=True, desc="replay", file=sys.stderr, leave=False)
+    return tqdm(total=total, unit="B", unit_scale=True, desc="replay", file=sys.stderr, leave=True)
 
 
-def _summary(paths, report: RecordingReport, tallies, settings, peak_buffered, stage_entry, final, elapsed) -> dict:
+def _rubber_reference(stage, belt_id: str):
+    """The commissioning ratios of the belt's rubber to the laws, when its baseline has them."""
+    if stage is None:
+        return None
+    return getattr(stage.baseline_for(belt_id), "rubber_reference", None)
+
+
+def _results_metadata(paths, stage, options: dict | None) -> dict[str, str]:
+    """The metadata record of ``results.mcap``: the inputs, how belts are judged, the options."""
+    judged = ("none (identification only)" if stage is None
+              else "own first days where no baseline is given (self-commissioning)"
+              if isinstance(stage, SelfCommissioningStage) else "given baselines, else the paper's laws")
+    inputs = [{"name": Path(p).name, "bytes": Path(p).stat().st_size} for p in paths]
+    return {"inputs": json.dumps(inputs), "baseline": judged, "options": json.dumps(dict(options or {}), sort_keys=True)}
+
+
+def _provenance(paths, digests, described: dict, options: dict | None) -> dict:
+    """What the report names as its origin: when, which version, the inputs, the baselines, the options."""
+    return {
+        "generated": iso_utc(time.time_ns()),
+        "version": __version__,
+        "inputs": [{"name": Path(p).name, "bytes": Path(p).stat().st_size, "sha256": d} for p, d in zip(paths, digests)],
+        "baselines": {b: {k: d[k] for k in ("kind", "origin", "commissioning") if k in d} for b, d in described.items()},
+        "options": dict(options or {}),
+    }
+
+
+def _summary(paths, report: RecordingReport, tallies, settings, peak_buffered, stage_entry, verdicts, final,
+             elapsed) -> dict:
     alerts = (stage_entry or {}).get("alerts", {})
     recorded = report.to_dict()
     belts = {}
@@ -246,6 +310,7 @@ def _summary(paths, report: RecordingReport, tallies, settings, peak_buffered, s
             "first_window": iso_utc(tally.first),
             "last_window": iso_utc(tally.last),
             "peak_window_buffer_samples": peak_buffered.get(belt_id, 0),
+            **({"verdict": verdicts[belt_id].to_dict()} if verdicts and belt_id in verdicts else {}),
             **belt,
         }
     totals = {key: sum(b["counts"][key] for b in belts.values()) for key in ("windows", "rejects", "alerts")}
@@ -292,4 +357,14 @@ def format_summary(result: ReplayResult) -> str:
         lines.append(f"  LOST: {line}")
     for line in s["warnings"]:
         lines.append(f"  note: {line}")
+    verdicts = {b: belt["verdict"] for b, belt in s["belts"].items() if "verdict" in belt}
+    if verdicts:
+        lines.append("verdict:")
+    for belt_id, v in verdicts.items():
+        lines.append(f"  {belt_id}: {v['headline']}  (evidence {v['evidence']}, {v['evidence_hours']:.1f} h of data; "
+                     f"baseline {v['baseline']})")
+        lines.append(f"    {v['action']}")
+        lines.extend(f"    {text}" for text in v["statements"])
+    if result.outputs.get("report"):
+        lines.append(f"report: {result.outputs['report']}")
     return "\n".join(lines)

@@ -18,7 +18,10 @@ Modules, in the order of the flow:
   :mod:`~monitor.detection.codec`) - the sums of a bin; the resumable state;
 * :mod:`~monitor.detection.detector` (with :mod:`~monitor.detection.evidence` and
   :mod:`~monitor.detection.columns`) - the commit of a bin and the :class:`Detector`;
-* :mod:`~monitor.detection.alerts` - alert episodes and ``alerts.jsonl``.
+* :mod:`~monitor.detection.alerts` - alert episodes and ``alerts.jsonl``;
+* :mod:`~monitor.detection.self_commissioning` - belts without a baseline judged against their
+  own first days;
+* :mod:`~monitor.detection.verdict` - what a run allows one to say about a belt, in words.
 """
 from monitor.detection.alerts import Alert, alert_key, alerts_from_jsonl, alerts_to_jsonl, merge_alert_records
 from monitor.detection.baseline import Baseline, BaselinePrediction, CommissioningSummary, OperatingDomain
@@ -35,7 +38,9 @@ from monitor.detection.observables import OBSERVABLES, degumming_loss_factor_rat
 from monitor.detection.paper_baseline import PAPER_CAUTION, PaperBaseline, baseline_for
 from monitor.detection.quality import DataQualityParameters
 from monitor.detection.risk import ThresholdDetector, fuse_risk
+from monitor.detection.self_commissioning import SelfCommissioning, SelfCommissioningOutcome, SelfCommissioningStage
 from monitor.detection.state import STATE_SCHEMA_VERSION, BeltState, DetectorState
+from monitor.detection.verdict import Projection, Verdict, VerdictPolicy, belt_verdict
 
 __all__ = [
     "OBSERVABLES", "whole_belt_log", "degumming_loss_factor_ratio", "observe",
@@ -50,4 +55,6 @@ __all__ = [
     "STATE_SCHEMA_VERSION", "BeltState", "DetectorState",
     "DETECTION_COLUMNS", "DetectionParameters", "DetectionResult", "Detector",
     "Alert", "alert_key", "alerts_from_jsonl", "alerts_to_jsonl", "merge_alert_records",
+    "SelfCommissioning", "SelfCommissioningOutcome", "SelfCommissioningStage",
+    "Projection", "Verdict", "VerdictPolicy", "belt_verdict",
 ]

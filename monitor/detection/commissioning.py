@@ -27,8 +27,10 @@ from monitor.detection.baseline import SPREAD_FLOOR, CommissioningSummary, Opera
 from monitor.detection.deviations import PooledBins, pool_bins
 from monitor.detection.learned_baseline import LearnedBaseline, PolynomialModel
 from monitor.detection.observables import OBSERVABLES, observe
+from monitor.detection.rubber_drift import fit_ratios
 from monitor.errors import InputDataError
 from monitor.physics.description import BeltDescription
+from monitor.physics.laws import CombinedLaw
 from monitor.times import iso_utc, now_iso, times_ns
 
 __all__ = [
@@ -206,7 +208,17 @@ def fit_baseline(
         isolation_training=np.zeros((0, 3)),
         created_utc=created_utc or now_iso(),
     )
-    return replace(baseline, isolation_training=isolation_training(baseline, data, residual))
+    return replace(baseline, isolation_training=isolation_training(baseline, data, residual),
+                   rubber_reference=_rubber_reference(windows))
+
+
+def _rubber_reference(windows: pd.DataFrame) -> tuple[float, float, float] | None:
+    """The commissioning windows' ratios of the rubber's parameters to the laws (None when undetermined)."""
+    try:
+        fit = fit_ratios(windows, CombinedLaw.from_paper())
+    except InputDataError:
+        return None
+    return tuple(float(v) for v in fit.values) if np.all(np.isfinite(fit.values)) else None
 
 
 def _commissioned_belt(windows: pd.DataFrame, belt: BeltDescription | None) -> BeltDescription:

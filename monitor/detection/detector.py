@@ -83,13 +83,23 @@ class DetectionParameters:
     drift: DriftParameters = field(default_factory=DriftParameters)
     threshold: ThresholdDetector = field(default_factory=ThresholdDetector)
     condition: Hysteresis = field(default_factory=Hysteresis)
-    data_quality: Hysteresis = field(default_factory=lambda: Hysteresis((0.4, 0.7), (0.25, 0.55), 3, 3, 3))
-    domain: Hysteresis = field(default_factory=lambda: Hysteresis((0.5,), (0.3,), 2, 3))
+    # data quality and domain describe conditions that last (a noisy sensor, a hot spell): their
+    # levels are left only after half a day / a day of bins with data below the exit threshold,
+    # so that a condition that comes back every afternoon is one episode
+    data_quality: Hysteresis = field(default_factory=lambda: Hysteresis((0.4, 0.7), (0.25, 0.55), 3, 12, 3))
+    domain: Hysteresis = field(default_factory=lambda: Hysteresis((0.5,), (0.3,), 2, 24))
     isolation_weight: float = 0.3
     isolation_estimators: int = 200
     isolation_random_state: int = 0
     cause: CauseRule = field(default_factory=CauseRule)
     quality: DataQualityParameters = field(default_factory=DataQualityParameters)
+    #: Highest level of the condition channel against the paper's laws (a fallback baseline):
+    #: the paper's specimen is not the belt, so its deviations cannot establish damage.
+    fallback_max_level: str = "watch"
+
+    def __post_init__(self) -> None:
+        if self.fallback_max_level not in LEVELS:
+            raise ConfigError(f"fallback_max_level must be one of {', '.join(LEVELS)}, not {self.fallback_max_level!r}")
 
     def to_dict(self) -> dict:
         """Plain data (JSON-normalised, so that it compares equal after a round trip)."""
@@ -161,6 +171,8 @@ def _commit(state: BeltState, acc: BinAccumulator, ctx: _Context) -> tuple[BeltS
     risk = fuse_risk(drift_risk, acc.isolation_risk, p.isolation_weight)
 
     condition = step_level(state.condition, risk, p.condition)
+    if ctx.baseline.is_fallback:
+        condition = replace(condition, level=min(condition.level, LEVELS.index(p.fallback_max_level)))
     data_quality = step_level(state.data_quality, quality.score, p.data_quality)
     domain = step_level(state.domain, acc.out_of_domain_fraction, p.domain)
 

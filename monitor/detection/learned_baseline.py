@@ -168,6 +168,15 @@ class LearnedBaseline:
         isolation forest).
     created_utc : str
     package_version : str
+    origin : str
+        ``"commissioning"``: fitted on commissioning data (``belt-monitor baseline fit``);
+        ``"self-commissioning"``: fitted by a replay on the first days of the recording it then
+        judges (:mod:`monitor.detection.self_commissioning`), so damage already present then is
+        invisible to it.
+    rubber_reference : tuple of float, optional
+        The commissioning windows' ratios of ``E_m1, E_m2, eta_m`` to the M/f/T laws
+        (:func:`monitor.detection.rubber_drift.fit_ratios`): what the rubber's drift is
+        measured from (None when commissioning could not determine them).
 
     Notes
     -----
@@ -184,6 +193,8 @@ class LearnedBaseline:
     isolation_training: np.ndarray
     created_utc: str
     package_version: str = __version__
+    origin: str = "commissioning"
+    rubber_reference: tuple[float, float, float] | None = None
 
     kind: ClassVar[str] = "learned"
     is_fallback: ClassVar[bool] = False
@@ -248,8 +259,10 @@ class LearnedBaseline:
     def describe(self) -> dict:
         """What a report shows about this baseline."""
         c = self.commissioning
-        return {"kind": self.kind, "belt_id": self.belt.belt_id, "created_utc": self.created_utc,
+        return {"kind": self.kind, "origin": self.origin, "belt_id": self.belt.belt_id, "created_utc": self.created_utc,
                 "commissioning": f"{c.t_first} to {c.t_last}, {c.n_windows} windows in {c.n_bins} bins",
+                "commissioning_period": [c.t_first, c.t_last], "commissioning_windows": c.n_windows,
+                "commissioning_bins": c.n_bins,
                 "degrees": [m.degree for m in self.models],
                 "spread_percent": (100 * np.sqrt(np.diag(self.spread))).round(4).tolist(),
                 "domain": self.domain.to_dict()}
@@ -259,6 +272,7 @@ class LearnedBaseline:
         c = self.commissioning
         return {
             "kind": self.kind,
+            "origin": self.origin,
             "belt": self.belt.to_strings(),
             "created_utc": self.created_utc,
             "package_version": self.package_version,
@@ -275,6 +289,7 @@ class LearnedBaseline:
                 "noise_reference_N": c.noise_reference_N, "cross_validation": c.cross_validation,
             },
             "isolation_training": np.round(self.isolation_training, 6).tolist(),
+            **({"rubber_reference": list(self.rubber_reference)} if self.rubber_reference is not None else {}),
         }
 
     @classmethod
@@ -298,6 +313,9 @@ class LearnedBaseline:
             isolation_training=np.asarray(data["isolation_training"], dtype=float).reshape(-1, 3),
             created_utc=str(data["created_utc"]),
             package_version=str(data.get("package_version", "")),
+            origin=str(data.get("origin", "commissioning")),
+            rubber_reference=(tuple(float(v) for v in data["rubber_reference"])
+                              if data.get("rubber_reference") is not None else None),
         )
 
 

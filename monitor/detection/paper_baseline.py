@@ -39,9 +39,10 @@ __all__ = ["PAPER_CAUTION", "PaperBaseline", "baseline_for"]
 #: Printed when detection falls back to the paper's laws.
 PAPER_CAUTION = (
     "no commissioning baseline for this belt: the paper's ST1600 laws are used. A real belt differs "
-    "from the paper's specimen by more than the early stage of degumming changes it; expect "
-    "deviations and alerts that reflect the belt, not damage. Commission the belt "
-    "(belt-monitor baseline fit) before trusting alerts."
+    "from the paper's specimen by more than the early stage of degumming changes it, so its "
+    "deviations reflect the belt, not damage, and its alerts go no higher than watch. Commission "
+    "the belt (belt-monitor baseline fit, or a replay of its first days without --baseline) to "
+    "monitor it."
 )
 
 

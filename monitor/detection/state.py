@@ -88,6 +88,10 @@ class DetectorState:
         """
         if not isinstance(data, dict):
             raise InputDataError(f"a detector state is a JSON object, not a {type(data).__name__}")
+        if "belts" not in data or "parameters" not in data:
+            what = ("a replay's summary; give the detection_state.json beside it" if "generator" in data
+                    else "it lacks the 'belts' and 'parameters' of a detection_state.json")
+            raise InputDataError(f"not a detector state: {what}")
         if data.get("schema_version") != STATE_SCHEMA_VERSION:
             raise InputDataError(f"detector state schema {data.get('schema_version')!r}; this version reads {STATE_SCHEMA_VERSION}")
         belts, parameters = data.get("belts"), data.get("parameters")

@@ -58,7 +58,7 @@ class WindowStage(Protocol):
     The identifier calls :meth:`describe` once per belt before its first batch, :meth:`update`
     with the batches of one belt in time order (belts interleave), :meth:`take_rejects` after
     each :meth:`update`, :meth:`flush` once the input has ended (for windows a stage holds back,
-    e.g. until a time bin is complete) and then :meth:`finish`.
+    e.g. until a time bin is complete), :meth:`take_rejects` once more, and then :meth:`finish`.
     """
 
     def describe(self, belt_id: str, description: BeltDescription) -> None:
@@ -191,10 +191,11 @@ class StreamIdentifier:
             batch = self._gathered(belt_id, windower.finish(), final=True)
             if batch is not None:
                 yield batch
-        held = self.stage.flush()
-        for belt_id in sorted(pc.unique(held.column("belt_id")).to_pylist()) if len(held) else ():
-            yield BeltBatch(belt_id, held.filter(pc.equal(held.column("belt_id"), belt_id)),
-                            empty_table(rejects_schema()))
+        held = as_table(self.stage.flush())
+        dropped = as_table(self.stage.take_rejects(), rejects_schema())
+        belts = {str(b) for t in (held, dropped) if t.num_rows for b in pc.unique(t.column("belt_id")).to_pylist()}
+        for belt_id in sorted(belts):
+            yield BeltBatch(belt_id, _rows_of(held, belt_id), _rows_of(dropped, belt_id, rejects_schema()))
 
     def _gathered(self, belt_id: str, batch, final: bool) -> BeltBatch | None:
         """The belt's batches gathered so far, through the stage, once enough (or the last) have come."""
@@ -212,6 +213,13 @@ class StreamIdentifier:
         if len(dropped):
             rejects = concat_tables([rejects, as_table(dropped, rejects_schema())], rejects_schema())
         return BeltBatch(belt_id, windows, rejects)
+
+
+def _rows_of(table: pa.Table, belt_id: str, schema: pa.Schema | None = None) -> pa.Table:
+    """The rows of one belt (an empty table of ``schema`` when there are none)."""
+    if table.num_rows == 0:
+        return empty_table(schema) if schema is not None else table
+    return table.filter(pc.equal(pc.cast(table.column("belt_id"), pa.large_string()), belt_id))
 
 
 @dataclass(frozen=True)

@@ -10,16 +10,26 @@ Use :func:`atomic_write_text` / :func:`atomic_write_bytes` for content in memory
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_output", "atomic_write_text", "atomic_write_bytes", "fsync_path", "PARTIAL_MARK"]
+__all__ = ["atomic_output", "atomic_write_text", "atomic_write_bytes", "fsync_path", "file_sha256", "PARTIAL_MARK"]
 
 #: Part of every temporary name (``.<name>.<random>.partial``), e.g. to clean up after a kill.
 PARTIAL_MARK = ".partial"
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 digest of a file's content, hexadecimal (read in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def fsync_path(path: str | Path) -> None:

@@ -13,7 +13,7 @@ import pandas as pd
 from monitor.errors import InputDataError
 from monitor.identification.lab import MIN_SAMPLES_PER_PERIOD, LabRecord
 
-__all__ = ["read_lab_csv", "read_csv_strings", "require_columns", "split_units_row", "numeric_column", "REQUIRED",
+__all__ = ["read_lab_csv", "is_mcap", "read_csv_strings", "require_columns", "split_units_row", "numeric_column", "REQUIRED",
            "OPTIONAL"]
 
 REQUIRED = ("time_s", "displacement_mm", "tension_N")
@@ -28,6 +28,8 @@ def read_csv_strings(path: Path) -> pd.DataFrame:
     InputDataError
         Missing, empty or unreadable file.
     """
+    if path.is_dir():
+        raise InputDataError(f"{path} is a directory, not a CSV file")
     if not path.is_file():
         raise InputDataError(f"{path}: no such file")
     try:
@@ -66,6 +68,15 @@ def split_units_row(frame: pd.DataFrame, columns=REQUIRED) -> tuple[pd.DataFrame
         units = {c: ("" if pd.isna(first[c]) else str(first[c]).strip()) for c in frame.columns}
         return frame.iloc[1:].reset_index(drop=True), units
     return frame, None
+
+
+def is_mcap(path: str | Path) -> bool:
+    """Whether ``path`` is a readable file that starts with the MCAP magic (a recording, not a CSV)."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(6) == b"\x89MCAP0"
+    except OSError:
+        return False
 
 
 def read_lab_csv(path: str | Path) -> LabRecord:

@@ -59,7 +59,7 @@ from monitor.identification.frames import as_table, column
 from monitor.iotools.recording.container import MAGIC
 from monitor.iotools.recording.payload import SCHEMAS
 
-__all__ = ["RESULT_QUANTITIES", "ResultTopic", "OPERATING_TOPICS", "DETECTION_TOPICS", "EXTRA_TOPICS",
+__all__ = ["RESULT_QUANTITIES", "ResultTopic", "OPERATING_TOPICS", "DETECTION_TOPICS", "EXTRA_TOPICS", "DRIFT_TOPICS",
            "RESULT_SCHEMA_NAME", "RESULT_SCHEMA", "METADATA_NAME", "ResultsWriter"]
 
 #: Columns of ``windows.parquet`` written to ``results.mcap`` (each with its ``_se``).
@@ -108,6 +108,8 @@ DETECTION_TOPICS = (
 )
 #: Topics written besides ``identified/<column>`` by default.
 EXTRA_TOPICS = OPERATING_TOPICS + DETECTION_TOPICS
+#: The rubber's ratios to the laws per period (``drift.parquet``), at each period's middle.
+DRIFT_TOPICS = tuple(ResultTopic(f"rubber/{p}_ratio", f"{p}_ratio", f"{p}_ratio_se") for p in ("E_m1", "E_m2", "eta_m"))
 
 #: The schema of the messages: the recordings' ``belt.Scalar`` plus an optional, nullable ``se``.
 RESULT_SCHEMA_NAME = "belt.ScalarResult"
@@ -218,23 +220,29 @@ class ResultsWriter:
             self._chunk += _serialise(channel)
         return channel.id
 
-    def write(self, windows) -> None:
-        """Publish the windows of a table or frame (columns ``belt_id``, ``t_start``, ``t_end`` and the topics')."""
+    def write(self, windows, topics=None) -> None:
+        """Publish the rows of a table or frame (columns ``belt_id``, ``t_start``, ``t_end`` and the topics').
+
+        ``topics`` (default the writer's) lets other rows than windows be published, each at
+        the midpoint of its ``t_start, t_end``: e.g. the rubber's daily ratios with
+        :data:`DRIFT_TOPICS` (``period_start``, ``period_end`` renamed).
+        """
         table = as_table(windows)
         if table.num_rows == 0:
             return
+        topics = self.topics if topics is None else tuple(topics)
         belts = pc.unique(table.column("belt_id")).to_pylist()
         for belt_id in belts:
             rows = table if len(belts) == 1 else table.filter(pc.equal(table.column("belt_id"), belt_id))
             for start in range(0, rows.num_rows, _WINDOWS_PER_BATCH):
-                self._write_belt(str(belt_id), rows.slice(start, _WINDOWS_PER_BATCH))
+                self._write_belt(str(belt_id), rows.slice(start, _WINDOWS_PER_BATCH), topics)
 
-    def _write_belt(self, belt_id: str, table: pa.Table) -> None:
+    def _write_belt(self, belt_id: str, table: pa.Table, topics) -> None:
         mid, keep = _midpoints(table)
         if not keep.all():
             self.skipped += int(keep.size - np.count_nonzero(keep))
             table, mid = table.filter(pa.array(keep)), mid[keep]
-        topics = [t for t in self.topics if t.column in table.column_names]
+        topics = [t for t in topics if t.column in table.column_names]
         if not topics or table.num_rows == 0:
             return
         channels = [self._channel(belt_id, t) for t in topics]

@@ -13,19 +13,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from monitor.identification.gates import GATE_REASONS
-from monitor.identification.windower import SEGMENT_REASONS
-from monitor.physics.inversion import REASONS as INVERSION_REASONS
+from monitor.detection.verdict import REJECT_MEANINGS
 
-__all__ = ["RejectReason", "REJECT_REASONS", "DETECTION_REASONS", "PIPELINE_REASONS", "explain", "reason_rows"]
-
-#: Reasons detection adds (a window the identification accepted but detection cannot use).
-DETECTION_REASONS: dict[str, str] = {
-    "non_positive_stiffness": "a whole-belt stiffness (a0/x0 or b1/M) or the damping a1/(wM) is not positive",
-}
+__all__ = ["RejectReason", "REJECT_REASONS", "PIPELINE_REASONS", "explain", "reason_rows"]
 
 #: Every reason the pipeline can write, with the stage's own wording of the test.
-PIPELINE_REASONS: dict[str, str] = {**SEGMENT_REASONS, **GATE_REASONS, **INVERSION_REASONS, **DETECTION_REASONS}
+PIPELINE_REASONS: dict[str, str] = REJECT_MEANINGS
 
 
 @dataclass(frozen=True)

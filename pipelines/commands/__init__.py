@@ -6,9 +6,12 @@ being run is imported, and it imports what it needs when it runs.
 """
 from __future__ import annotations
 
+import argparse
+from pathlib import Path
 from typing import NamedTuple
 
-__all__ = ["Command", "COMMANDS"]
+__all__ = ["Command", "COMMANDS", "output_directory", "output_file", "non_negative", "positive",
+           "positive_int"]
 
 
 class Command(NamedTuple):
@@ -41,4 +44,56 @@ COMMANDS: dict[str, Command] = {
         "per belt: last data, risk, alert level, data quality (from a results store)",
     ),
     "report": Command("pipelines.commands.report", "regenerate a belt's maintenance report from a results store"),
+    "store": Command("pipelines.commands.store", "look after a results store: compact its partitions"),
 }
+
+
+# -- argument types: a bad value is a usage error (exit status 2, one line) ----------------------
+
+def output_directory(text: str) -> Path:
+    """A directory to write into: created if missing, but not an existing file."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} exists and is not a directory")
+    return path
+
+
+def output_file(text: str) -> Path:
+    """A file to write: not an existing directory."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a directory; name the file to write")
+    return path
+
+
+def positive(text: str) -> float:
+    """A finite number above zero."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number above 0, got {text}")
+    return value
+
+
+def non_negative(text: str) -> float:
+    """A finite number at or above zero."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number of at least 0, got {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """A whole number above zero."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text}")
+    return value

@@ -8,11 +8,12 @@ import sys
 
 import pandas as pd
 
+from monitor.errors import ConfigError
 from monitor.identification.lab import identify_cord_record, identify_record
-from monitor.iotools.lab_csv import read_lab_csv
+from monitor.iotools.lab_csv import is_mcap, read_lab_csv
 from monitor.times import iso_utc
 from pipelines.belt_options import add_belt_options, belt_from_args
-from pipelines.commands import COMMANDS
+from pipelines.commands import COMMANDS, non_negative, positive
 
 _TABLE = [
     # column, heading, format
@@ -44,9 +45,9 @@ def register(subparsers) -> None:
     )
     p.add_argument("csv", metavar="FILE.csv", help="columns time_s, displacement_mm, tension_N [, temperature_C]")
     p.add_argument("--json", action="store_true", help='print {"windows": [...], "rejects": [...]} instead of a table')
-    p.add_argument("--periods", type=float, default=3.0, metavar="K", help="window length in periods (default 3)")
-    p.add_argument("--step-periods", type=float, default=None, metavar="S", help="step between windows in periods (default K: independent windows)")
-    p.add_argument("--skip-s", type=float, default=None, metavar="SECONDS", help="start-up time to skip (default: max(1 period, 10 relaxation times))")
+    p.add_argument("--periods", type=positive, default=3.0, metavar="K", help="window length in periods (default 3)")
+    p.add_argument("--step-periods", type=positive, default=None, metavar="S", help="step between windows in periods (default K: independent windows)")
+    p.add_argument("--skip-s", type=non_negative, default=None, metavar="SECONDS", help="start-up time to skip (default: max(1 period, 10 relaxation times))")
     p.add_argument("--specimen", choices=("belt", "cord"), default="belt", help="a belt section (default) or a single cord (eq. 4.5)")
     p.add_argument(
         "--start-time", type=_utc, default=pd.Timestamp(0, tz="UTC"), metavar="ISO",
@@ -58,6 +59,9 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     belt = belt_from_args(args)
+    if is_mcap(args.csv):
+        raise ConfigError(f"{args.csv} is an MCAP recording, not a lab CSV: replay it with "
+                          f"belt-monitor replay {args.csv} --out DIR")
     record = read_lab_csv(args.csv)
     if args.specimen == "cord":
         frame = identify_cord_record(record, belt.geometry.cord_diameter_mm, belt.geometry.gauge_length_mm, args.periods)

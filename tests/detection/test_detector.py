@@ -125,6 +125,28 @@ def test_out_of_domain_windows_are_not_degumming_and_feed_no_drift(baseline):
     assert after.cusum_softening.nunique() == 1 and after.cusum_stiffening.nunique() == 1
 
 
+def test_a_hot_spell_beyond_the_commissioning_temperatures_is_one_domain_episode():
+    """Commissioned at 10-30 degC, then ten days whose afternoons reach 39 degC: the domain channel stays
+    raised through the cool nights (one episode), where leaving after three quiet bins gives one a day."""
+    com = generate(EvaluationScenario(belt_id="belt-h", start="2024-06-01T00:00:00Z", days=7, seed=61,
+                                      temperature_mean_C=20.0, temperature_swing_C=10.0))
+    baseline = fit_baseline(com.windows, rejects=com.rejects)
+    hot = generate(EvaluationScenario(belt_id="belt-h", start="2024-06-08T00:00:00Z", days=10, seed=62,
+                                      temperature_mean_C=25.0, temperature_swing_C=14.0))
+
+    def domain_episodes(parameters):
+        res = Detector({"belt-h": baseline}, parameters).process(hot.windows, hot.rejects)
+        assert {a.cause for a in res.alerts} <= {"out_of_domain"}
+        return [a for a in res.alerts if a.cause == "out_of_domain"]
+
+    flapping = domain_episodes(replace(DetectionParameters(), domain=replace(DetectionParameters().domain,
+                                                                             persist_leave=3)))
+    assert len(flapping) >= 7  # one per hot afternoon, as before
+    episodes = domain_episodes(DetectionParameters())
+    assert len(episodes) == 1 and episodes[0].level == "watch"
+    assert pd.Timestamp(episodes[0].t_first) < pd.Timestamp("2024-06-09T00:00:00Z")
+
+
 # --- resumption -----------------------------------------------------------------------------------
 
 def test_daily_runs_resumed_from_json_give_the_same_results_as_one_run(baseline, degumming):

@@ -4,7 +4,7 @@ import pandas as pd
 import pyarrow as pa
 import pytest
 
-from monitor.detection import Detector
+from monitor.detection import Detector, SelfCommissioning, SelfCommissioningStage
 from monitor.identification.frames import (
     as_table,
     column,
@@ -32,6 +32,7 @@ STAGES = {
     "map": lambda: MapStage(lambda w, r: w.assign(tag=1)),
     "detector (paper laws)": Detector,
     "detector (learned baseline)": lambda: Detector(read_baselines(BASELINE_B1)),
+    "self-commissioning": lambda: SelfCommissioningStage(Detector(), SelfCommissioning(days=0.5)),
 }
 
 

@@ -10,15 +10,18 @@ import io
 import json
 from contextlib import redirect_stderr, redirect_stdout
 
+import numpy as np
 import pandas as pd
 import pytest
 
+from monitor.detection import baselines_from_json
 from pipelines.cli import main
 from tests.helpers import FIXTURES
 
 DEGUMMING = FIXTURES / "recordings" / "degumming.mcap"
 BASELINE = FIXTURES / "baselines" / "b1.json"
 HEALTHY = FIXTURES / "recordings" / "healthy.mcap"
+SENSOR_FAULT = FIXTURES / "recordings" / "sensor_fault.mcap"
 
 
 @pytest.fixture(scope="module")
@@ -88,13 +91,74 @@ def test_replay_outputs_carry_the_detection_columns_and_files(demo_run, alerts):
         assert (out / name).stat().st_size > 0
 
 
-def test_replay_without_baseline_uses_paper_laws_with_a_caution(tmp_path, capsys):
+def test_a_short_healthy_log_without_baseline_is_judged_against_the_paper_and_raises_no_warning(tmp_path, capsys):
+    """Two days: too short to commission on its own first three; against the paper's specimen at most watch."""
     out = tmp_path / "out"
     assert main(["replay", str(HEALTHY), "--out", str(out), "--no-results-mcap"]) == 0
-    assert "caution: belt b1: no commissioning baseline" in capsys.readouterr().err
-    assert "risk" in pd.read_parquet(out / "windows.parquet").columns
+    err = capsys.readouterr().err
+    assert "caution: belt b1: not commissioned on its own first days (the recording holds 1.9 days" in err
+    assert "b1: OK (no baseline of its own)" in err and "No damage can be stated or excluded" in err
+    windows = pd.read_parquet(out / "windows.parquet")
+    assert set(windows.alert_level) <= {"ok", "watch"}
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["stage"]["baselines"] == {"b1": "paper"} and "paper" in summary["stage"]["notes"][0]
+    assert summary["stage"]["baselines"] == {"b1": "paper"}
+    assert not summary["stage"]["self_commissioning"]["b1"]["commissioned"]
+    verdict = summary["belts"]["b1"]["verdict"]
+    assert verdict["baseline"] == "paper" and verdict["level"] in ("ok", "watch")
+    assert "No action" not in verdict["action"] and not (out / "baseline.json").exists()
+
+
+def test_a_degumming_log_without_baseline_is_seen_against_its_own_first_days(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["replay", str(DEGUMMING), "--out", str(out), "--no-results-mcap"]) == 0
+    err = capsys.readouterr().err
+    assert "judged against its own first 3 days (2024-03-01 00:00 to 2024-03-03 18:03 UTC" in err
+    summary = json.loads((out / "summary.json").read_text())
+    verdict = summary["belts"]["b1"]["verdict"]
+    assert verdict["baseline"] == "self-commissioned" and verdict["evidence"] == "sufficient"
+    assert verdict["level"] in ("warning", "alarm") and verdict["cause"] == "degumming"
+    assert verdict["commissioning"]["from"].startswith("2024-03-01") and verdict["commissioning"]["bins"] == 12
+    assert f"b1: {verdict['headline']}" in err and verdict["action"] in err
+    alerts = [json.loads(line) for line in (out / "alerts.jsonl").read_text().splitlines()]
+    raised = [a for a in alerts if a["level"] in ("warning", "alarm")]
+    assert raised and {a["cause"] for a in raised} == {"degumming"}
+    assert min(a["t_raised"] for a in raised) > "2024-03-05"  # after the onset on day 4
+    # the baseline it learned is written, and resuming needs it
+    learned = baselines_from_json((out / "baseline.json").read_text())
+    assert learned["b1"].origin == "self-commissioning"
+    assert summary["outputs"]["baseline"] == "baseline.json"
+
+
+def test_the_rubbers_daily_ratios_follow_the_degumming(tmp_path):
+    """degumming.mcap: d rises 1 %/day from day 4 to 6 % (its truth file); days 11-12 hold d = 6 % with
+    dissipation gain 1, so their ratios are 0.94, 0.94, 1.06; the first days read 1 (they are the
+    self-commissioned reference)."""
+    out = tmp_path / "out"
+    assert main(["replay", str(DEGUMMING), "--out", str(out), "--quiet"]) == 0
+    drift = pd.read_parquet(out / "drift.parquet")
+    assert len(drift) == 12 and (drift.reference == "commissioning").all()
+    first, last = drift.iloc[:4], drift.iloc[-2:]
+    for name, truth in (("E_m1_ratio", 0.94), ("E_m2_ratio", 0.94), ("eta_m_ratio", 1.06)):
+        assert (np.abs(last[name] - truth) < 3.5 * last[f"{name}_se"]).all(), (name, last[name].tolist())
+        assert (np.abs(first[name] - 1.0) < 3.5 * first[f"{name}_se"]).all(), (name, first[name].tolist())
+    ramp = drift.iloc[4:10]
+    assert ramp.note.str.contains("do not fit one set of ratios").all()  # d moves 1 % within each of those days
+    from mcap.reader import make_reader
+
+    with open(out / "results.mcap", "rb") as fh:
+        topics = {c.topic for c in make_reader(fh).get_summary().channels.values()}
+    assert {"/belt/b1/rubber/E_m1_ratio", "/belt/b1/rubber/E_m2_ratio", "/belt/b1/rubber/eta_m_ratio"} <= topics
+
+
+def test_a_short_recording_says_there_is_not_enough_data(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["replay", str(SENSOR_FAULT), "--out", str(out), "--baseline", str(BASELINE),
+                 "--no-results-mcap"]) == 0
+    verdict = json.loads((out / "summary.json").read_text())["belts"]["b1"]["verdict"]
+    assert verdict["evidence"] == "insufficient" and verdict["evidence_hours"] == 1.0
+    assert "No action" not in verdict["action"] and "1.0 h of accepted data" in verdict["action"]
+    assert verdict["data"]["rejects"] == 113 and verdict["data"]["reject_fraction"] == pytest.approx(113 / 347, abs=1e-4)
+    assert "NOT ENOUGH DATA" in capsys.readouterr().err
 
 
 def test_no_detection_is_identification_only(tmp_path, capsys):
