@@ -74,7 +74,8 @@ def belt_verdicts(result, described: dict, counts: dict, *, bin_s: float, data_l
 
 
 def write_detection_outputs(out_dir: str | Path, result, described: dict, verdicts: dict | None = None,
-                            provenance: dict | None = None, learned: dict | None = None) -> dict:
+                            provenance: dict | None = None, learned: dict | None = None,
+                            drift: pd.DataFrame | None = None) -> dict:
     """Write detection's files into ``out_dir``; return the ``"stage"`` entry of ``summary.json``.
 
     Parameters
@@ -91,6 +92,8 @@ def write_detection_outputs(out_dir: str | Path, result, described: dict, verdic
     learned : dict, optional
         ``{belt_id: LearnedBaseline}`` learned by the run (self-commissioning), written to
         ``baseline.json``.
+    drift : DataFrame, optional
+        The rubber's daily ratios (``drift.parquet``), plotted in the report.
 
     Returns
     -------
@@ -111,7 +114,8 @@ def write_detection_outputs(out_dir: str | Path, result, described: dict, verdic
         paths["baseline"] = out_dir / SELF_COMMISSIONED_BASELINE
         atomic_write_text(paths["baseline"], baselines_to_json(learned.values()) + "\n")
     write_maintenance_report(paths["report"], result.bins, result.alerts, described, result.notes,
-                             verdicts={b: v.to_dict() for b, v in (verdicts or {}).items()}, provenance=provenance)
+                             verdicts={b: v.to_dict() for b, v in (verdicts or {}).items()}, provenance=provenance,
+                             drift=drift)
     levels = {}
     for b in belts:
         last = result.bins[result.bins["belt_id"] == b].iloc[-1]

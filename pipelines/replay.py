@@ -243,7 +243,8 @@ def replay(
                                          data_lost=report.data_lost, lost_lines=report.lost_lines())
                 learned = stage.baselines if isinstance(stage, SelfCommissioningStage) else None
                 provenance = _provenance(reader.paths, digests.result(), described, options)
-                stage_entry = write_detection_outputs(out_dir, detection, described, verdicts, provenance, learned)
+                stage_entry = write_detection_outputs(out_dir, detection, described, verdicts, provenance, learned,
+                                                      rubber)
                 final.update({name: out_dir / file for name, file in stage_entry["files"].items()})
                 if isinstance(stage, SelfCommissioningStage):
                     stage_entry["self_commissioning"] = {b: asdict(o) for b, o in sorted(stage.outcomes.items())}

@@ -27,7 +27,7 @@ from monitor.detection import LEVELS, DataQualityParameters, DetectionParameters
 from monitor.reports.svgchart import Band, Chart, HLine, Line, Panel, Points, Span
 from monitor.times import times_ns
 
-__all__ = ["values_figure", "change_figure", "risk_figure", "quality_figure", "LEVEL_COLOURS", "Z95",
+__all__ = ["values_figure", "change_figure", "risk_figure", "quality_figure", "rubber_figure", "LEVEL_COLOURS", "Z95",
            "DAILY_AFTER_DAYS", "POINTS_UP_TO_DAYS", "quality_score_text"]
 
 #: Colour of each alert level in every figure and table.
@@ -233,3 +233,30 @@ def quality_figure(bins: pd.DataFrame, belt_alerts=(), t_range=None, reference_r
               Panel(tuple(score), "data-quality score [0 good to 1 unusable]", (-0.02, 1.02)))
     return Chart(panels, "Rejected windows and the data-quality score", t_range_ns=s.axis, panel_height=110,
                  caption=quality_score_text(reference=reference_reject_fraction))
+
+
+def rubber_figure(drift: pd.DataFrame, t_range=None) -> Chart:
+    """The rubber's daily ratios to the M/f/T laws (``drift.parquet`` rows of one belt), with 95 % intervals."""
+    rows = drift.sort_values("period_start") if len(drift) else drift
+    start, end = (times_ns(rows[c]) if len(rows) else np.zeros(0, dtype=np.int64) for c in ("period_start", "period_end"))
+    given = tuple(t_range) if t_range is not None else (None, None)
+    lo = times_ns([given[0]])[0] if given[0] is not None else (start.min() if start.size else 0)
+    hi = times_ns([given[1]])[0] if given[1] is not None else (end.max() if end.size else lo + _DAY_NS)
+    keep = (end > lo) & (start < hi)
+    rows, mid = rows[keep], (start[keep] + (end[keep] - start[keep]) // 2)
+    reference = "the laws × the belt's commissioning" if (rows.get("reference") == "commissioning").any() else "the laws"
+    panels = []
+    for name, label in (("E_m1", "E_m1 ratio"), ("E_m2", "E_m2 ratio"), ("eta_m", "eta_m ratio")):
+        ratio = pd.to_numeric(rows[f"{name}_ratio"], errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+        se = pd.to_numeric(rows[f"{name}_ratio_se"], errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+        panels.append(Panel((HLine(1.0, f"1: {reference}", "#2f5f8a", "4 3", 1.2),
+                             Points(mid, ratio, "measured / expected, ± 95 %", "#222", yerr=Z95 * se)),
+                            f"{label} [measured / expected]"))
+    missing = int(rows[[f"{p}_ratio" for p in ("E_m1", "E_m2", "eta_m")]].isna().any(axis=1).sum()) if len(rows) else 0
+    caption = ("One point per day: the rubber's E_m1, E_m2 and eta_m fitted to all the day's windows together, "
+               f"as ratios to {reference} at each window's M, f and T. A degumming of debonded fraction d reads "
+               "1 - d, 1 - d and 1 + g d (g the extra dissipation); a load-cell gain error moves them unlike that.")
+    if missing:
+        caption += f" {missing} day(s) leave a ratio undetermined (see drift.parquet's note)."
+    return Chart(tuple(panels), "The rubber's parameters against the laws", t_range_ns=(float(lo), float(hi)),
+                 caption=caption)

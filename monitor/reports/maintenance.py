@@ -27,7 +27,7 @@ import pandas as pd
 from monitor.detection import CAUSES
 from monitor.iotools.files import atomic_write_text
 from monitor.reports.condition import (LEVEL_COLOURS, Z95, change_figure, quality_figure, quality_score_text,
-                                       risk_figure, values_figure)
+                                       risk_figure, rubber_figure, values_figure)
 from monitor.reports.html import Markup, html_page, html_table
 from monitor.reports.reasons import REJECT_REASONS, explain, reason_rows
 
@@ -322,7 +322,7 @@ _ALERT_HEADER = ["level, cause", "raised (UTC)", "until (UTC), duration", "peak 
 
 
 def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict | None, verdict: dict | None,
-                  notes, t_range) -> str:
+                  notes, t_range, drift: pd.DataFrame | None = None) -> str:
     source = "verdict" if verdict else "bins"
     v = verdict or fallback_verdict(belt_id, bins, belt_alerts, baseline, notes)
     body = [f"<section class='belt' id='belt-{_attr(belt_id)}'><h2>Belt {_esc(belt_id)}</h2>",
@@ -339,6 +339,9 @@ def _belt_section(belt_id: str, bins: pd.DataFrame, belt_alerts, baseline: dict 
         body.append("<p class='ok'>No alert in this period.</p>")
     body.append("<h3>Data quality</h3>")
     body.append(quality_figure(bins, belt_alerts, t_range).html())
+    if drift is not None and len(drift):
+        body.append("<h3>The rubber's parameters</h3>")
+        body.append(rubber_figure(drift, t_range).html())
     body.append("</section>")
     return "\n".join(body)
 
@@ -425,7 +428,8 @@ def _glossary() -> str:
         "each weighed by its uncertainty) with an isolation forest that flags hours unlike commissioning.</li>"
         "<li><b>Levels</b>: watch (early evidence), warning (a change is established), alarm (a strong, "
         "persistent change). A level needs two hours of building evidence to be raised and three quiet hours "
-        "to be lowered.</li>"
+        "to be lowered (a day for operation outside the commissioned range, half a day for data quality: a "
+        "condition that lasts is one episode).</li>"
         "<li><b>Causes</b>: " + "; ".join(f"<i>{k}</i>: {_esc(v)}" for k, v in CAUSES.items()) + ".</li>"
         f"<li><b>Data quality</b>: {_esc(quality_score_text())}</li></ul>"
         "<h3 id='reasons'>Why windows are rejected</h3>"
@@ -438,7 +442,7 @@ def _glossary() -> str:
 
 def render_maintenance_report(bins: pd.DataFrame, alerts, baselines: dict | None = None, notes=(),
                               title: str = "Belt condition report", verdicts: dict | None = None,
-                              provenance: dict | None = None, t_range=None) -> str:
+                              provenance: dict | None = None, t_range=None, drift: pd.DataFrame | None = None) -> str:
     """The report as one HTML document.
 
     Parameters
@@ -469,6 +473,9 @@ def render_maintenance_report(bins: pd.DataFrame, alerts, baselines: dict | None
     t_range : (start, end), optional
         Time axis of every figure (either end None: the data's), e.g. a store report's
         ``--since``; see :mod:`monitor.reports.condition`.
+    drift : DataFrame, optional
+        ``drift.parquet`` (:mod:`monitor.detection.rubber_drift`): each belt's daily ratios of
+        its rubber to the laws, plotted in its section.
 
     Returns
     -------
@@ -497,7 +504,8 @@ def render_maintenance_report(bins: pd.DataFrame, alerts, baselines: dict | None
         parts.append(_overview(belts, verdicts, groups))
     for belt_id in belts:
         b, belt_alerts, baseline, _ = groups[belt_id]
-        parts.append(_belt_section(belt_id, b, belt_alerts, baseline, verdicts.get(belt_id), notes, t_range))
+        rows = drift[drift["belt_id"] == belt_id] if drift is not None and len(drift) else None
+        parts.append(_belt_section(belt_id, b, belt_alerts, baseline, verdicts.get(belt_id), notes, t_range, rows))
     parts.append(_glossary())
     parts.append(_provenance_html(provenance, baselines, verdicts, belts))
     return html_page(title, "\n".join(parts))
@@ -505,7 +513,7 @@ def render_maintenance_report(bins: pd.DataFrame, alerts, baselines: dict | None
 
 def write_maintenance_report(path, bins: pd.DataFrame, alerts, baselines: dict | None = None, notes=(),
                              title: str = "Belt condition report", verdicts: dict | None = None,
-                             provenance: dict | None = None, t_range=None) -> Path:
+                             provenance: dict | None = None, t_range=None, drift: pd.DataFrame | None = None) -> Path:
     """Write :func:`render_maintenance_report` to ``path`` atomically (:func:`monitor.iotools.files.atomic_write_text`)."""
     return atomic_write_text(path, render_maintenance_report(bins, alerts, baselines, notes, title, verdicts,
-                                                             provenance, t_range))
+                                                             provenance, t_range, drift))

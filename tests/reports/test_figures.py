@@ -197,3 +197,22 @@ def test_xy_chart_with_log_axes_and_error_bars():
     assert "1e-12" in ticks and "1" in ticks and all(re.fullmatch(r"1(e-?\d+|0*)?", s) for s in ticks), ticks
     labels_fit(svg)
     assert "relaxation time τ [s]" in svg and f'viewBox="0 0 {WIDTH} ' in svg
+
+
+def test_the_rubber_figure_draws_each_day_with_its_interval_and_the_laws_at_one():
+    from monitor.reports.condition import rubber_figure
+
+    days = pd.date_range("2024-03-01", periods=4, freq="D", tz="UTC")
+    drift = pd.DataFrame({"belt_id": "b1", "period_start": days, "period_end": days + pd.Timedelta("1D"),
+                          "E_m1_ratio": [1.0, 0.99, 0.98, 0.97], "E_m1_ratio_se": 0.001,
+                          "E_m2_ratio": [1.0, np.nan, 0.98, 0.97], "E_m2_ratio_se": 0.01,
+                          "eta_m_ratio": [1.0, 1.01, 1.02, 1.03], "eta_m_ratio_se": 0.02,
+                          "reference": "commissioning"})
+    chart = rubber_figure(drift)
+    svg = html.unescape(chart.svg())
+    assert [p.ylabel for p in chart.panels] == ["E_m1 ratio [measured / expected]", "E_m2 ratio [measured / expected]",
+                                                 "eta_m ratio [measured / expected]"]
+    assert "1: the laws × the belt's commissioning" in svg and "measured / expected, ± 95 %" in svg
+    assert "1 day(s) leave a ratio undetermined" in chart.caption
+    points = chart.panels[0].layers[1]
+    assert np.allclose(points.yerr, 1.959964 * 0.001, rtol=1e-6) and len(points.t_ns) == 4
