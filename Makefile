@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test bench fixtures clean
+.PHONY: install demo test bench fuzz fixtures clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m benchmarks
+
+# the full mutation campaign (several hundred mutants; the fast subset runs in make test): docs/robustness.md
+fuzz: $(STAMP)
+	$(PY) -m tests.fuzz.campaign
 
 fixtures: $(STAMP)
 	$(PY) fixtures/make_fixtures.py

@@ -78,7 +78,7 @@ class BlockStats:
         n = clean_d.size // L
         omega = 2 * np.pi * frequency_Hz
         non_finite = ~finite.reshape(n, L).all(axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             block_fit = fit_blocks(displacement_blocks, 1)
         c0, c1, s1 = block_fit.coefficients.T
         absolute = first_block + np.arange(n)
@@ -202,10 +202,11 @@ def _runs(y: np.ndarray, L: int, n: int, s: WindowSettings):
 def _second_differences(y: np.ndarray, L: int, n: int):
     """Per block: largest |second difference| inside the block and its RMS."""
     blocks = y[: n * L].reshape(n, L)
-    d2 = blocks[:, 1:-1] * -2.0  # (a - 2 b + c) in place, without the temporaries of the expression
-    d2 += blocks[:, 2:]
-    d2 += blocks[:, :-2]
-    np.abs(d2, out=d2)
-    peak = d2.max(axis=1)
-    np.square(d2, out=d2)
-    return peak, np.sqrt(np.mean(d2, axis=1))
+    with np.errstate(over="ignore", invalid="ignore"):  # samples of extreme magnitude: inf, and the spike gate
+        d2 = blocks[:, 1:-1] * -2.0  # (a - 2 b + c) in place, without the temporaries of the expression
+        d2 += blocks[:, 2:]
+        d2 += blocks[:, :-2]
+        np.abs(d2, out=d2)
+        peak = d2.max(axis=1)
+        np.square(d2, out=d2)
+        return peak, np.sqrt(np.mean(d2, axis=1))

@@ -373,7 +373,8 @@ class BeltWindower:
         if not np.any(passed):
             return
         index = np.flatnonzero(passed)
-        ident = identify(disp_fit.take(index), force_fit.take(index), self.description.geometry, self.description.cords)
+        with np.errstate(over="ignore"):  # forces of extreme magnitude: their moduli overflow, the inversion rejects
+            ident = identify(disp_fit.take(index), force_fit.take(index), self.description.geometry, self.description.cords)
         accepted = ident.accepted
         for k in np.flatnonzero(~accepted):
             i = index[k]
@@ -381,6 +382,8 @@ class BeltWindower:
         if not np.any(accepted):
             return
         keep = index[accepted]
+        with np.errstate(over="ignore"):
+            identified = ident.to_columns()
         mid = (t_start[keep] + t_end[keep]) // 2
         temperature, age, flag = join_temperature(self._temperature, mid, int(s.temperature_max_age_s * _NS))
         n = keep.size
@@ -389,7 +392,7 @@ class BeltWindower:
             "t_start": t_start[keep], "t_end": t_end[keep], "n_samples": np.full(n, K * L, dtype=np.int64),
             "sample_rate_Hz": np.full(n, fs), "temperature_C": temperature, "temperature_flag": flag,
             "temperature_age_s": age,
-            **ident.to_columns(),
+            **identified,
             "frequency_se_Hz": np.full(n, epoch.frequency_se_Hz), "timing_jitter": gates.jitter[keep],
             "amplitude_spread": gates.amplitude_spread[keep], "offset_spread": gates.offset_spread[keep],
             "phase_spread_rad": gates.phase_spread[keep], "spike_score": gates.spike_score[keep],

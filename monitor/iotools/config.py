@@ -32,7 +32,9 @@ def read_toml(path: str | Path, what: str) -> dict:
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read {what} {path}: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+        raise ConfigError(f"{path}: not valid TOML ({str(exc)[:200]})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML (nested too deeply)") from None
 
 
 def load_belt_file(path: str | Path) -> tuple[BeltDescription | None, dict[str, dict]]:
@@ -48,16 +50,29 @@ def load_belt_file(path: str | Path) -> tuple[BeltDescription | None, dict[str, 
     """
     path = Path(path)
     data = read_toml(path, "belt file")
+    unknown = sorted(set(data) - {"belt", "belts"})
+    if unknown:
+        shown = ", ".join(repr(k[:40]) for k in unknown[:3]) + (", ..." if len(unknown) > 3 else "")
+        raise ConfigError(f"{path}: unknown table(s) {shown}; expected [belt] and [belts.<id>]")
     default = None
     if "belt" in data:
-        default = BeltDescription.from_mapping(data["belt"], error=ConfigError)
+        if not isinstance(data["belt"], dict):
+            raise ConfigError(f"{path}: [belt] must be a table")
+        default = _description(path, "[belt]", data["belt"])
+    belts = data.get("belts", {})
+    if not isinstance(belts, dict):
+        raise ConfigError(f"{path}: [belts] must be a table of [belts.<id>] tables")
     overrides = {}
-    for belt_id, values in data.get("belts", {}).items():
+    for belt_id, values in belts.items():
         if not isinstance(values, dict):
-            raise ConfigError(f"{path}: [belts.{belt_id}] must be a table")
-        BeltDescription.from_mapping(values, error=ConfigError)  # validate now
+            raise ConfigError(f"{path}: [belts.{belt_id[:40]}] must be a table")
+        _description(path, f"[belts.{belt_id[:40]}]", values)  # validate now
         overrides[str(belt_id)] = dict(values)
-    unknown = set(data) - {"belt", "belts"}
-    if unknown:
-        raise ConfigError(f"{path}: unknown table(s) {', '.join(sorted(unknown))}; expected [belt] and [belts.<id>]")
     return default, overrides
+
+
+def _description(path: Path, table: str, values: dict) -> BeltDescription:
+    try:
+        return BeltDescription.from_mapping(values, error=ConfigError)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {table}: {exc}") from None

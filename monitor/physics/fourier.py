@@ -526,6 +526,17 @@ def estimate_frequency(t_s, x, initial_Hz: float | None = None, max_iter: int = 
     if not np.all(np.isfinite(x)) or not np.all(np.isfinite(t)):
         raise InputDataError("samples contain NaN or infinite values")
     t = t - t[0]
+    try:
+        # samples of extreme (finite) magnitude overflow the sums of the fit: no oscillation is then found,
+        # which is what the caller hears (the numbers of ordinary records are unaffected: nothing overflows)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _sine4_fit(t, x, initial_Hz, max_iter)
+    except np.linalg.LinAlgError:
+        raise InputDataError("no oscillation found: the sine fit does not converge (samples of extreme magnitude)") from None
+
+
+def _sine4_fit(t: np.ndarray, x: np.ndarray, initial_Hz: float | None, max_iter: int) -> FrequencyEstimate:
+    """:func:`estimate_frequency` on finite samples, time from the first."""
     duration = t[-1]
     f0 = initial_Hz if initial_Hz is not None else _peak_frequency(t, x)
     if not (f0 > 0 and np.isfinite(f0)) or f0 * duration < 0.5:
@@ -544,7 +555,7 @@ def estimate_frequency(t_s, x, initial_Hz: float | None = None, max_iter: int = 
     s2 = float(resid @ resid) / max(x.size - 4, 1)
     cov = s2 * np.linalg.pinv(A4.T @ A4)
     amplitude = float(np.hypot(p[1], p[2]))
-    if amplitude <= 0 or not np.isfinite(omega) or omega <= 0:
+    if not (amplitude > 0 and np.isfinite(amplitude) and np.isfinite(s2)) or not np.isfinite(omega) or omega <= 0:
         raise InputDataError("no oscillation found in the displacement")
     se = float(np.sqrt(max(cov[3, 3], 0.0))) / (2 * np.pi)
     return FrequencyEstimate(omega / (2 * np.pi), se, amplitude, float(np.sqrt(s2)), it)

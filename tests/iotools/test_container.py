@@ -105,9 +105,12 @@ def test_chunk_record_claiming_a_huge_size(recording, tmp_path):
     bad = tmp_path / "huge.mcap"
     bad.write_bytes(bytes(data))
     kept, report = _samples(bad)
-    loss = [l for l in report.losses if l.kind == "oversized_record"]
-    assert len(loss) == 1 and "claims" in loss[0].detail and loss[0].offset == victim.offset
-    assert kept and max(kept) < victim.end_ns  # everything after the bad record is unreadable
+    # the file's summary says where the chunk and the records after it are: the chunk is read past its
+    # damaged length (its CRC vouches for its content), and nothing is lost (tests/iotools/test_damage.py
+    # has the same damage without a summary)
+    full, _ = _samples(recording)
+    assert kept == full and not report.losses
+    assert any("claims" in w and f"byte {victim.offset}" in w for w in report.warnings)
 
 
 def test_chunk_claiming_a_huge_uncompressed_size(recording, tmp_path):

@@ -324,11 +324,24 @@ def test_conflicting_belt_descriptions_and_bad_metadata(packed64, tmp_path):
     other = [(name, {**values, "gauge_length_mm": "900"}) for name, values in metadata]
     a = write_messages(tmp_path / "a.mcap", messages[:10], metadata=metadata)
     b = write_messages(tmp_path / "b.mcap", messages[10:], metadata=other)
-    with pytest.raises(InputDataError, match="described differently"):
-        read_recordings([a, b])
-    bad = write_messages(tmp_path / "bad.mcap", messages, metadata=[("belt", {"belt_id": "b1", "width_mm": "wide"})])
-    with pytest.raises(InputDataError, match="invalid 'belt' metadata"):
-        read_recordings(bad)
+    # metadata has no CRC: a disagreement or a damaged value never refuses the recording; the first
+    # description is kept, a damaged value takes the default, each with a warning
+    reader = read_recordings([a, b])
+    samples, _ = samples_of(reader)
+    assert samples["b1"]
+    assert reader.description("b1")[0].geometry.gauge_length_mm == 1000.0
+    assert any("described differently" in w for w in reader.report.warnings)
+    bad = write_messages(tmp_path / "bad.mcap", messages, metadata=[("belt", {"belt_id": "b1", "width_mm": "wide",
+                                                                             "cord_count": "5", "colour": "red"})])
+    reader = read_recordings(bad)
+    samples_of(reader)
+    belt = reader.report.belts["b1"]
+    assert belt.description.geometry.width_mm == 75.0 and belt.description.geometry.cord_count == 5
+    assert belt.description_source == "recording"
+    assert any("width_mm" in w and "default 75.0" in w for w in belt.description_warnings)
+    assert any("unknown key 'colour' ignored" in w for w in belt.description_warnings)
+    assert set(belt.description_warnings) <= set(reader.report.warnings)
+    assert belt.to_dict()["description_warnings"] == list(belt.description_warnings)
 
 
 def test_belt_file_overrides_the_recording(packed64, tmp_path):

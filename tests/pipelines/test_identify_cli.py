@@ -117,7 +117,7 @@ def test_belt_file_and_options(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["windows"][0]["belt_id"] == "B7"
     toml.write_text("[belt]\nwidht_mm = 75\n")
     assert main(["identify", str(path), "--belt", str(toml)]) == 2
-    assert "unknown belt key(s) widht_mm" in capsys.readouterr().err
+    assert "unknown belt key(s) 'widht_mm'" in capsys.readouterr().err
 
 
 def test_python_dash_m_and_console_script_agree(tmp_path):

@@ -14,9 +14,12 @@ Public API (other parts of the project rely on these names):
 
 How it reads (details in the submodules): :mod:`~monitor.iotools.recording.container` scans the
 record framing of every file once and reads chunks in time order, CRC checked, surviving
-truncation and damaged chunks; :mod:`~monitor.iotools.recording.payload` decodes the three message
-shapes; :mod:`~monitor.iotools.recording.assemble` orders, de-duplicates, segments at gaps and puts
-tension and displacement on one uniform grid. Memory is bounded by ``chunk_samples`` and by
+truncation and damaged chunks (resuming after damage, and cross-checking the file's own summary:
+:mod:`~monitor.iotools.recording.index`); :mod:`~monitor.iotools.recording.payload` decodes the
+three message shapes and holds their values to the ranges and caps of
+:mod:`~monitor.iotools.recording.limits`; :mod:`~monitor.iotools.recording.assemble` orders,
+de-duplicates, segments at gaps and puts tension and displacement on one uniform grid. What could
+not be used is in the report, never dropped silently (``docs/robustness.md``). Memory is bounded by ``chunk_samples`` and by
 how much MCAP chunks overlap in time, not by the length of the recording.
 """
 from __future__ import annotations

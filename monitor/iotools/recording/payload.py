@@ -6,11 +6,17 @@
 * packed block: ``{"timestamp": {...}, "sample_rate_hz": FS, "dtype": "float32" | "float64",
   "values_b64": "<base64 of little-endian values>"}``
 
-Decoding validates the shape and raises :class:`PayloadError` with a short reason key
-(:data:`PAYLOAD_REASONS`) for a message that breaks it. A non-finite *value* is not a schema
-violation: ``NaN`` and ``Infinity`` (which Python's JSON reader accepts) decode as ``NaN`` and
-``inf``, ``null`` as ``NaN``, packed blocks keep their IEEE values; the quality gates reject
-the windows such a sample falls in. Non-finite timestamps or sample rates are violations.
+Decoding validates the shape and the ranges of :mod:`~monitor.iotools.recording.limits` and
+raises :class:`PayloadError` with a short reason key (:data:`PAYLOAD_REASONS`) for a message
+that breaks them: a payload above :data:`~monitor.iotools.recording.limits.MAX_MESSAGE_BYTES`,
+a time outside 1970-2100 (the last sample of a block included), a sample rate outside
+[1e-4, 1e6] Hz, more than :data:`~monitor.iotools.recording.limits.MAX_BLOCK_SAMPLES` samples.
+A non-finite *value* is not a schema violation: ``NaN`` and ``Infinity`` (which Python's JSON
+reader accepts) decode as ``NaN`` and ``inf``, ``null`` as ``NaN``, packed blocks keep their
+IEEE values. :func:`check_samples` then holds the samples of a channel to its physical range
+(:data:`~monitor.iotools.recording.limits.SAMPLE_RANGES`): ``NaN`` passes (a sensor's "no
+value": the quality gates reject the windows it falls in), ``+-inf`` and values outside the
+range reject the message (``value_out_of_range``).
 
 Encoding is used by the simulator (and the tests). Every non-finite value - ``NaN`` and
 ``+-inf`` alike, none of which is JSON - is written as ``null`` in scalar and block messages,
@@ -26,10 +32,21 @@ import math
 
 import numpy as np
 
+from monitor.iotools.recording.limits import (
+    MAX_BLOCK_SAMPLES,
+    MAX_MESSAGE_BYTES,
+    MAX_SAMPLE_RATE_HZ,
+    MAX_TIME_NS,
+    MIN_SAMPLE_RATE_HZ,
+    SAMPLE_RANGES,
+)
+
 __all__ = [
     "PayloadError",
     "PAYLOAD_REASONS",
     "decode_payload",
+    "check_samples",
+    "out_of_range",
     "encode_scalar",
     "encode_block",
     "encode_packed",
@@ -38,24 +55,26 @@ __all__ = [
     "MAX_SAMPLE_RATE_HZ",
 ]
 
-#: Highest sample rate accepted (a rate above it is an absurd value, not a measurement).
-MAX_SAMPLE_RATE_HZ = 1.0e6
-#: Latest timestamp accepted (2^33 s is the year 2242).
-_MAX_SECONDS = 2**33
+#: Latest timestamp second accepted (a whole second before MAX_TIME_NS: 2100-01-01).
+_MAX_SECONDS = MAX_TIME_NS // 1_000_000_000
 
 #: Why a message can be rejected by :func:`decode_payload`.
 PAYLOAD_REASONS: dict[str, str] = {
     "not_json": "the payload is not UTF-8 JSON",
     "not_an_object": "the payload is not a JSON object",
-    "bad_timestamp": "timestamp missing or not {sec, nsec} integers within range",
+    "too_large": f"the payload is larger than {MAX_MESSAGE_BYTES} bytes",
+    "bad_timestamp": "timestamp missing, not {sec, nsec} integers, or outside 1970-01-01..2100-01-01",
     "no_values": "none of value, values, values_b64 is present",
     "ambiguous_shape": "more than one of value, values, values_b64 is present",
     "bad_value": "value is not a number",
-    "bad_sample_rate": f"sample_rate_hz missing, not finite or outside (0, {MAX_SAMPLE_RATE_HZ:g}]",
+    "bad_sample_rate": f"sample_rate_hz missing, not finite or outside [{MIN_SAMPLE_RATE_HZ:g}, {MAX_SAMPLE_RATE_HZ:g}] Hz",
     "bad_values": "values is not a non-empty list of numbers",
+    "too_many_samples": f"a block of more than {MAX_BLOCK_SAMPLES} samples",
+    "block_out_of_time_range": "the block's last sample lies after 2100-01-01",
     "bad_dtype": "dtype is not float32 or float64",
     "bad_base64": "values_b64 is not valid base64",
     "bad_payload_length": "decoded values_b64 length is not a positive multiple of the dtype size",
+    "value_out_of_range": "a sample is infinite or outside the physical range of its channel (limits.SAMPLE_RANGES)",
 }
 
 _DTYPES = {"float32": np.dtype("<f4"), "float64": np.dtype("<f8")}
@@ -102,10 +121,23 @@ def _sample_rate(obj) -> float:
     fs = obj.get("sample_rate_hz")
     if isinstance(fs, bool) or not isinstance(fs, (int, float)):
         raise PayloadError("bad_sample_rate", f"sample_rate_hz is {fs!r}")
-    fs = float(fs)
-    if not (math.isfinite(fs) and 0.0 < fs <= MAX_SAMPLE_RATE_HZ):
+    try:
+        fs = float(fs)
+    except OverflowError:  # an integer beyond any float
+        raise PayloadError("bad_sample_rate", "sample_rate_hz does not fit a float") from None
+    if not (math.isfinite(fs) and MIN_SAMPLE_RATE_HZ <= fs <= MAX_SAMPLE_RATE_HZ):
         raise PayloadError("bad_sample_rate", f"sample_rate_hz is {fs!r}")
     return fs
+
+
+def _block(t0: int, fs: float, values: np.ndarray):
+    """A decoded block, its size and time span checked."""
+    n = values.size
+    if n > MAX_BLOCK_SAMPLES:
+        raise PayloadError("too_many_samples", f"{n} samples")
+    if t0 + (n - 1) * (1e9 / fs) > MAX_TIME_NS:
+        raise PayloadError("block_out_of_time_range", f"{n} samples at {fs!r} Hz from t = {t0} ns")
+    return t0, fs, values
 
 
 _DECODER = json.JSONDecoder()
@@ -148,6 +180,8 @@ def decode_payload(data: bytes) -> tuple[int, float, np.ndarray]:
     PayloadError
         When the payload breaks the contract.
     """
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise PayloadError("too_large", f"{len(data)} bytes")
     try:
         obj = _load(data)
     except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
@@ -176,14 +210,16 @@ def decode_payload(data: bytes) -> tuple[int, float, np.ndarray]:
         except OverflowError:
             raise PayloadError("bad_value", "value does not fit a float") from None
     fs = obj.get("sample_rate_hz")
-    if not (type(fs) is float and 0.0 < fs <= MAX_SAMPLE_RATE_HZ):
+    if not (type(fs) is float and MIN_SAMPLE_RATE_HZ <= fs <= MAX_SAMPLE_RATE_HZ):
         fs = _sample_rate(obj)
     if has_list:
         values = obj["values"]
         if not isinstance(values, list) or not values or not all(map(_is_number, values)):
             raise PayloadError("bad_values", "values must be a non-empty list of numbers")
+        if len(values) > MAX_BLOCK_SAMPLES:
+            raise PayloadError("too_many_samples", f"{len(values)} samples")
         try:
-            return t0, fs, np.array(values, dtype=np.float64)
+            return _block(t0, fs, np.array(values, dtype=np.float64))
         except OverflowError:
             raise PayloadError("bad_values", "a value does not fit a float") from None
     dtype = _DTYPES.get(obj.get("dtype"))
@@ -198,7 +234,34 @@ def decode_payload(data: bytes) -> tuple[int, float, np.ndarray]:
         raise PayloadError("bad_base64", str(exc)[:80]) from None
     if not raw or len(raw) % dtype.itemsize:
         raise PayloadError("bad_payload_length", f"{len(raw)} bytes for {obj['dtype']}")
-    return t0, fs, np.frombuffer(raw, dtype=dtype)
+    return _block(t0, fs, np.frombuffer(raw, dtype=dtype))
+
+
+def out_of_range(channel: str, values) -> str | None:
+    """Why samples of ``channel`` are impossible (an infinite value, a value outside its range), or None.
+
+    ``values``: a float or an array. ``NaN`` is not out of range (module docstring).
+    """
+    bounds = SAMPLE_RANGES[channel]
+    if isinstance(values, float):
+        if values < bounds.low or values > bounds.high:
+            return f"{channel} sample {values!r} outside {bounds.text()}"
+        return None
+    values = np.asarray(values)
+    if values.size == 0:
+        return None
+    low, high = float(np.fmin.reduce(values, axis=None)), float(np.fmax.reduce(values, axis=None))
+    if low < bounds.low or high > bounds.high:  # NaN compares False: a block of NaN passes
+        bad = low if low < bounds.low else high
+        return f"{channel} sample {bad!r} outside {bounds.text()}"
+    return None
+
+
+def check_samples(channel: str, values) -> None:
+    """Raise :class:`PayloadError` (``value_out_of_range``) when :func:`out_of_range` finds a reason."""
+    why = out_of_range(channel, values)
+    if why is not None:
+        raise PayloadError("value_out_of_range", why)
 
 
 def _stamp(t_ns: int) -> str:

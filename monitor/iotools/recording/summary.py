@@ -65,6 +65,9 @@ class BeltSummary:
         Non-finite temperature values dropped.
     peak_buffered_samples : int
         Most samples the belt's assembly held at once (a measure of the memory bound).
+    description_warnings : tuple of str
+        What of the recording's ``belt`` metadata was ignored or replaced by a default
+        (:meth:`BeltDescription.from_metadata`).
     """
 
     belt_id: str
@@ -82,6 +85,7 @@ class BeltSummary:
     temperature: TemperatureSamples
     temperature_invalid: int
     peak_buffered_samples: int
+    description_warnings: tuple = ()
 
     def to_dict(self) -> dict:
         """JSON-ready summary (without the temperature series)."""
@@ -89,6 +93,7 @@ class BeltSummary:
         return {
             "description": self.description.to_strings(),
             "description_source": self.description_source,
+            "description_warnings": list(self.description_warnings),
             "topics": dict(self.topics),
             "samples": dict(self.samples),
             "dropped_samples": {
@@ -120,7 +125,8 @@ class RecordingReport:
     belts : dict
         ``{belt_id: BeltSummary}`` for every belt with at least one channel.
     ignored_topics : dict
-        ``{topic: messages}`` of topics that are not belt channels.
+        ``{topic: messages}`` of topics that are not read: not belt channels, or belt channels
+        in a message encoding other than json.
     losses : tuple of Loss
         Damaged or cut parts of files.
     invalid_messages : dict
@@ -132,6 +138,8 @@ class RecordingReport:
         Messages read on belt channels.
     complete : bool
         The reading went to the end of the input (the report is final).
+    ignored_reasons : dict
+        ``{topic: why}`` for every ignored topic.
     """
 
     files: tuple
@@ -143,6 +151,7 @@ class RecordingReport:
     warnings: tuple
     messages: int
     complete: bool = False
+    ignored_reasons: dict = field(default_factory=dict)
 
     @property
     def data_lost(self) -> bool:
@@ -173,6 +182,7 @@ class RecordingReport:
             ],
             "belts": {belt_id: b.to_dict() for belt_id, b in self.belts.items()},
             "ignored_topics": dict(self.ignored_topics),
+            "ignored_reasons": dict(self.ignored_reasons),
             "losses": [
                 {
                     "file": loss.file, "kind": loss.kind, "detail": loss.detail, "offset": loss.offset,
@@ -198,6 +208,7 @@ class ReportBuilder:
     """Mutable tallies kept while reading; :meth:`build` freezes them."""
 
     ignored_topics: dict = field(default_factory=dict)
+    ignored_reasons: dict = field(default_factory=dict)
     losses: list = field(default_factory=list)
     invalid_messages: dict = field(default_factory=dict)
     invalid_examples: dict = field(default_factory=dict)
@@ -208,6 +219,11 @@ class ReportBuilder:
         reasons = self.invalid_messages.setdefault(topic, {})
         reasons[reason] = reasons.get(reason, 0) + 1
         self.invalid_examples.setdefault(topic, f"{reason}: {detail}" if detail else reason)
+
+    def ignore(self, topic: str, reason: str) -> None:
+        """A topic that is not read, and why (its messages are counted as they come)."""
+        self.ignored_topics.setdefault(topic, 0)
+        self.ignored_reasons.setdefault(topic, reason)
 
     def warn(self, line: str) -> None:
         if line not in self.warnings:
