@@ -104,7 +104,7 @@ def run_case(case: dict) -> dict:
     The noise level is the workflow's estimate for a recording (N) and the generated relative
     noise for a sweep (whose gap includes the noise).
     """
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     if case["domain"] == "time":
         data = simulate_recording(case["hidden"], noise_N=case["noise"], seed=case["seed"]).record
     else:
@@ -114,7 +114,7 @@ def run_case(case: dict) -> dict:
     noise = float(np.median(list(result.noise.values()))) if case["domain"] == "time" else case["noise"]
     return {**case, "found": list(result.effects), "gap_before": result.gap_before, "gap_after": result.gap_after,
             "mean_square_after": result.mean_square_after, "noise_level": noise,
-            "seconds": time.perf_counter() - start}
+            "seconds": time.perf_counter() - start, "cpu_seconds": time.process_time() - start_cpu}
 
 
 def confusion_table(results: list[dict], names) -> str:
@@ -182,7 +182,8 @@ def summarise(title: str, results: list[dict], names, unit: str | None) -> None:
             ratio = [r["gap_after"] / r["noise_level"] for r in hidden]
             print(f"  gap after / noise   : median {np.median(ratio):.3f}, maximum {np.max(ratio):.3f}")
     print(f"time per case         : median {np.median([r['seconds'] for r in results]):.1f} s, "
-          f"max {np.max([r['seconds'] for r in results]):.1f} s")
+          f"max {np.max([r['seconds'] for r in results]):.1f} s; CPU {sum(r['cpu_seconds'] for r in results):.0f} s "
+          f"in all (median {np.median([r['cpu_seconds'] for r in results]):.2f} s)")
     if singles and unit is not None:
         noises = sorted({r["noise"] for r in singles})
         print(f"correct, single effects, by magnitude (small, medium, large) and noise ({unit}) "
@@ -225,7 +226,8 @@ def main(argv=None) -> int:
         summarise("sweeps", sweep_results, SWEEP_TYPICAL_MAGNITUDES, "relative noise")
     if time_results and sweep_results:
         summarise("all cases", results, EFFECT_NAMES, None)
-    print(f"\nwall time {wall:.0f} s with {args.jobs} process(es), {len(results)} cases")
+    print(f"\nwall time {wall:.0f} s with {args.jobs} process(es), {len(results)} cases, "
+          f"CPU {sum(r['cpu_seconds'] for r in results):.0f} s")
     return 0
 
 

@@ -24,6 +24,10 @@ The names a notebook needs are here::
     result = bm.Detector(baselines).process(frames.windows, frames.rejects)
     b1 = result.bins[result.bins.belt_id == "b1"]           # hourly evidence of one belt
     bm.change_figure(b1, [a for a in result.alerts if a.belt_id == "b1"])
+
+    found = bm.Discovery().fit(bm.load_input("sweep.csv"))  # effects the model lacks
+    model = bm.read_model("out/model.json")                 # a discovered model, saved by discover
+    model.predict_moduli([0.1, 1.0], [20.0, 40.0])          # storage and loss moduli of the sweep
 """
 from importlib import import_module
 
@@ -55,6 +59,11 @@ _NAMES = {
     "KelvinCords": "monitor.physics.model",
     "StandardLinearSolid": "monitor.physics.model",
     "simulate_force": "monitor.physics.simulate",
+    "Discovery": "monitor.discovery",
+    "DiscoveredModel": "monitor.discovery",
+    "load_input": "monitor.iotools.discovery",
+    "read_model": "monitor.iotools.discovery",
+    "write_model": "monitor.iotools.discovery",
 }
 
 __all__ = [*_NAMES, "__version__"]

@@ -13,7 +13,9 @@ extension explains its effect exactly. A channel delay is a delay in both.
 
 A recording follows a lab programme: runs on a Latin square of frequency, amplitude and
 temperature (each pair of levels once), each run starting relaxed at its first displacement
-and cycled ``x = x0 + M sin(w (t - t_run))``; runs are separated by rests.
+and cycled ``x = x0 + M sin(w (t - t_run))``; runs are separated by rests. The same programme
+can be run on a discovered model (``simulate_recording(model=...)``): the data of a model whose
+truth is its parameters.
 """
 from __future__ import annotations
 
@@ -24,6 +26,8 @@ import numpy as np
 
 from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
 from monitor.discovery.effects import EFFECT_NAMES
+from monitor.discovery.model import DiscoveredModel
+from monitor.discovery.prediction import predict_force
 from monitor.discovery.viscoelastic import maxwell_modulus, maxwell_stress
 from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
@@ -121,9 +125,10 @@ class SyntheticRecording:
     ----------
     record : TimeSeriesRecord
     hidden : dict
-        ``{effect name: magnitude}``.
+        ``{effect name: magnitude}`` (``None`` for the effects of a simulated discovered model).
     truth : dict
-        Every generating parameter (noise, rubber, effect details).
+        Every generating parameter (noise, rubber, effect details; for a discovered model, the
+        model and its parameter values).
     """
 
     record: TimeSeriesRecord
@@ -148,6 +153,7 @@ def simulate_recording(
     rest_s: float = 60.0,
     law: CombinedLaw | None = None,
     forms: str = "physical",
+    model: DiscoveredModel | None = None,
 ) -> SyntheticRecording:
     """A lab recording of ``belt`` with hidden ``effects`` and white force noise.
 
@@ -169,6 +175,11 @@ def simulate_recording(
         (the effects then act on top of it) instead of ``belt.rubber``.
     forms : {"physical", "extension"}
         Forms of the effects (module notes, :data:`RECORDING_FORMS`).
+    model : DiscoveredModel, optional
+        Simulate this discovered model of a recording instead (its base and its effects, each
+        run one run of it, :func:`monitor.discovery.prediction.predict_force`); ``effects``,
+        ``law`` and ``belt.rubber`` are then not used (``belt`` gives the geometry and cords).
+        The truth is the model (``truth["model"]``) and its parameter values.
 
     Returns
     -------
@@ -178,6 +189,11 @@ def simulate_recording(
     _check_names(effects, EFFECT_NAMES)
     if forms not in _FORMS:
         raise ValueError(f"forms must be one of {', '.join(_FORMS)}")
+    if model is not None:
+        if effects or law is not None:
+            raise ValueError("simulate a model, or hide effects in a rubber (or a law), not both")
+        return _simulate_model(model, noise_N, seed, programme or latin_square_programme(), belt or Belt(),
+                               sample_rate_Hz, displacement_noise_mm, rest_s)
     physical = forms == "physical"
     rng = np.random.default_rng(seed)
     programme = programme or latin_square_programme()
@@ -256,6 +272,28 @@ def simulate_recording(
         truth["drift_period_s"] = drift_period
     record = TimeSeriesRecord(tuple(runs), BeltDescription(geometry=g, cords=belt.cords), source=f"synthetic seed {seed}")
     return SyntheticRecording(record, effects, truth)
+
+
+def _simulate_model(model: DiscoveredModel, noise_N: float, seed: int, programme: tuple[RunPlan, ...], belt: Belt,
+                    sample_rate_Hz: float, displacement_noise_mm: float, rest_s: float) -> SyntheticRecording:
+    """The programme run on a discovered model: each run relaxed at its first displacement,
+    cycled ``x = x0 + M sin(w (t - t_run))`` at its temperature, force from the model plus noise."""
+    rng = np.random.default_rng(seed)
+    description = BeltDescription(geometry=belt.geometry, cords=belt.cords)
+    runs, t = [], 0.0
+    for k, plan in enumerate(programme):
+        n = int(round(plan.cycles / plan.frequency_Hz * sample_rate_Hz)) + 1
+        t_s = t + np.arange(n) / sample_rate_Hz
+        x_true = plan.offset_mm + plan.amplitude_mm * np.sin(2 * np.pi * plan.frequency_Hz * (t_s - t))
+        temperature = np.full(n, plan.temperature_C)
+        force = predict_force(model, t_s, x_true, temperature, belt=description).force_N
+        force = force + rng.normal(0.0, noise_N, n)
+        x_meas = x_true + rng.normal(0.0, displacement_noise_mm, n)
+        runs.append(Run(f"run{k + 1:02d}", t_s, x_meas, force, temperature))
+        t += plan.cycles / plan.frequency_Hz + rest_s
+    record = TimeSeriesRecord(tuple(runs), description, source=f"synthetic seed {seed} of a discovered model")
+    truth = {"noise_N": noise_N, "sample_rate_Hz": sample_rate_Hz, "model": model, "parameters": model.values}
+    return SyntheticRecording(record, {name: None for name in model.effects}, truth)
 
 
 def _rubber_of_run(rubber: StandardLinearSolid, plan: RunPlan, effects: Mapping[str, float],

@@ -57,10 +57,17 @@ Format (TOML; durations are numbers of seconds or strings such as ``"30d"``, ``"
 Fault kinds (``gain``, ``noise``, ``dropout``, ``clip``, ``stuck``, ``spikes``, ``nan``,
 ``jitter``), their parameters and channels: :mod:`monitor.datasets.faults`. Schedules and the
 random streams keyed by ``seed``: :mod:`monitor.datasets.schedule`.
+
+A discovered model (``model.json`` of ``discover``, :class:`monitor.discovery.model.DiscoveredModel`)
+replaces every belt's rubber with :meth:`Scenario.with_model` (``belt-monitor simulate --model``):
+each burst is then one run of the model (its base and its effects, at the burst's operating
+points, :mod:`monitor.datasets.simulation`). A model describes runs, so it needs bursts
+(``logging.mode = "bursts"``), and it holds no degumming.
 """
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -71,6 +78,7 @@ from monitor.datasets.degumming import Degumming
 from monitor.datasets.faults import Fault
 from monitor.datasets.parsing import deep_merge, parse_duration, read_number, read_table
 from monitor.datasets.schedule import SCHEDULE_DEFAULTS, SCHEDULE_KEYS, Schedule
+from monitor.discovery.model import DiscoveredModel
 from monitor.errors import ConfigError
 from monitor.iotools.config import read_toml
 from monitor.physics.description import BELT_KEYS, BeltDescription
@@ -107,6 +115,10 @@ class BeltScenario:
     noise : Noise
     degumming : Degumming or None
     faults : tuple of Fault
+    model : DiscoveredModel or None
+        A discovered model of a recording that replaces the rubber (:meth:`Scenario.with_model`).
+    model_name : str
+        How the truth names it (the model file).
     """
 
     belt_id: str
@@ -117,6 +129,8 @@ class BeltScenario:
     noise: Noise
     degumming: Degumming | None
     faults: tuple
+    model: DiscoveredModel | None = field(default=None, repr=False)
+    model_name: str = ""
 
 
 @dataclass(frozen=True)
@@ -244,6 +258,34 @@ class Scenario:
     def with_overrides(self, overrides: Mapping) -> "Scenario":
         """A new scenario: this one's data updated by ``overrides`` (see :func:`deep_merge`)."""
         return Scenario.from_mapping(deep_merge(self.source, overrides))
+
+    def with_model(self, model: DiscoveredModel, name: str = "") -> "Scenario":
+        """This scenario with every belt's rubber replaced by a discovered model of a recording.
+
+        Parameters
+        ----------
+        model : DiscoveredModel
+        name : str
+            How the truth names it (default: the model's base and effects).
+
+        Raises
+        ------
+        InputDataError
+            The model describes a sweep, not a recording.
+        ConfigError
+            The scenario logs continuously, or a belt degums (a model holds no degumming).
+        """
+        model.require("time", "a scenario's belt")
+        if self.logging.mode != "bursts":
+            raise ConfigError("a discovered model describes runs: simulate it with logging.mode = \"bursts\" "
+                              "(each burst one run)")
+        degumming = [b.belt_id for b in self.belts if b.degumming is not None]
+        if degumming:
+            raise ConfigError(f"belt(s) {', '.join(degumming)}: a discovered model holds no degumming; "
+                              "drop [belts.degumming] to simulate the model")
+        label = name or model.describe()
+        belts = tuple(dataclasses.replace(b, model=model, model_name=label) for b in self.belts)
+        return dataclasses.replace(self, belts=belts)
 
     def intervals(self) -> list[tuple[int, float, float]]:
         """``(burst, start_s, end_s)`` of every logged interval (continuous logging: one)."""

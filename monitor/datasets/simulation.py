@@ -21,6 +21,16 @@ time): ``time`` (midpoint), ``t_start``, ``t_end``, ``belt_id``, ``burst``, ``am
 ``eta_m_MPa_s``, ``relaxed_MPa`` (q0), ``storage_MPa`` (E'), ``loss_MPa`` (E''),
 ``tan_delta``, ``stiffness_loss`` (the debonded fraction d), ``gain_error``, ``faults`` (the
 kinds of the faults whose span overlaps the step, comma separated), ``law_extrapolated``.
+
+A belt given a discovered model (:meth:`monitor.datasets.scenario.Scenario.with_model`,
+``simulate --model``) is simulated by it instead: each burst is one run of the model
+(:func:`monitor.discovery.prediction.predict_force`, the rubber relaxed at the burst's first
+displacement), driven by the scheduled displacement at the step's temperature. Its truth rows
+give the model's linear rubber at the step (every branch and stiffness factor;
+``E_m1_MPa, E_m2_MPa, eta_m_MPa_s`` the standard linear solid with the same ``q0, E', E''``
+at the step's frequency), ``law_extrapolated`` true outside the data the model was fitted on,
+and two more columns name it: ``model`` (the model file) and ``model_effects`` (its effects,
+comma separated). Recordings of scenarios without a model are unchanged.
 """
 from __future__ import annotations
 
@@ -35,6 +45,7 @@ from monitor.datasets.faults import Measured, apply_temperature_faults, measure
 from monitor.datasets.parsing import NS
 from monitor.datasets.scenario import BeltScenario, Scenario
 from monitor.datasets.schedule import measurement_key, schedule_key
+from monitor.discovery.prediction import predict_force, time_model_moduli
 from monitor.errors import ConfigError
 from monitor.iotools.files import atomic_output
 from monitor.iotools.recording.payload import encode_block, encode_packed, encode_scalar
@@ -164,6 +175,7 @@ def _simulate_piece(scenario: Scenario, belt: BeltScenario, belt_index: int, bur
     force = np.empty(n)
     state, phase = carry if carry is not None else (None, 0.0)
     truth = []
+    steps = []  # a discovered model's: (a, truth row without the rubber) of each step
 
     def at(var: str, when: float) -> float:
         return belt.schedule[var].value(when, burst, scenario.start_ns, schedule_key(scenario.seed, belt_index, var))
@@ -177,6 +189,13 @@ def _simulate_piece(scenario: Scenario, belt: BeltScenario, belt_index: int, bur
         T = at("temperature_C", mid)
         if not (M > 0 and f > 0):
             raise ConfigError(f"belt {belt.belt_id}: amplitude and frequency must be > 0 (got M={M}, f={f})")
+        if belt.model is not None:
+            ph = phase + 2 * np.pi * f * (t[a : b + 1] - ta)
+            x[a : b + 1] = x0 + M * np.sin(ph)
+            phase = float(ph[-1])
+            steps.append((a, b, {"t_start_s": ta, "t_end_s": t_end, "burst": burst, "amplitude_mm": M,
+                                 "frequency_Hz": f, "offset_mm": x0, "temperature_C": T}))
+            continue
         if law is not None:
             prediction = law.predict(M, f, T)
             try:
@@ -212,8 +231,39 @@ def _simulate_piece(scenario: Scenario, belt: BeltScenario, belt_index: int, bur
                 "loss_MPa": float(rubber.loss_modulus(omega)), "tan_delta": float(rubber.loss_factor(omega)),
                 "stiffness_loss": d, "law_extrapolated": extrapolated,
             })
+    if belt.model is not None:
+        force[:], truth = _model_force(belt, t, x, steps, n_own)
     own = slice(0, n_own)
     return _Piece(t[own], x[own], force[own], truth), (state, phase)
+
+
+def _model_force(belt: BeltScenario, t: np.ndarray, x: np.ndarray, steps: list, n_own: int) -> tuple[np.ndarray, list]:
+    """Force of one burst simulated by the belt's discovered model (one run of it,
+    :func:`monitor.discovery.prediction.predict_force`), and the truth rows of its steps: the
+    model's linear rubber at each step (:func:`monitor.discovery.prediction.time_model_moduli`)."""
+    model = belt.model
+    temperature = np.empty(t.size)
+    for a, b, row in steps:
+        temperature[a : b + 1] = row["temperature_C"]
+    prediction = predict_force(model, t, x, temperature, belt=belt.description)
+    domain = model.domain
+    truth = []
+    for a, b, row in steps:
+        if a >= n_own:
+            continue
+        f, T = row["frequency_Hz"], row["temperature_C"]
+        cycles = (0.5 * (row["t_start_s"] + row["t_end_s"]) - t[0]) * prediction.frequency_Hz
+        rubber = time_model_moduli(model, f, prediction.amplitude_mm, T, cycles)
+        outside = any(span is not None and not (span[0] - 1e-9 <= value <= span[1] + 1e-9) for value, span in (
+            (f, domain.get("frequency_Hz")), (row["amplitude_mm"], domain.get("amplitude_mm")),
+            (T, domain.get("temperature_C"))))
+        truth.append({**row, "E_m1_MPa": rubber.E_m1_MPa, "E_m2_MPa": rubber.E_m2_MPa,
+                      "eta_m_MPa_s": rubber.eta_m_MPa_s, "relaxed_MPa": rubber.relaxed_MPa,
+                      "storage_MPa": rubber.storage_MPa, "loss_MPa": rubber.loss_MPa,
+                      "tan_delta": rubber.loss_MPa / rubber.storage_MPa, "stiffness_loss": 0.0,
+                      "law_extrapolated": bool(outside or prediction.extrapolated),
+                      "model": belt.model_name, "model_effects": ",".join(model.effects)})
+    return prediction.force_N, truth
 
 
 def _messages(t_s: np.ndarray, measured: Measured, belt_id: str, scenario: Scenario, channels: dict,
@@ -325,4 +375,7 @@ def _truth_frame(rows: list, scenario: Scenario) -> pd.DataFrame:
         out[column] = frame[column].to_numpy(dtype=np.float64)
     out["faults"] = frame["faults"].astype("string").to_numpy()
     out["law_extrapolated"] = frame["law_extrapolated"].astype(bool).to_numpy()
+    if "model" in frame.columns:  # belts simulated by a discovered model (the others: null)
+        out["model"] = frame["model"].astype("string").to_numpy()
+        out["model_effects"] = frame["model_effects"].astype("string").to_numpy()
     return out.sort_values(["time", "belt_id"], kind="stable", ignore_index=True)

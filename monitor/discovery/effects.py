@@ -64,6 +64,22 @@ class Effect:
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
 
+    # -- structure -----------------------------------------------------------------------
+    def time_settings(self, problem) -> dict:
+        """Structure chosen from a recording like ``problem`` that a discovered model must keep
+        (beyond its nonlinear parameters and their bounds); ``{}`` for most effects."""
+        return {}
+
+    def sweep_settings(self, problem) -> dict:
+        """The same for a sweep."""
+        return {}
+
+    def configured(self, settings: Mapping) -> "Effect":
+        """This effect with the structure ``settings`` (:meth:`time_settings`), not chosen from the data."""
+        if settings:
+            raise ValueError(f"{self.name} takes no settings, got {', '.join(sorted(settings))}")
+        return self
+
     # -- time domain -------------------------------------------------------------------
     def time_applicable(self, problem) -> str | None:
         """``None`` when a recording like ``problem`` can reveal the effect, else the reason."""
@@ -138,6 +154,22 @@ class TemperatureDependence(Effect):
     meaning = "parameters change with temperature beyond the model's law"
     signature = "residual in phase and in quadrature that correlates with the run temperature"
 
+    def __init__(self, degree: int | None = None):
+        #: Degree of the sweep's shift polynomial (``None``: from the number of levels).
+        self.degree = degree
+
+    def __repr__(self) -> str:
+        return f"TemperatureDependence(degree={self.degree})" if self.degree is not None else "TemperatureDependence()"
+
+    def sweep_settings(self, problem) -> dict:
+        return {"degree": self._degree(problem)}
+
+    def configured(self, settings: Mapping) -> "TemperatureDependence":
+        unknown = set(settings) - {"degree"}
+        if unknown:
+            raise ValueError(f"{self.name} takes the setting degree, got {', '.join(sorted(unknown))}")
+        return TemperatureDependence(int(settings["degree"])) if "degree" in settings else self
+
     def time_applicable(self, problem) -> str | None:
         if not problem.record.has_temperature:
             return "no temperature in the recording"
@@ -172,6 +204,8 @@ class TemperatureDependence(Effect):
         return None
 
     def _degree(self, problem) -> int:
+        if self.degree is not None:
+            return self.degree
         return 1 if problem.record.n_levels <= 4 else (2 if problem.record.n_levels <= 7 else 3)
 
     def sweep_parameters(self, problem):
@@ -201,7 +235,7 @@ class TemperatureDependence(Effect):
 
     def relaxed_weights(self, problem, index):
         u = problem.scaled_temperature[index]
-        lo, hi = problem.scaled_temperature.min(), problem.scaled_temperature.max()
+        lo, hi = problem.scaled_temperature_range
         w = (u - lo) / (hi - lo)
         return [("relaxed_cold_MPa", 1.0 - w), ("relaxed_hot_MPa", w)]
 
@@ -387,7 +421,25 @@ class SensorOffsetDrift(Effect):
     meaning = "the force zero drifts slowly"
     signature = "a slow residual that follows the recording time, not the load cycles"
 
+    def __init__(self, degree: int | None = None):
+        #: Degree of the drift polynomial (``None``: from the number of runs).
+        self.degree = degree
+
+    def __repr__(self) -> str:
+        return f"SensorOffsetDrift(degree={self.degree})" if self.degree is not None else "SensorOffsetDrift()"
+
+    def time_settings(self, problem) -> dict:
+        return {"degree": self._degree(problem)}
+
+    def configured(self, settings: Mapping) -> "SensorOffsetDrift":
+        unknown = set(settings) - {"degree"}
+        if unknown:
+            raise ValueError(f"{self.name} takes the setting degree, got {', '.join(sorted(unknown))}")
+        return SensorOffsetDrift(int(settings["degree"])) if "degree" in settings else self
+
     def _degree(self, problem) -> int:
+        if self.degree is not None:
+            return self.degree
         return int(max(0, min(3, len(problem.runs) - 3)))
 
     def additive_columns(self, problem, run, strain, strain_rate, theta):

@@ -16,7 +16,8 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 from scipy.optimize import least_squares, lsq_linear, nnls
 
-__all__ = ["Nonlinear", "solve_linear", "minimise", "LinearSolution", "standard_error_rows"]
+__all__ = ["Nonlinear", "solve_linear", "minimise", "polish_points", "LinearSolution", "standard_error_rows",
+           "parameter_covariance", "ParameterEstimates"]
 
 #: Evaluations of the brief polish from each grid start.
 _GRID_POLISH = 4
@@ -122,17 +123,26 @@ def minimise(
         return {}
     start = dict(start or {})
     names = [p.name for p in parameters]
-    lo, hi = map(np.array, zip(*(p.internal_bounds for p in parameters)))
-    steps = np.array([1e-4 if p.log else 1e-4 * max(abs(p.upper - p.lower), 1e-9) for p in parameters])
+    lo, hi = _internal_bounds(parameters)
+    steps = _steps(parameters)
 
     def polish(theta, budget):
-        x0 = np.array([p.to_internal(theta[p.name]) for p in parameters])
-        x0 = np.clip(x0, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+        x0 = _internal_start(parameters, theta)
         memo = _Memo(lambda u: residual({n: p.to_value(v) for n, p, v in zip(names, parameters, u)}))
-        result = least_squares(
-            memo, x0, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=budget,
-            jac=lambda u: _forward_jacobian(memo, u, steps, hi),
-        )
+        calls = [0]
+
+        def fun(u):
+            calls[0] += 1
+            return memo(u)
+
+        def jac(u):
+            if budget is not None and calls[0] >= budget:
+                # the budget is spent: no further step can be taken, so the Jacobian at the last
+                # point (which least squares asks for all the same) cannot move the result
+                return np.zeros((memo(u).size, u.size))
+            return _forward_jacobian(memo, u, steps, hi)
+
+        result = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=budget, jac=jac)
         return {n: p.to_value(v) for n, p, v in zip(names, parameters, result.x)}, 2 * float(result.cost)
 
     fresh = [p for p in parameters if p.name not in start]
@@ -147,6 +157,40 @@ def minimise(
                 best, best_cost = theta, cost
         base = best
     return polish(base, max_nfev)[0]
+
+
+def _internal_bounds(parameters) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = map(np.array, zip(*(p.internal_bounds for p in parameters)))
+    return lo, hi
+
+
+def _steps(parameters) -> np.ndarray:
+    """Absolute steps of the forward differences, in the internal parameterisation."""
+    return np.array([1e-4 if p.log else 1e-4 * max(abs(p.upper - p.lower), 1e-9) for p in parameters])
+
+
+def _internal_start(parameters, theta) -> np.ndarray:
+    """Where a polish from ``theta`` starts: its internal values, just inside the bounds."""
+    lo, hi = _internal_bounds(parameters)
+    x0 = np.array([p.to_internal(theta[p.name]) for p in parameters])
+    return np.clip(x0, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+
+
+def polish_points(parameters: tuple[Nonlinear, ...], theta: Mapping[str, float]) -> list[dict]:
+    """The parameters a polish from ``theta`` (all of them known) evaluates first: its start and
+    the forward-difference neighbours of its first Jacobian, exactly as :func:`minimise` computes
+    them. Refits of several subsets of the data from one start (held-out folds) share them."""
+    if not parameters:
+        return [{}]
+    _, hi = _internal_bounds(parameters)
+    steps = _steps(parameters)
+    u = _internal_start(parameters, theta)
+    points = [u]
+    for j in range(u.size):
+        du = np.zeros_like(u)
+        du[j] = steps[j] if u[j] + steps[j] <= hi[j] else -steps[j]
+        points.append(u + du)
+    return [{p.name: p.to_value(v) for p, v in zip(parameters, point)} for point in points]
 
 
 class _Memo:
@@ -173,16 +217,62 @@ def _forward_jacobian(fun, u, steps, upper):
     return out
 
 
-def standard_error_rows(names: Sequence[str], values: Sequence[float], jacobian: np.ndarray, scale: float) -> list[dict]:
-    """``{"name", "value", "standard_error"}`` rows from ``scale (J'J)^-1``.
+def parameter_covariance(jacobian: np.ndarray, scale: float) -> np.ndarray:
+    """``scale (J'J)^-1``; NaN where it cannot be computed or is not finite.
+
+    The columns are scaled to unit norm first, ``(J'J)^-1 = D ((J D)'(J D))^+ D`` with
+    ``D = diag(1/|J_k|)``: parameters in very different units (a modulus of ``strain^3``, whose
+    column is some 1e-7 of a modulus of the strain) would otherwise fall below the
+    pseudo-inverse's cut-off and get a far too small variance.
+    """
+    p = jacobian.shape[1]
+    try:
+        norms = np.linalg.norm(jacobian, axis=0)
+        norms[~(norms > 0)] = 1.0
+        scaled = jacobian / norms
+        cov = scale * np.linalg.pinv(scaled.T @ scaled) / np.outer(norms, norms)
+    except np.linalg.LinAlgError:
+        return np.full((p, p), np.nan)
+    bad = ~np.isfinite(np.diag(cov))
+    if bad.any():
+        cov[bad, :] = np.nan
+        cov[:, bad] = np.nan
+    return cov
+
+
+@dataclass(frozen=True)
+class ParameterEstimates:
+    """Fitted parameters, their covariance and the rows a report prints.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameters in the order of ``covariance``.
+    values : ndarray
+    covariance : ndarray, (p, p)
+        NaN where a parameter has no standard error.
+    rows : tuple of dict
+        ``{"name", "value", "standard_error"}`` of each (:func:`standard_error_rows`), then
+        values derived from them (with no standard error).
+    """
+
+    names: tuple[str, ...]
+    values: np.ndarray
+    covariance: np.ndarray
+    rows: tuple[dict, ...]
+
+
+def standard_error_rows(names: Sequence[str], values: Sequence[float], jacobian: np.ndarray, scale: float,
+                        covariance: np.ndarray | None = None) -> list[dict]:
+    """``{"name", "value", "standard_error"}`` rows from ``scale (J'J)^-1``
+    (:func:`parameter_covariance`, or ``covariance`` when it is already known).
 
     Where the covariance cannot be computed or is not finite, the standard error is ``None``
     and the row says why (``"reason"``).
     """
-    try:
-        se = np.sqrt(np.clip(np.diag(scale * np.linalg.pinv(jacobian.T @ jacobian)), 0.0, None))
-    except np.linalg.LinAlgError:
-        se = np.full(len(names), np.nan)
+    cov = parameter_covariance(jacobian, scale) if covariance is None else covariance
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    se[~np.isfinite(np.diag(cov))] = np.nan
     rows = []
     for name, value, error in zip(names, values, se):
         row = {"name": name, "value": float(value), "standard_error": float(error) if np.isfinite(error) else None}

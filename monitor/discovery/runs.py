@@ -12,18 +12,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Mapping
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from monitor.discovery.data import Run, TimeSeriesRecord
 from monitor.discovery.evidence import time_gap_metric
-from monitor.discovery.viscoelastic import maxwell_stress
+from monitor.discovery.viscoelastic import BranchDrive
 from monitor.errors import InputDataError
 from monitor.physics.fourier import estimate_frequency, fit_harmonic
 from monitor.physics.inversion import SIGNIFICANCE
 
-__all__ = ["RunData", "TimeProblem", "cycle_threshold"]
+__all__ = ["RunData", "TimeProblem", "Drive", "cycle_threshold", "REFERENCE_KEYS"]
+
+#: Reference values of a recording that effects' parameters are relative to.
+REFERENCE_KEYS = ("reference_temperature_C", "reference_amplitude_mm", "time_span_s")
 
 #: A recording of a single run is cut into up to this many time blocks of whole cycles ...
 _BLOCKS_OF_A_SINGLE_RUN = 4
@@ -145,6 +149,12 @@ class TimeProblem:
     Parameters
     ----------
     record : TimeSeriesRecord
+    frame : mapping, optional
+        Reference values to use instead of those of the data (:data:`REFERENCE_KEYS`; a
+        discovered model's, so that its parameters keep their meaning on other data).
+    split : bool
+        Cut a recording of a single run into time blocks (below); ``False`` keeps every run
+        whole (a prediction).
 
     Notes
     -----
@@ -158,12 +168,15 @@ class TimeProblem:
     record: TimeSeriesRecord
     runs: tuple[RunData, ...] = field(init=False)
     rejected: dict = field(init=False)
+    frame: Mapping | None = None
+    split: bool = True
 
     def __post_init__(self) -> None:
         prepared, rejected = [], {}
+        single = len(self.record.runs) == 1 and self.split
         for run in self.record.runs:
             try:
-                pieces = _split_single_run(run) if len(self.record.runs) == 1 else [(run.run_id, slice(None))]
+                pieces = _split_single_run(run) if single else [(run.run_id, slice(None))]
             except InputDataError as exc:
                 rejected[run.run_id] = str(exc)
                 continue
@@ -198,16 +211,32 @@ class TimeProblem:
 
     @cached_property
     def reference_temperature_C(self) -> float:
+        """Median run temperature (NaN without temperature), unless the frame gives one."""
+        if self.frame is not None and self.frame.get("reference_temperature_C") is not None:
+            return float(self.frame["reference_temperature_C"])
         temps = [r.mean_temperature_C for r in self.runs if r.temperature_C is not None]
         return float(np.median(temps)) if temps else float("nan")
 
     @cached_property
     def reference_amplitude_mm(self) -> float:
+        """Median run amplitude, unless the frame gives it."""
+        if self.frame is not None and self.frame.get("reference_amplitude_mm") is not None:
+            return float(self.frame["reference_amplitude_mm"])
         return float(np.median([r.amplitude_mm for r in self.runs]))
 
     @cached_property
     def time_span_s(self) -> tuple[float, float]:
+        """First and last sample time of the runs, unless the frame gives them."""
+        if self.frame is not None and self.frame.get("time_span_s") is not None:
+            t0, t1 = self.frame["time_span_s"]
+            return float(t0), float(t1)
         return float(self.runs[0].t_s[0]), float(max(r.t_s[-1] for r in self.runs))
+
+    @property
+    def references(self) -> dict:
+        """The reference values the effects' parameters are relative to (:data:`REFERENCE_KEYS`)."""
+        return {"reference_temperature_C": self.reference_temperature_C,
+                "reference_amplitude_mm": self.reference_amplitude_mm, "time_span_s": list(self.time_span_s)}
 
     @cached_property
     def frequencies_Hz(self) -> np.ndarray:
@@ -227,13 +256,24 @@ class TimeProblem:
             if len(cache) > 64 * len(self._blocks):
                 cache.pop(next(iter(cache)))
             blocks = self._blocks[run.run_start_s]
-            x = np.concatenate([self.kinematics(b, skew_s)[0] for b in blocks])
-            v = np.concatenate([self.kinematics(b, skew_s)[1] for b in blocks])
-            t = np.concatenate([b.t_s for b in blocks])
-            stress = maxwell_stress(t, x, v, tau_s, self.geometry)
+            stress = self._branch_drive(run.run_start_s, float(skew_s)).stress(tau_s)
             edges = np.cumsum([0] + [b.n_samples for b in blocks])
             cache[key] = {b.index: stress[lo:hi] for b, lo, hi in zip(blocks, edges[:-1], edges[1:])}
         return cache[key][run.index]
+
+    def _branch_drive(self, run_start_s: float, skew_s: float) -> BranchDrive:
+        """The motion of a run (its blocks together) as the branch integration uses it (memoised)."""
+        key = (run_start_s, skew_s)
+        cache = self._branch_drive_cache
+        if key not in cache:
+            if len(cache) > 4 * len(self._blocks):
+                cache.pop(next(iter(cache)))
+            blocks = self._blocks[run_start_s]
+            x = np.concatenate([self.kinematics(b, skew_s)[0] for b in blocks])
+            v = np.concatenate([self.kinematics(b, skew_s)[1] for b in blocks])
+            t = np.concatenate([b.t_s for b in blocks])
+            cache[key] = BranchDrive.of(t, x, v, self.geometry)
+        return cache[key]
 
     @cached_property
     def _blocks(self) -> dict[float, tuple[RunData, ...]]:
@@ -242,6 +282,24 @@ class TimeProblem:
         for r in self.runs:
             out.setdefault(r.run_start_s, []).append(r)
         return {start: tuple(blocks) for start, blocks in out.items()}
+
+    def drive(self, run: RunData, skew_s: float) -> "Drive":
+        """What the model needs of a run's delayed displacement (memoised): strain, strain rate,
+        the cords' known force (docs/physics.md §1) and the rubber's relaxed column ``S_m eps``."""
+        key = (run.index, float(skew_s))
+        cache = self._drive_cache
+        if key not in cache:
+            if len(cache) > 8 * len(self.runs):
+                cache.pop(next(iter(cache)))
+            x, v = self.kinematics(run, skew_s)
+            g, cords = self.geometry, self.cords
+            strain, rate = x / g.gauge_length_mm, v / g.gauge_length_mm
+            known = g.total_cord_area_mm2 * (cords.modulus_MPa * strain + cords.damping_MPa_s * rate)
+            arrays = (strain, rate, known, g.matrix_area_mm2 * strain)
+            for a in arrays:
+                a.setflags(write=False)
+            cache[key] = Drive(*arrays)
+        return cache[key]
 
     def kinematics(self, run: RunData, skew_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Displacement and velocity of a run at ``t - skew`` (memoised)."""
@@ -278,6 +336,24 @@ class TimeProblem:
     @cached_property
     def _kinematics_cache(self) -> dict:
         return {}
+
+    @cached_property
+    def _drive_cache(self) -> dict:
+        return {}
+
+    @cached_property
+    def _branch_drive_cache(self) -> dict:
+        return {}
+
+
+@dataclass(frozen=True)
+class Drive:
+    """A run's delayed displacement as the model uses it (:meth:`TimeProblem.drive`)."""
+
+    strain: np.ndarray
+    rate: np.ndarray
+    cord_force_N: np.ndarray
+    rubber_column: np.ndarray
 
 
 def _split_single_run(run: Run) -> list[tuple[str, slice]]:

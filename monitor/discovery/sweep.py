@@ -26,13 +26,22 @@ import numpy as np
 
 from monitor.discovery.data import SweepRecord
 from monitor.discovery.evidence import sweep_gap_metric
-from monitor.discovery.fitting import Nonlinear, minimise, solve_linear, standard_error_rows
+from monitor.discovery.fitting import (
+    Nonlinear,
+    ParameterEstimates,
+    minimise,
+    parameter_covariance,
+    solve_linear,
+    standard_error_rows,
+)
 from monitor.discovery.viscoelastic import branches_from_sls, maxwell_modulus, sls_rows
 from monitor.physics.laws import CombinedLaw
 
-__all__ = ["SweepProblem", "FittedSweepBase", "LawSweepBase", "SweepModel", "SweepFit", "fit_sweep_model",
-           "sweep_parameter_table", "pairwise_shifts", "linear_system"]
+__all__ = ["SWEEP_REFERENCE_KEYS", "SweepProblem", "FittedSweepBase", "LawSweepBase", "SweepModel", "SweepFit", "fit_sweep_model",
+           "sweep_parameter_table", "sweep_parameter_estimates", "pairwise_shifts", "linear_system"]
 
+#: Reference values of a sweep that effects' parameters are relative to.
+SWEEP_REFERENCE_KEYS = ("reference_temperature_C", "temperature_scale_C", "temperature_range_C", "reference_amplitude_mm")
 #: Branches per decade of a relaxation spectrum (two leave ripples of several per cent in the
 #: loss modulus between branches; four keep them below 1 %) ...
 SPECTRUM_DENSITY = 4
@@ -51,6 +60,14 @@ class SweepProblem:
     """
 
     record: SweepRecord
+    #: Reference values to use instead of those of the data (:data:`SWEEP_REFERENCE_KEYS`; a
+    #: discovered model's, so that its parameters keep their meaning on other points).
+    frame: Mapping | None = None
+
+    def _pinned(self, key: str):
+        if self.frame is not None and key in self.frame:
+            return self.frame[key]
+        return None
 
     @cached_property
     def omega(self) -> np.ndarray:
@@ -62,10 +79,14 @@ class SweepProblem:
 
     @cached_property
     def reference_temperature_C(self) -> float:
-        return float(np.mean(self.record.temperatures_C))
+        pinned = self._pinned("reference_temperature_C")
+        return float(pinned) if pinned is not None else float(np.mean(self.record.temperatures_C))
 
     @cached_property
     def temperature_scale_C(self) -> float:
+        pinned = self._pinned("temperature_scale_C")
+        if pinned is not None:
+            return float(pinned)
         t = self.record.temperatures_C
         return float(max((t.max() - t.min()) / 2, 1.0))
 
@@ -75,8 +96,33 @@ class SweepProblem:
         return (self.record.temperature_C - self.reference_temperature_C) / self.temperature_scale_C
 
     @cached_property
+    def temperature_range_C(self) -> tuple[float, float]:
+        """Coldest and hottest point (the ends of a relaxed modulus varying with temperature)."""
+        pinned = self._pinned("temperature_range_C")
+        if pinned is not None:
+            return float(pinned[0]), float(pinned[1])
+        return float(self.record.temperature_C.min()), float(self.record.temperature_C.max())
+
+    @cached_property
+    def scaled_temperature_range(self) -> tuple[float, float]:
+        """:attr:`temperature_range_C` scaled as :attr:`scaled_temperature`."""
+        lo, hi = self.temperature_range_C
+        return ((lo - self.reference_temperature_C) / self.temperature_scale_C,
+                (hi - self.reference_temperature_C) / self.temperature_scale_C)
+
+    @cached_property
     def reference_amplitude_mm(self) -> float:
+        pinned = self._pinned("reference_amplitude_mm")
+        if pinned is not None:
+            return float(pinned)
         return float(np.median(self.record.amplitude_mm)) if self.record.amplitude_mm is not None else float("nan")
+
+    @property
+    def references(self) -> dict:
+        """The reference values the effects' parameters are relative to (:data:`SWEEP_REFERENCE_KEYS`)."""
+        return {"reference_temperature_C": self.reference_temperature_C, "temperature_scale_C": self.temperature_scale_C,
+                "temperature_range_C": list(self.temperature_range_C),
+                "reference_amplitude_mm": self.reference_amplitude_mm}
 
     @cached_property
     def amplitude_span_mm(self) -> float:
@@ -344,7 +390,14 @@ def pairwise_shifts(record: SweepRecord, index, max_decades: float = 10.0, step:
 
 
 def sweep_parameter_table(problem: SweepProblem, fit: SweepFit) -> list[dict]:
-    """Fitted parameters with standard errors, ``s^2 (J'J)^-1`` with ``s^2 = RSS/(n - p)``.
+    """Fitted parameters with standard errors, then the base's standard linear solid
+    (:func:`sweep_parameter_estimates`)."""
+    return list(sweep_parameter_estimates(problem, fit).rows)
+
+
+def sweep_parameter_estimates(problem: SweepProblem, fit: SweepFit) -> ParameterEstimates:
+    """Fitted parameters with standard errors, ``s^2 (J'J)^-1`` with ``s^2 = RSS/(n - p)``, and
+    their covariance.
 
     Moduli held at their bound of zero are left out (a spectrum keeps only its active branches).
     """
@@ -364,5 +417,7 @@ def sweep_parameter_table(problem: SweepProblem, fit: SweepFit) -> list[dict]:
     dof = max(r0.size - J.shape[1], 1)
     names = [label for label, a in zip(labels, active) if a] + [p.name for p in params]
     values = [fit.coefficients[label] for label, a in zip(labels, active) if a] + [fit.theta[p.name] for p in params]
-    rows = standard_error_rows(names, values, J, float(r0 @ r0) / dof)
-    return rows + fit.model.base.describe(fit.theta, fit.coefficients)
+    cov = parameter_covariance(J, float(r0 @ r0) / dof)
+    rows = standard_error_rows(names, values, J, float(r0 @ r0) / dof, covariance=cov)
+    rows += fit.model.base.describe(fit.theta, fit.coefficients)
+    return ParameterEstimates(tuple(names), np.array(values, dtype=float), cov, tuple(rows))

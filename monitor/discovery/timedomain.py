@@ -32,13 +32,21 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from monitor.discovery.fitting import Nonlinear, minimise, solve_linear, standard_error_rows
+from monitor.discovery.fitting import (
+    Nonlinear,
+    ParameterEstimates,
+    minimise,
+    parameter_covariance,
+    solve_linear,
+    standard_error_rows,
+)
 from monitor.discovery.runs import RunData, TimeProblem, cycle_threshold
 from monitor.discovery.viscoelastic import branches_from_sls, sls_rows
 from monitor.physics.laws import CombinedLaw
 
 __all__ = ["RunData", "TimeProblem", "FittedBase", "LawBase", "TimeModel", "TimeFit", "fit_time_model",
-           "parameter_table", "cycle_threshold"]
+           "parameter_table", "parameter_estimates", "cycle_threshold", "RunBlock", "run_block", "solve_blocks",
+           "theta_key"]
 
 #: A branch's initial state is fitted only in runs at least this many relaxation times long
 #: (where its transient is seen to decay); in shorter runs the branch starts relaxed. Over a
@@ -89,11 +97,10 @@ class FittedBase:
         return (Nonlinear("relaxation_time_s", min(centre, upper), lower, upper, log=True, grid=grid),)
 
     def rubber_terms(self, problem: TimeProblem, run: RunData, theta, skew_s: float, tau_factor: float):
-        strain = problem.kinematics(run, skew_s)[0] / problem.geometry.gauge_length_mm
         tau = theta["relaxation_time_s"] * tau_factor
         area = problem.geometry.matrix_area_mm2
         return [
-            RubberTerm("relaxed_MPa", area * strain, True),
+            RubberTerm("relaxed_MPa", problem.drive(run, skew_s).rubber_column, True),
             RubberTerm("branch_MPa", area * problem.maxwell(run, tau, skew_s), True, tau),
         ]
 
@@ -190,23 +197,27 @@ class TimeModel:
         return terms, skew
 
     def design(self, problem: TimeProblem, run: RunData, theta: Mapping[str, float]) -> RunDesign:
-        """Columns of one run at nonlinear parameters ``theta``."""
+        """Columns of one run at nonlinear parameters ``theta``.
+
+        What depends on the delay alone (strain, rate, the cords' known force) is the run's
+        :meth:`TimeProblem.drive`, computed once; a stiffness factor of exactly 1 (no effect
+        that scales the rubber) leaves the rubber's columns as they are.
+        """
         terms, skew = self._terms(problem, run, theta)
-        x, v = problem.kinematics(run, skew)
-        g, cords = problem.geometry, problem.cords
-        strain, rate = x / g.gauge_length_mm, v / g.gauge_length_mm
-        known = g.total_cord_area_mm2 * (cords.modulus_MPa * strain + cords.damping_MPa_s * rate)
-        factor = np.ones(run.n_samples)
+        drive = problem.drive(run, skew)
+        strain, rate, known = drive.strain, drive.rate, drive.cord_force_N
+        factor = 1.0
         for effect in self.effects:
             factor = factor * effect.stiffness_factor(problem, run, theta)
+        scaled = not (np.isscalar(factor) and factor == 1.0)
         labels, columns, lower = [], [], []
         for term in terms:
             if term.free:
                 labels.append(term.label)
-                columns.append(factor * term.column)
+                columns.append(factor * term.column if scaled else term.column)
                 lower.append(0.0)
             else:
-                known = known + factor * term.column
+                known = known + (factor * term.column if scaled else term.column)
         for effect in self.effects:
             for label, column in effect.additive_columns(problem, run, strain, rate, theta):
                 labels.append(label)
@@ -292,12 +303,63 @@ def _stacked(problem: TimeProblem, model: TimeModel, theta, runs: Sequence[int])
     return _Stacked(designs[0].labels, X, y, designs[0].lower, sum(d.nuisance.shape[1] for d in designs))
 
 
+@dataclass(frozen=True, eq=False)
+class RunBlock:
+    """One run's least-squares problem at given nonlinear parameters, initial states profiled out.
+
+    Attributes
+    ----------
+    labels : tuple of str
+    lower : ndarray
+        Lower bounds of the shared coefficients.
+    columns, target : ndarray
+        The run's shared columns and the force they explain, its initial-state columns
+        projected out.
+    triangle : ndarray, (k + 1, k + 1)
+        ``R`` of the QR factorisation of ``[columns, target]``: the run's whole contribution to
+        the normal equations, so that the shared coefficients of any set of runs follow from
+        their triangles alone (``|X b - y|^2 = |R [b; -1]|^2``).
+    """
+
+    labels: tuple[str, ...]
+    lower: np.ndarray
+    columns: np.ndarray
+    target: np.ndarray
+    triangle: np.ndarray
+
+
+def run_block(problem: TimeProblem, model: TimeModel, run: RunData, theta: Mapping[str, float]) -> RunBlock:
+    """:class:`RunBlock` of ``run`` at ``theta``."""
+    d = model.design(problem, run, theta)
+    k = d.columns.shape[1]
+    both = np.empty((run.n_samples, k + 1))
+    both[:, :k] = d.columns
+    np.subtract(run.force_N, d.known, out=both[:, k])
+    both = _project_out(d.nuisance, both)
+    return RunBlock(d.labels, d.lower, both[:, :k], both[:, k], np.linalg.qr(both, mode="r"))
+
+
+def theta_key(parameters: Sequence[Nonlinear], theta: Mapping[str, float]) -> tuple[float, ...]:
+    """``theta`` as a key: its values in the order of ``parameters``."""
+    return tuple(float(theta[p.name]) for p in parameters)
+
+
+def solve_blocks(blocks: Sequence[RunBlock]) -> tuple[np.ndarray, np.ndarray]:
+    """Shared coefficients of some runs (bounded least squares on their stacked triangles, the
+    same solution as on their stacked samples) and the residual they leave, run after run."""
+    coef = _coefficients(blocks)
+    if coef.size == 0:
+        return coef, np.concatenate([b.target for b in blocks])
+    return coef, np.concatenate([b.target - b.columns @ coef for b in blocks])
+
+
 def fit_time_model(
     problem: TimeProblem,
     model: TimeModel,
     runs: Sequence[int],
     start: Mapping[str, float] | None = None,
     max_nfev: int | None = None,
+    shared: Mapping | None = None,
 ) -> TimeFit:
     """Fit ``model`` to ``runs`` by separable least squares.
 
@@ -311,25 +373,61 @@ def fit_time_model(
         Nonlinear parameters to start from (a fit of a smaller model or on more runs).
     max_nfev : int, optional
         Budget of the nonlinear polish.
+    shared : mapping, optional
+        ``{(run index, theta_key): RunBlock}`` already computed (the blocks at the start of
+        the held-out refits, :func:`monitor.discovery.fitting.polish_points`).
 
     Returns
     -------
     TimeFit
     """
     runs = tuple(runs)
+    params = model.parameters(problem)
+    shared = shared or {}
+    triangles: dict = {}  # the runs' triangles at every theta evaluated: the coefficients at the end
+
+    def blocks(theta):
+        key = theta_key(params, theta)
+        found = [shared.get((i, key)) or run_block(problem, model, problem.runs[i], theta) for i in runs]
+        triangles[key] = [_Triangle(b.labels, b.lower, b.triangle) for b in found]
+        return found
 
     def residual(theta):
-        stacked = _stacked(problem, model, theta, runs)
-        return solve_linear(stacked.columns, stacked.target, stacked.lower).residual
+        return solve_blocks(blocks(theta))[1]
 
-    theta = minimise(residual, model.parameters(problem), start, max_nfev)
-    stacked = _stacked(problem, model, theta, runs)
-    coef = solve_linear(stacked.columns, stacked.target, stacked.lower).coefficients
-    return TimeFit(model, theta, dict(zip(stacked.labels, map(float, coef))), runs)
+    theta = minimise(residual, params, start, max_nfev)
+    found = triangles.get(theta_key(params, theta)) or blocks(theta)
+    coef = _coefficients(found)
+    return TimeFit(model, theta, dict(zip(found[0].labels, map(float, coef))), runs)
+
+
+@dataclass(frozen=True)
+class _Triangle:
+    """What the coefficients of a set of runs need of each (:class:`RunBlock`)."""
+
+    labels: tuple[str, ...]
+    lower: np.ndarray
+    triangle: np.ndarray
+
+
+def _coefficients(blocks) -> np.ndarray:
+    """Shared coefficients from the runs' triangles (as :func:`solve_blocks`)."""
+    k = len(blocks[0].labels)
+    if k == 0:
+        return np.zeros(0)
+    R = np.vstack([b.triangle for b in blocks])
+    return solve_linear(R[:, :k], R[:, k], blocks[0].lower).coefficients
 
 
 def parameter_table(problem: TimeProblem, fit: TimeFit, noise_N: Mapping[int, float]) -> list[dict]:
-    """Every fitted parameter with its standard error, ``s^2 (J'J)^-1`` on whitened residuals.
+    """Every fitted parameter with its standard error (:func:`parameter_estimates`)."""
+    estimates = parameter_estimates(problem, fit, noise_N)
+    return list(estimates.rows[: len(estimates.names)])
+
+
+def parameter_estimates(problem: TimeProblem, fit: TimeFit, noise_N: Mapping[int, float]) -> ParameterEstimates:
+    """Every fitted parameter with its standard error, ``s^2 (J'J)^-1`` on whitened residuals,
+    their covariance, and the standard linear solid of the base (rows without standard error).
 
     The Jacobian is taken with respect to the nonlinear parameters (forward differences) and
     the shared linear coefficients, the runs' initial-state coefficients profiled out (exact
@@ -355,4 +453,7 @@ def parameter_table(problem: TimeProblem, fit: TimeFit, noise_N: Mapping[int, fl
     scale = max(1.0, float(whitened @ whitened) / dof)
     values = [float(c) for c in sol.coefficients] + [float(fit.theta[p.name]) for p in params]
     names = list(stacked.labels) + [p.name for p in params]
-    return standard_error_rows(names, values, J, scale)
+    cov = parameter_covariance(J, scale)
+    rows = standard_error_rows(names, values, J, scale, covariance=cov)
+    rows += model.base.describe(fit.theta, fit.coefficients)
+    return ParameterEstimates(tuple(names), np.array(values), cov, tuple(rows))

@@ -7,23 +7,80 @@ A standard linear solid is a spring ``q0`` in parallel with one Maxwell branch (
 
 ``m_tau`` is the stress of a Maxwell branch of unit modulus. It is linear in the strain
 history, so a model with several branches (a Prony series) is linear in its moduli for given
-relaxation times. The branch is computed with the core's exact simulator
-(:func:`monitor.physics.simulate.simulate_force`) on the unit standard linear solid
-``E_m1 = 2, E_m2 = 2, eta_m = 4 tau`` (``q0 = 1``, ``Delta = 1``): its rubber stress is
-``eps + m_tau(eps)``.
+relaxation times. The branch is the rubber stress, less ``eps``, of the unit standard linear
+solid ``E_m1 = 2, E_m2 = 2, eta_m = 4 tau`` (``q0 = 1``, ``Delta = 1``) as the core's exact
+simulator computes it (:func:`monitor.physics.simulate.simulate_force`: the Kelvin strain
+integrated exactly between samples of a Hermite-interpolated motion); :class:`BranchDrive`
+holds what the integration needs of a run's motion, computed once for the many relaxation
+times a fit tries, with the very operations of the simulator (the tests hold the two equal
+bit for bit).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+from scipy.signal import lfilter
 
 from monitor.physics.inversion import rubber_from_observables
 from monitor.physics.model import Belt, BeltGeometry, StandardLinearSolid
-from monitor.physics.simulate import SimulationState, simulate_force
+from monitor.physics.simulate import SimulationState, exponential_moments, simulate_force
 
-__all__ = ["maxwell_stress", "maxwell_modulus", "sls_from_branches", "branches_from_sls", "sls_rows"]
+__all__ = ["maxwell_stress", "maxwell_modulus", "sls_from_branches", "branches_from_sls", "sls_rows", "BranchDrive"]
 
 #: Names of the standard linear solid's parameters in a parameter table.
 SLS_NAMES = ("E_m1_MPa", "E_m2_MPa", "eta_m_MPa_s")
+
+
+@dataclass(frozen=True, eq=False)
+class BranchDrive:
+    """A run's motion as the branch integration uses it, for any relaxation time.
+
+    Attributes
+    ----------
+    step_s : float
+        The uniform sample interval (as the simulator takes it, the mean of the steps).
+    strain : ndarray
+        ``eps = x/L``.
+    start, start_rate, end, end_rate : ndarray
+        ``eps_k``, ``h deps_k``, ``eps_{k+1}`` and ``h deps_{k+1}`` of every interval.
+    """
+
+    step_s: float
+    strain: np.ndarray
+    start: np.ndarray
+    start_rate: np.ndarray
+    end: np.ndarray
+    end_rate: np.ndarray
+
+    @classmethod
+    def of(cls, t_s, displacement_mm, velocity_mm_s, geometry: BeltGeometry) -> "BranchDrive":
+        t = np.asarray(t_s, dtype=float)
+        steps = np.diff(t)
+        h = float(np.mean(steps))
+        if t.size < 2 or not h > 0 or np.max(np.abs(steps - h)) > 1e-6 * h:
+            raise ValueError("the branch needs uniformly spaced samples")
+        L = geometry.gauge_length_mm
+        eps = np.asarray(displacement_mm, dtype=float) / L
+        deps = np.asarray(velocity_mm_s, dtype=float) / L
+        return cls(h, eps, eps[:-1], h * deps[:-1], eps[1:], h * deps[1:])
+
+    def stress(self, relaxation_time_s: float) -> np.ndarray:
+        """:func:`maxwell_stress` of this motion."""
+        tau = float(relaxation_time_s)
+        a = self.step_s / tau
+        decay = np.exp(-a)
+        j0, j1, j2, j3 = exponential_moments(a)
+        w00, w10, w01, w11 = 2 * j3 - 3 * j2 + j0, j3 - 2 * j2 + j1, -2 * j3 + 3 * j2, j3 - j2
+        # the unit solid: E_m1 = 2, eta_m = 4 tau, relaxed at the first strain (kelvin strain eps_0 / 2)
+        gain = 2.0 / (4.0 * tau) * self.step_s
+        eps = self.strain
+        kelvin = np.empty_like(eps)
+        kelvin[0] = eps[0] * 2.0 / (2.0 + 2.0)
+        if eps.size > 1:
+            drive = gain * (w00 * self.start + w10 * self.start_rate + w01 * self.end + w11 * self.end_rate)
+            kelvin[1:], _ = lfilter([1.0], [1.0, -decay], drive, zi=[decay * kelvin[0]])
+        return 2.0 * (eps - kelvin) - eps
 
 
 def maxwell_stress(t_s, displacement_mm, velocity_mm_s, relaxation_time_s: float, geometry: BeltGeometry) -> np.ndarray:

@@ -7,9 +7,12 @@ data on held-out runs or temperatures, and then repeatedly
 1. scores the signature of every applicable candidate in the held-out residual (a score
    test, :mod:`monitor.discovery.diagnostics`); candidates whose signature is absent
    (``F <`` :data:`SIGNATURE_SCREEN`) are not fitted, nor any beyond the :data:`MAX_FITTED`
-   strongest;
-2. fits the current model extended by each remaining candidate, in every cross-validation
-   fold, and scores its held-out gap and test statistic;
+   strongest, nor any when the current gap leaves nothing an extension could significantly
+   remove (:mod:`monitor.discovery.pruning`);
+2. fits the current model extended by each remaining candidate to all data, then, in order of
+   their gap on that fit (a lower bound of the held-out gap), in every cross-validation fold,
+   and scores its held-out gap and test statistic; a candidate whose lower bound shows it
+   cannot win is set aside unrefitted (:mod:`monitor.discovery.pruning`);
 3. ranks the candidates by held-out gap; adds the best one only when its improvement is
    significant (:mod:`monitor.discovery.evidence`: a test against chance **and** a material
    reduction). Parsimony breaks near ties: a significant candidate with fewer parameters is
@@ -25,35 +28,22 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Sequence
 
-import numpy as np
 from threadpoolctl import threadpool_limits
 
 from monitor.discovery.data import SweepRecord, TimeSeriesRecord
-from monitor.discovery.diagnostics import sweep_diagnostics, sweep_signature, time_diagnostics, time_signature
+from monitor.discovery.domains import SweepDomain, TimeDomain
 from monitor.discovery.effects import LIBRARY, Effect
-from monitor.discovery.evidence import Comparison, GapEstimate, compare, noise_level, sweep_gap, time_gap
-from monitor.discovery.runs import TimeProblem
-from monitor.discovery.sweep import (
-    FittedSweepBase,
-    LawSweepBase,
-    SweepFit,
-    SweepModel,
-    SweepProblem,
-    fit_sweep_model,
-    sweep_parameter_table,
-)
-from monitor.discovery.timedomain import FittedBase, LawBase, TimeFit, TimeModel, fit_time_model, parameter_table
+from monitor.discovery.evidence import Comparison, GapEstimate
+from monitor.discovery.fitting import ParameterEstimates
+from monitor.discovery.model import DiscoveredModel
+from monitor.discovery.pruning import cannot_win, nothing_to_explain
+from monitor.discovery.sweep import SweepFit, SweepModel
+from monitor.discovery.timedomain import TimeFit, TimeModel
 from monitor.errors import InputDataError
 from monitor.physics.laws import CombinedLaw
 
 __all__ = ["Discovery", "DiscoveryResult", "Step", "CandidateScore"]
 
-#: Smallest noise level assumed, relative to the force's standard deviation in a run (about the
-#: resolution of a 16-bit channel): noise-free data would make every improvement "significant".
-NOISE_FLOOR = 1e-4
-#: Evaluations allowed to re-fit the nonlinear parameters in a cross-validation fold: from the
-#: fit to all data, about one Gauss-Newton step (the linear coefficients are refitted exactly).
-_FOLD_BUDGET = 3
 #: Signature score below which a candidate is not fitted: the score test's ``F`` (chi-square
 #: over its ``p`` columns, divided by ``p``) has mean 1 when the residual carries none of the
 #: effect; P(F > 3) is 0.083, 0.050, 0.029 and 0.002 for 1, 2, 3 and 8 columns.
@@ -68,13 +58,15 @@ Z_TIE = 2.0
 class CandidateScore:
     """How one candidate did at one step (on held-out data).
 
-    ``gap`` and ``comparison`` are ``None`` for a candidate screened out by its signature.
+    ``gap`` and ``comparison`` are ``None`` for a candidate screened out by its signature, or
+    set aside because it cannot win (:mod:`monitor.discovery.pruning`; ``note`` says why).
     """
 
     name: str
     signature: float
     gap: float | None = None
     comparison: Comparison | None = None
+    note: str = ""
 
     @property
     def significant(self) -> bool:
@@ -84,6 +76,8 @@ class CandidateScore:
         out = {"name": self.name, "signature_F": float(self.signature), "fitted": self.comparison is not None}
         if self.comparison is not None:
             out.update(gap=float(self.gap), **self.comparison.as_dict())
+        if self.note:
+            out["note"] = self.note
         return out
 
 
@@ -161,6 +155,12 @@ class DiscoveryResult:
     diagnostics_before, diagnostics_after : dict
         Residual diagnostics (:mod:`monitor.discovery.diagnostics`).
     source : str
+    model : DiscoveredModel
+        The final model: the base, the effects it started with and those added, fitted to all
+        the data (``model.json``, :mod:`monitor.discovery.model`).
+    started_from : DiscoveredModel, optional
+        The model the search started from (``Discovery(start=...)``): its effects were not
+        offered again, and ``gap_before`` is its held-out gap on this data.
     """
 
     domain: str
@@ -184,6 +184,8 @@ class DiscoveryResult:
     diagnostics_before: dict = field(repr=False)
     diagnostics_after: dict = field(repr=False)
     source: str = ""
+    model: DiscoveredModel | None = field(default=None, repr=False)
+    started_from: DiscoveredModel | None = field(default=None, repr=False)
 
     @property
     def gap_shrink(self) -> float:
@@ -206,6 +208,10 @@ class DiscoveryResult:
             "not_applicable": dict(self.not_applicable),
             "rejected_runs": dict(self.rejected_runs),
             "noise": {str(k): float(v) for k, v in self.noise.items()},
+            "model_effects": list(self.model.effects) if self.model is not None else list(self.effects),
+            "started_from": None if self.started_from is None else {
+                "effects": list(self.started_from.effects), "source": self.started_from.source,
+                "base": self.started_from.base_name},
         }
 
 
@@ -247,155 +253,6 @@ class Trial:
         return len(self.fit.theta) + len(self.fit.coefficients)
 
 
-class _TimeDomain:
-    """Recordings: whole runs held out, force residuals in N."""
-
-    kind = "time"
-
-    def __init__(self, record: TimeSeriesRecord, law: CombinedLaw | None):
-        self.problem = TimeProblem(record)
-        self.base = LawBase(law) if law is not None else FittedBase()
-        self.all = tuple(range(len(self.problem.runs)))
-        if len(self.all) < 3:
-            reasons = "; ".join(f"{k}: {v}" for k, v in self.problem.rejected.items())
-            raise InputDataError("discovery needs at least three runs to hold out (or one run of at least 9 load "
-                                 "cycles)" + (f"; left out: {reasons}" if reasons else ""))
-        self.noise: dict[int, float] = {}
-
-    @property
-    def metric(self) -> dict:
-        return self.problem.gap_metric
-
-    def groups(self) -> dict:
-        return {r.index: r.run_id for r in self.problem.runs}
-
-    def group_times(self) -> dict:
-        return {r.index: r.t_s - r.t_s[0] for r in self.problem.runs}
-
-    def base_model(self) -> TimeModel:
-        return TimeModel(self.base)
-
-    def applicable(self, effect: Effect) -> str | None:
-        return effect.time_applicable(self.problem)
-
-    def fit(self, model, start=None) -> TimeFit:
-        """Fit to all runs; the initial-state columns settled where the fit ends (:class:`TimeModel`)."""
-        fit = fit_time_model(self.problem, model, self.all, start=start)
-        if model.initial_states is None:
-            fit = TimeFit(model.with_initial_states(self.problem, fit.theta), fit.theta, fit.coefficients, fit.runs)
-        return fit
-
-    def heldout(self, model, full: TimeFit) -> dict:
-        out = {}
-        for fold in self.problem.folds:
-            train = [i for i in self.all if i not in fold]
-            fit = fit_time_model(self.problem, model, train, start=full.theta, max_nfev=_FOLD_BUDGET)
-            for i in fold:
-                out[i] = fit.residual(self.problem, self.problem.runs[i])
-        return out
-
-    def noise_summary(self, final: TimeFit) -> dict:
-        """Noise of the force channel in the runs of the final fit (one level), by run id."""
-        return {self.problem.runs[i].run_id: self.noise[i] for i in final.runs}
-
-    def rejected(self) -> dict:
-        return dict(self.problem.rejected)
-
-    def set_noise(self, full: TimeFit) -> None:
-        runs = self.problem.runs
-        try:
-            estimate = noise_level([full.residual(self.problem, r) for r in runs], [r.frequency_Hz for r in runs],
-                                   [r.sample_rate_Hz for r in runs])
-        except ValueError as exc:
-            raise InputDataError(f"{exc} (runs too short or sampled too slowly for their load frequency)") from None
-        floor = NOISE_FLOOR * float(np.mean([np.std(r.force_N) for r in runs]))
-        self.noise = {r.index: max(estimate, floor) for r in runs}
-
-    def gap(self, residuals) -> GapEstimate:
-        runs = self.problem.runs
-        return time_gap(residuals, {i: runs[i].frequency_Hz for i in residuals},
-                        {i: runs[i].sample_rate_Hz for i in residuals}, self.noise)
-
-    def compare(self, before, after, gap_before, gap_after, extended: TimeFit) -> Comparison:
-        return compare(before, after, self.noise, gap_before, gap_after)
-
-    def parameters(self, fit: TimeFit) -> tuple[dict, ...]:
-        return tuple(parameter_table(self.problem, fit, self.noise) + fit.model.base.describe(fit.theta, fit.coefficients))
-
-    def diagnostics(self, residuals) -> dict:
-        return time_diagnostics(self.problem, residuals, self.noise)
-
-    def signature(self, fit: TimeFit, effect: Effect, residuals) -> float:
-        return time_signature(self.problem, fit, effect, residuals, self.noise)
-
-
-class _SweepDomain:
-    """Sweeps: whole temperature levels held out, relative modulus residuals."""
-
-    kind = "sweep"
-
-    def __init__(self, record: SweepRecord, law: CombinedLaw | None):
-        self.problem = SweepProblem(record)
-        self.base = LawSweepBase(law) if law is not None else FittedSweepBase()
-
-    @property
-    def metric(self) -> dict:
-        return self.problem.gap_metric
-
-    def groups(self) -> dict:
-        return dict(self.problem.group_labels)
-
-    def group_times(self) -> dict:
-        return {}
-
-    def base_model(self) -> SweepModel:
-        return SweepModel(self.base)
-
-    def applicable(self, effect: Effect) -> str | None:
-        return effect.sweep_applicable(self.problem)
-
-    def fit(self, model, start=None) -> SweepFit:
-        return fit_sweep_model(self.problem, model, self.problem.all_points, start=start)
-
-    def heldout(self, model, full: SweepFit) -> dict:
-        out = {}
-        for group, held in self.problem.folds:
-            train = np.setdiff1d(self.problem.all_points, held)
-            fit = fit_sweep_model(self.problem, model, train, start=full.theta, max_nfev=_FOLD_BUDGET)
-            out[group] = fit.relative_residual(self.problem, held)
-        return out
-
-    def set_noise(self, full: SweepFit) -> None:
-        return None
-
-    def rejected(self) -> dict:
-        return {}
-
-    def noise_summary(self, final: SweepFit) -> dict:
-        return {"relative_residual_of_final_model": self._residual_level(final)}
-
-    def _residual_level(self, fit: SweepFit) -> float:
-        r = fit.relative_residual(self.problem, self.problem.all_points)
-        free = len(fit.theta) + sum(1 for v in fit.coefficients.values() if v > 0)
-        return float(np.sqrt(float(r @ r) / max(r.size - free, 1)))
-
-    def gap(self, residuals) -> GapEstimate:
-        return sweep_gap(residuals)
-
-    def compare(self, before, after, gap_before, gap_after, extended: SweepFit) -> Comparison:
-        level = self._residual_level(extended)
-        return compare(before, after, {g: level for g in before}, gap_before, gap_after)
-
-    def parameters(self, fit: SweepFit) -> tuple[dict, ...]:
-        return tuple(sweep_parameter_table(self.problem, fit))
-
-    def diagnostics(self, residuals) -> dict:
-        return sweep_diagnostics(self.problem, residuals)
-
-    def signature(self, fit: SweepFit, effect: Effect, residuals) -> float:
-        return sweep_signature(self.problem, fit, effect, residuals)
-
-
 class Discovery:
     """Find the effects a model lacks, on held-out data.
 
@@ -406,13 +263,22 @@ class Discovery:
     law : CombinedLaw, optional
         Start from the rubber this law predicts instead of a fitted standard linear solid.
     max_effects : int, optional
-        Stop after this many effects (default: as many as are significant).
+        Stop after this many effects added (default: as many as are significant).
+    start : DiscoveredModel, optional
+        Start from this model (a previous discovery's, :mod:`monitor.discovery.model`): its base,
+        its effects with their structure and its reference values, refitted to the data from its
+        parameters; its effects are not offered again. Not together with ``law`` (a model whose
+        base is a law holds it).
     """
 
-    def __init__(self, library: Sequence[Effect] = LIBRARY, law: CombinedLaw | None = None, max_effects: int | None = None):
+    def __init__(self, library: Sequence[Effect] = LIBRARY, law: CombinedLaw | None = None, max_effects: int | None = None,
+                 start: DiscoveredModel | None = None):
+        if start is not None and law is not None:
+            raise ValueError("give a law or a model to start from, not both")
         self.library = tuple(library)
         self.law = law
         self.max_effects = max_effects
+        self.start = start
 
     @staticmethod
     def _choose(domain, significant: list[Trial]) -> Trial | None:
@@ -427,6 +293,41 @@ class Discovery:
                 return other
         return best
 
+    @staticmethod
+    def _try(domain, model, full, residuals, gap, candidates) -> tuple[list[Trial], list[CandidateScore], list[CandidateScore]]:
+        """One round: every candidate's signature; the strongest fitted to all data, then held out
+        in order of their in-sample gap unless they cannot win (:mod:`monitor.discovery.pruning`)."""
+        screened: list[CandidateScore] = []
+        signatures = sorted(((domain.signature(full, e, residuals), k, e) for k, e in enumerate(candidates)),
+                            key=lambda item: (-item[0], item[1]))
+        noise_rms = domain.noise_rms()
+        hopeless = nothing_to_explain(gap, noise_rms)
+        fitted = []
+        for rank, (signature, _, effect) in enumerate(signatures):
+            if signature < SIGNATURE_SCREEN or rank >= MAX_FITTED or hopeless:
+                screened.append(CandidateScore(effect.name, signature, note=hopeless or ""))
+                continue
+            extended = model.with_effect(effect)
+            ext_full = domain.fit(extended, start=full.theta)
+            fitted.append((domain.in_sample(ext_full), rank, signature, effect, extended, ext_full))
+        if noise_rms is not None:
+            fitted.sort(key=lambda item: (item[0].mean_square, item[1]))
+        trials: list[Trial] = []
+        set_aside: list[CandidateScore] = []
+        for in_sample, _, signature, effect, extended, ext_full in fitted:
+            if in_sample is not None:
+                size = len(ext_full.theta) + len(ext_full.coefficients)
+                held = [(t.mean_square, t.size, domain.power(t.residuals)) for t in trials if t.score.significant]
+                reason = cannot_win(in_sample, gap, noise_rms, size, held, domain.power(in_sample.residuals), Z_TIE)
+                if reason:
+                    set_aside.append(CandidateScore(effect.name, signature, note=f"not held out: {reason}"))
+                    continue
+            ext_res = domain.heldout(extended, ext_full)
+            ext_gap = domain.gap(ext_res)
+            score = CandidateScore(effect.name, signature, ext_gap.gap, domain.compare(residuals, ext_res, gap, ext_gap, ext_full))
+            trials.append(Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap))
+        return trials, screened, set_aside
+
     def fit(self, data: TimeSeriesRecord | SweepRecord) -> DiscoveryResult:
         """Run the workflow on a recording or a sweep.
 
@@ -437,20 +338,40 @@ class Discovery:
             return self._fit(data)
 
     def _fit(self, data: TimeSeriesRecord | SweepRecord) -> DiscoveryResult:
+        start = self.start
         if isinstance(data, TimeSeriesRecord):
-            domain = _TimeDomain(data, self.law)
+            kind, make = "time", TimeDomain
         elif isinstance(data, SweepRecord):
-            domain = _SweepDomain(data, self.law)
+            kind, make = "sweep", SweepDomain
         else:
             raise TypeError(f"cannot discover effects in a {type(data).__name__}")
-        full = domain.fit(domain.base_model())
+        if start is not None:
+            start.require(kind, "the data")
+            domain = make(data, start.law if start.base == "law" else None, start.references)
+            try:
+                full = domain.fit(start.working_model(), start=start.theta)
+            except KeyError as exc:
+                raise InputDataError(f"the model lacks the parameter {exc.args[0]!r} its effects need") from None
+        else:
+            domain = make(data, self.law)
+            full = domain.fit(domain.base_model())
         model = full.model
         domain.set_noise(full)
         residuals = domain.heldout(model, full)
         gap = domain.gap(residuals)
         base_residuals, base_gap, base_fit = residuals, gap, full
+        estimates: dict[int, ParameterEstimates] = {}
+
+        def estimated(fit) -> ParameterEstimates:
+            if id(fit) not in estimates:
+                estimates[id(fit)] = domain.estimates(fit)
+            return estimates[id(fit)]
+
         not_applicable, candidates = {}, []
+        started = {e.name for e in model.effects}
         for effect in self.library:
+            if effect.name in started:
+                continue
             reason = domain.applicable(effect)
             if reason is None:
                 candidates.append(effect)
@@ -460,28 +381,15 @@ class Discovery:
         rejected: tuple[CandidateScore, ...] = ()
         limit = len(candidates) if self.max_effects is None else min(self.max_effects, len(candidates))
         while candidates and len(steps) < limit:
-            trials: list[Trial] = []
-            screened: list[CandidateScore] = []
-            signatures = sorted(((domain.signature(full, e, residuals), k, e) for k, e in enumerate(candidates)),
-                                key=lambda item: (-item[0], item[1]))
-            for rank, (signature, _, effect) in enumerate(signatures):
-                if signature < SIGNATURE_SCREEN or rank >= MAX_FITTED:
-                    screened.append(CandidateScore(effect.name, signature))
-                    continue
-                extended = model.with_effect(effect)
-                ext_full = domain.fit(extended, start=full.theta)
-                ext_res = domain.heldout(extended, ext_full)
-                ext_gap = domain.gap(ext_res)
-                score = CandidateScore(effect.name, signature, ext_gap.gap, domain.compare(residuals, ext_res, gap, ext_gap, ext_full))
-                trials.append(Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap))
+            trials, screened, set_aside = self._try(domain, model, full, residuals, gap, candidates)
             trials.sort(key=lambda t: t.mean_square)
-            scores = tuple(t.score for t in trials) + tuple(screened)
+            scores = tuple(t.score for t in trials) + tuple(set_aside) + tuple(screened)
             best = self._choose(domain, [t for t in trials if t.score.significant])
             if best is None:
                 rejected = scores
                 break
             steps.append(Step(best.effect.name, gap.gap, best.gap.gap, best.score.comparison, scores,
-                              domain.parameters(best.fit)))
+                              estimated(best.fit).rows))
             model, full, residuals, gap = best.model, best.fit, best.residuals, best.gap
             candidates = [c for c in candidates if c is not best.effect]
         return DiscoveryResult(
@@ -496,8 +404,8 @@ class Discovery:
             rejected=rejected,
             not_applicable=not_applicable,
             rejected_runs=domain.rejected(),
-            base=domain.base.name,
-            base_parameters=domain.parameters(base_fit),
+            base=domain.base.name if start is None else f"discovered model: {start.describe()}",
+            base_parameters=estimated(base_fit).rows,
             noise=domain.noise_summary(full),
             heldout_before=base_residuals,
             heldout_after=residuals,
@@ -506,4 +414,6 @@ class Discovery:
             diagnostics_before=domain.diagnostics(base_residuals),
             diagnostics_after=domain.diagnostics(residuals),
             source=getattr(data, "source", ""),
+            model=domain.discovered(full, estimated(full), gap, getattr(data, "source", "")),
+            started_from=start,
         )

@@ -24,9 +24,14 @@ MCAP
     ``belt_config`` (``[belts.<id>]`` of a belt file) win over both.
 
 Model file (``--model``)
-    JSON holding a :class:`monitor.physics.laws.CombinedLaw` (its ``to_dict()``), at the top level or
-    under ``"law"``; or the words ``paper`` / ``paper-printed`` for the paper's ST1600 law
-    (refit from the tables, or as printed).
+    A discovered model (``model.json`` of ``discover``, :class:`monitor.discovery.model.DiscoveredModel`:
+    ``kind`` ``"belt-monitor discovered model"``, ``schema_version`` 1); or JSON holding a
+    :class:`monitor.physics.laws.CombinedLaw` (its ``to_dict()``), at the top level or under
+    ``"law"``; or the words ``paper`` / ``paper-printed`` for the paper's ST1600 law (refit from
+    the tables, or as printed). :func:`write_model` and :func:`read_model` write and read a
+    discovered model (plain JSON, written atomically); a model file of another schema version,
+    naming an unknown effect or inconsistent in itself is refused with one line
+    (``InputDataError``).
 """
 from __future__ import annotations
 
@@ -38,7 +43,9 @@ import numpy as np
 import pandas as pd
 
 from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
+from monitor.discovery.model import MODEL_KIND, DiscoveredModel
 from monitor.errors import ConfigError, InputDataError
+from monitor.iotools.files import atomic_write_text
 from monitor.iotools.lab_csv import REQUIRED, numeric_column, read_csv_strings, require_columns, split_units_row
 from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
@@ -49,6 +56,8 @@ __all__ = [
     "load_sweep_csv",
     "load_mcap",
     "load_model",
+    "read_model",
+    "write_model",
     "parse_column_mapping",
     "KNOWN_EXPORTS",
     "SWEEP_COLUMNS",
@@ -286,34 +295,69 @@ def load_input(path: str | Path, mapping: Mapping[str, str] | None = None, belt:
     return _sweep_record(frame, path, mapping)
 
 
-def load_model(spec: str) -> CombinedLaw:
-    """The law to start from: ``paper``, ``paper-printed`` or a JSON file (module notes).
-
-    Raises
-    ------
-    ConfigError
-        Unreadable file, or JSON that holds no combined law.
-    """
-    if spec in ("paper", "paper-refit"):
-        return CombinedLaw.from_paper("refit")
-    if spec == "paper-printed":
-        return CombinedLaw.from_paper("printed")
-    path = Path(spec)
+def _read_json(path: Path):
     try:
-        data = json.loads(path.read_text())
+        return json.loads(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"model file not found: {path}") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the model file ({exc.strerror or exc})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+
+
+def _discovered(data, path: Path) -> DiscoveredModel:
+    try:
+        return DiscoveredModel.from_dict(data)
+    except InputDataError as exc:
+        raise InputDataError(f"{path}: {exc}") from None
+
+
+def load_model(spec: str) -> CombinedLaw | DiscoveredModel:
+    """The model to start from: ``paper``, ``paper-printed``, a discovered model or a law (module notes).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, or JSON that holds neither a discovered model nor a combined law.
+    InputDataError
+        A discovered model that cannot be used (another schema version, an unknown effect).
+    """
+    if spec in ("paper", "paper-refit"):
+        return CombinedLaw.from_paper("refit")
+    if spec == "paper-printed":
+        return CombinedLaw.from_paper("printed")
+    path = Path(spec)
+    data = _read_json(path)
     if isinstance(data, dict) and data.get("kind") == "belt-monitor baseline":
         raise ConfigError(
             f"{path}: a learned baseline predicts whole-belt observables, not rubber parameters; "
-            "give a combined law (CombinedLaw.to_dict()) or 'paper'"
+            "give a discovered model (model.json of discover), a combined law (CombinedLaw.to_dict()) or 'paper'"
         )
+    if isinstance(data, dict) and data.get("kind") == MODEL_KIND:
+        return _discovered(data, path)
     law = data.get("law", data) if isinstance(data, dict) else None
     try:
         return CombinedLaw.from_dict(law)
     except (KeyError, TypeError, ValueError, AttributeError):
-        raise ConfigError(f"{path}: holds no combined law (keys rule, reference_point, reference_values, laws)") from None
+        raise ConfigError(f"{path}: holds no combined law (keys rule, reference_point, reference_values, laws) "
+                          "and is no discovered model") from None
+
+
+def read_model(path: str | Path) -> DiscoveredModel:
+    """A discovered model from its file (``model.json`` of ``discover``).
+
+    Raises
+    ------
+    ConfigError
+        Missing or unreadable file, not JSON.
+    InputDataError
+        Not a discovered model, another schema version, an unknown effect, inconsistent content.
+    """
+    path = Path(path)
+    return _discovered(_read_json(path), path)
+
+
+def write_model(model: DiscoveredModel, path: str | Path) -> Path:
+    """Write ``model`` as plain JSON (:meth:`DiscoveredModel.to_dict`), atomically; return the path."""
+    return atomic_write_text(path, json.dumps(model.to_dict(), indent=1, allow_nan=False) + "\n")

@@ -1,9 +1,10 @@
 """Formatting of a :class:`~monitor.discovery.workflow.DiscoveryResult`: JSON and a report.
 
-Only formats: ``discovery.json`` (the contract's keys, plus context) and ``report.html``, one
-self-contained page (inline SVG figures, :mod:`monitor.reports.html`) showing the disagreement on
-held-out data before and after the effects were added, the evidence of every step and the
-diagnostics of the residual.
+Only formats: ``discovery.json`` (the contract's keys, plus context), ``model.json`` (the
+discovered model, written by :func:`monitor.iotools.discovery.write_model`) and ``report.html``,
+one self-contained page (inline SVG figures, :mod:`monitor.reports.html`) showing the
+disagreement on held-out data before and after the effects were added, the evidence of every
+step, the diagnostics of the residual, and the discovered model with how to use it.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import numpy as np
 
 from monitor.discovery.data import SweepRecord
 from monitor.discovery.effects import EFFECT_NAMES, effect_by_name
+from monitor.iotools.discovery import write_model
 from monitor.reports.html import figure_svg, html_page, html_table, new_figure
 
 __all__ = ["write_discovery", "discovery_json", "report_html"]
@@ -29,12 +31,14 @@ def discovery_json(result) -> str:
 
 
 def write_discovery(result, data, out_dir) -> dict[str, Path]:
-    """Write ``discovery.json`` and ``report.html`` into ``out_dir`` (created if needed)."""
+    """Write ``discovery.json``, ``model.json`` and ``report.html`` into ``out_dir`` (created if needed)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"json": out / "discovery.json", "report": out / "report.html"}
+    paths = {"json": out / "discovery.json", "model": out / "model.json", "report": out / "report.html"}
     paths["json"].write_text(discovery_json(result) + "\n")
-    paths["report"].write_text(report_html(result, data))
+    if result.model is not None:
+        write_model(result.model, paths["model"])
+    paths["report"].write_text(report_html(result, data, model_file=paths["model"]))
     return paths
 
 
@@ -57,14 +61,15 @@ def _gap_text(result, value: float) -> str:
     return f"{value:.3g} N"
 
 
-def report_html(result, data) -> str:
-    """The report page (see the module notes)."""
+def report_html(result, data, model_file: str | Path = "model.json") -> str:
+    """The report page (see the module notes); ``model_file``: where the model was written."""
     parts = [_summary(result)]
     if result.domain == "time":
         parts.append(_time_figures(result))
     else:
         parts.append(_sweep_figures(result, data))
     parts.append(_steps(result))
+    parts.append(_model(result, Path(model_file)))
     parts.append(_candidates(result))
     parts.append(_diagnostics(result))
     return html_page("Discovery of missing effects", "".join(parts))
@@ -77,6 +82,7 @@ def _summary(result) -> str:
         ("input", result.source or "-"),
         ("data", "recording (time domain)" if result.domain == "time" else "sweep of moduli (frequency domain)"),
         ("base model", result.base),
+        ("model written", result.model.describe() if result.model is not None else "-"),
         ("effects found, in order", found),
         ("held-out gap before", _gap_text(result, result.gap_before)),
         ("held-out gap after", _gap_text(result, result.gap_after)),
@@ -200,11 +206,50 @@ def _steps(result) -> str:
     return "".join(parts)
 
 
+def _model(result, path: Path) -> str:
+    """The discovered model: its parameters with standard errors, and how to use it."""
+    model = result.model
+    if model is None:
+        return ""
+    rows = [(p.name, p.belongs_to, _fmt(p.value, 6), _fmt(p.standard_error, 2)) for p in model.parameters]
+    started = ""
+    if result.started_from is not None:
+        started = (f" The search started from the model of {html.escape(result.started_from.source or 'a previous run')} "
+                   f"({html.escape(', '.join(result.started_from.effects) or 'no effect')}), refitted to this data.")
+    name = path.name
+    lines = []
+    if model.data == "time":
+        lines.append(f"belt-monitor simulate SCENARIO.toml --model {name} --out SIM.mcap   # recordings with its effects")
+    lines += [
+        f"belt-monitor discover INPUT --model {name} --out DIR2   # with these effects in, is anything else missing?",
+        "",
+        "from monitor.iotools.discovery import read_model",
+        f"model = read_model({name!r})",
+    ]
+    if model.data == "time":
+        lines.append("model.predict_force(t_s, displacement_mm, temperature_C=T, uncertainty=True).force_N")
+    else:
+        lines.append("model.predict_moduli(frequency_Hz, temperature_C, uncertainty=True).storage_MPa")
+    commands = "\n".join(lines)
+    refs = ", ".join(f"{k} {_fmt(v, 5) if not isinstance(v, (list, tuple)) else ' to '.join(_fmt(x, 5) for x in v)}"
+                     for k, v in model.references.items())
+    return (
+        f"<h2>The discovered model ({html.escape(name)})</h2><p>{html.escape(model.describe())}, fitted to all the data; "
+        f"{len(model.parameters)} parameters with their covariance, relative to {html.escape(refs)}.{started}</p>"
+        + html_table(["parameter", "belongs to", "value", "standard error"], rows)
+        + f"<p class='note'>Use it:</p><pre>{html.escape(commands)}</pre>"
+        "<p class='note'>Predictions outside the data it was fitted on (frequencies, amplitudes, temperatures "
+        "of the domain in the file) are flagged as extrapolated.</p>"
+    )
+
+
 def _candidates(result) -> str:
     parts = ["<h2>Candidates at each step</h2><p class='note'>Signature F: score test of the effect's columns "
              "against the held-out residual (about 1 when absent). Fitted candidates: held-out gap, z and "
              "reduction; significant = z above the threshold, at least the required reduction of the squared gap, "
-             "and a removed systematic RMS of at least the required fraction of the noise.</p>"]
+             "and a removed systematic RMS of at least the required fraction of the noise. A candidate whose gap on "
+             "the data it was fitted to (never above its held-out gap) shows it cannot win is not held out, and "
+             "none is fitted when the current gap leaves too little to explain.</p>"]
     rounds = [(f"step {k}: {s.effect}", s.candidates) for k, s in enumerate(result.steps, 1)]
     rounds.append(("last round (nothing added)", result.rejected))
     for title, cands in rounds:
@@ -213,16 +258,22 @@ def _candidates(result) -> str:
         rows = []
         for c in cands:
             comp = c.comparison
-            rows.append((c.name, _fmt(c.signature, 3), _gap_text(result, c.gap) if c.gap is not None else "not fitted",
+            held = "not held out" if c.note.startswith("not held out") else "not fitted"
+            rows.append((c.name, _fmt(c.signature, 3), _gap_text(result, c.gap) if c.gap is not None else held,
                          _fmt(comp.statistic, 3) if comp else "-",
                          f"{100 * comp.relative_reduction:.1f} %" if comp and np.isfinite(comp.relative_reduction) else "-",
-                         _fmt(comp.significant) if comp else "-"))
+                         _fmt(comp.significant) if comp else "-", c.note.removeprefix("not held out: ") or "-"))
         parts.append(f"<h3>{html.escape(title)}</h3>")
-        parts.append(html_table(["candidate", "signature F", "held-out gap", "z", "reduction", "significant"], rows))
+        parts.append(html_table(["candidate", "signature F", "held-out gap", "z", "reduction", "significant", "why not"],
+                                rows))
     if result.not_applicable:
         parts.append("<h3>Not testable on this input</h3>")
         parts.append(html_table(["effect", "why"], sorted(result.not_applicable.items())))
-    missing = [n for n in EFFECT_NAMES if n not in result.not_applicable and n not in result.effects]
+    started = set(result.started_from.effects) if result.started_from is not None else set()
+    if started:
+        parts.append(f"<p class='note'>In the model started from, not offered again: "
+                     f"{html.escape(', '.join(result.started_from.effects))}.</p>")
+    missing = [n for n in EFFECT_NAMES if n not in result.not_applicable and n not in result.effects and n not in started]
     if missing:
         parts.append(f"<p class='note'>Tested and not found: {html.escape(', '.join(missing))}.</p>")
     return "".join(parts)

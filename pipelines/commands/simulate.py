@@ -16,13 +16,17 @@ def register(subparsers) -> None:
         description=(
             "Simulate the belts of a scenario (TOML; format in monitor.datasets.scenario) with the exact "
             "time-domain model and write them as an MCAP recording in the contract's format, with "
-            "the true parameters beside it in <stem>.truth.parquet."
+            "the true parameters beside it in <stem>.truth.parquet. With --model the belts' rubber is a "
+            "discovered model (DIR/model.json of discover), each burst one run of it."
         ),
     )
     parser.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
     parser.add_argument("--out", required=True, type=Path, metavar="FILE.mcap")
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--duration", help="override the scenario's duration (e.g. 2h, 30d)")
+    parser.add_argument("--model", type=Path, metavar="MODEL.json",
+                        help="simulate every belt with this discovered model (model.json of discover) instead of "
+                             "the scenario's rubber; the truth names it")
     parser.set_defaults(func=run)
 
 
@@ -38,6 +42,10 @@ def run(args: argparse.Namespace) -> int:
         overrides["duration"] = args.duration
     if overrides:
         scenario = scenario.with_overrides(overrides)
+    if args.model is not None:
+        from monitor.iotools.discovery import read_model
+
+        scenario = scenario.with_model(read_model(args.model), name=str(args.model))
     recording, truth = write_scenario(scenario, args.out)
     print(f"recording: {recording}", file=sys.stderr)
     print(f"truth:     {truth}", file=sys.stderr)

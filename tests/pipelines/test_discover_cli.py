@@ -9,6 +9,7 @@ from mcap.writer import Writer
 
 from monitor.datasets.discovery import simulate_recording, simulate_sweep
 from pipelines.cli import main
+from tests.helpers import DMA_SWEEP
 
 CONTRACT_KEYS = {"effects", "gap_before", "gap_after", "gap_metric", "steps"}
 
@@ -144,3 +145,51 @@ def test_runs_without_load_cycles_are_left_out_with_their_reason(tmp_path):
     assert sorted(data["rejected_runs"]) == ["flat", "noisy"]
     assert "no load cycle" in data["rejected_runs"]["noisy"]
     assert data["effects"] == ["coulomb_friction"]
+
+
+def test_dma_sweep_continued_from_its_model_finds_nothing_more_and_the_same_gap(tmp_path, capsys):
+    """The real sweep: the model of a first discovery, given back with --model, is refitted to
+    the same sweep from its parameters; nothing is missing any more, and its held-out gap is the
+    first run's final one."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert main(["discover", str(DMA_SWEEP), "--out", str(first)]) == 0
+    one = json.loads((first / "discovery.json").read_text())
+    model = json.loads((first / "model.json").read_text())
+    assert model["kind"] == "belt-monitor discovered model" and model["schema_version"] == 1
+    assert [e["name"] for e in model["effects"]] == one["effects"] == one["model_effects"]
+    assert one["effects"][:2] == ["temperature_dependence", "frequency_dependence"]
+    assert len(model["covariance"]) == len(model["parameters"]) and model["spectrum_s"]
+    assert "--model model.json" in (first / "report.html").read_text()
+    capsys.readouterr()
+    assert main(["discover", str(DMA_SWEEP), "--model", str(first / "model.json"), "--out", str(second)]) == 0
+    assert "started from temperature_dependence" in capsys.readouterr().out
+    two = json.loads((second / "discovery.json").read_text())
+    assert two["effects"] == [] and two["model_effects"] == one["effects"]
+    assert two["started_from"]["effects"] == one["effects"]
+    # the same model refitted to the same points from its own optimum (optimiser tolerance)
+    assert two["gap_before"] == pytest.approx(one["gap_after"], rel=1e-4)
+    assert two["gap_after"] == two["gap_before"]
+
+
+@pytest.fixture(scope="module")
+def friction_model_data() -> dict:
+    from monitor.discovery import Discovery
+
+    return Discovery().fit(simulate_recording({"coulomb_friction": 20.0}, noise_N=15.0, seed=12).record).model.to_dict()
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"schema_version": 2}, "schema version 2; this belt-monitor reads version 1"),
+    ({"effects": [{"name": "creep", "settings": {}}]}, "unknown effect 'creep'"),
+    ({"data": "sweep", "belt": None}, "the model describes a sweep of moduli over frequency and temperature"),
+])
+def test_a_model_file_that_cannot_be_used_is_exit_3_with_one_line(tmp_path, capsys, friction_model_data, change, message):
+    path = tmp_path / "model.json"
+    path.write_text(json.dumps({**friction_model_data, **change}))
+    csv = tmp_path / "lab.csv"
+    _write_lab_csv(csv, simulate_recording({}, noise_N=15.0, seed=2).record)
+    assert main(["discover", str(csv), "--model", str(path), "--out", str(tmp_path / "out")]) == 3
+    err = capsys.readouterr().err
+    assert message in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "out" / "discovery.json").exists()

@@ -115,3 +115,77 @@ def test_degumming_fixture_is_identified_through_the_loss(tmp_path):
     assert np.max(np.abs(z)) < 5 and abs(z.mean()) < 4 * math.sqrt(3 / len(z))
     assert merged["stiffness_loss"].max() == pytest.approx(0.06)
     assert (merged["stiffness_loss"] == 0).sum() > 100 and (merged["stiffness_loss"] > 0.05).sum() > 50
+
+
+MODEL_SCENARIO = """\
+name = "modelled"
+start = "2024-03-01T00:00:00Z"
+duration = "2h"
+seed = 3
+
+[recording]
+sample_rate_hz = 10.0
+message = "packed"
+dtype = "float64"
+
+[logging]
+mode = "bursts"
+every = "20min"
+burst = "5min"
+
+[[belts]]
+belt_id = "b1"
+noise = { tension_N = 15.0, displacement_mm = 0.001, temperature_C = 0.0 }
+
+[belts.schedule]
+amplitude_mm = { cycle = [0.8, 1.1, 1.5] }
+frequency_Hz = { cycle = [0.05, 0.1, 0.15] }
+offset_mm = 1.9
+temperature_C = 20.0
+"""
+
+
+def _write_model(tmp_path, record):
+    from monitor.discovery import Discovery
+    from monitor.iotools.discovery import write_model
+
+    return write_model(Discovery().fit(record).model, tmp_path / "model.json")
+
+
+def test_simulate_with_a_discovered_model_carries_its_effect_and_names_it(tmp_path, capsys):
+    """A model holding a friction, simulated over a scenario's bursts, then discovered from the
+    base model: the friction is found again, and the truth names the model."""
+    from monitor.datasets.discovery import simulate_recording
+
+    model = _write_model(tmp_path, simulate_recording({"coulomb_friction": 20.0}, noise_N=15.0, seed=12).record)
+    toml = tmp_path / "modelled.toml"
+    toml.write_text(MODEL_SCENARIO)
+    out = tmp_path / "sim.mcap"
+    assert main(["simulate", str(toml), "--out", str(out), "--model", str(model)]) == 0
+    truth = pd.read_parquet(out.with_name("sim.truth.parquet"))
+    assert truth["model"].eq(str(model)).all() and truth["model_effects"].eq("coulomb_friction").all()
+    assert set(truth["burst"]) == set(range(6))
+    capsys.readouterr()
+    assert main(["discover", str(out), "--out", str(tmp_path / "found")]) == 0
+    found = json.loads((tmp_path / "found" / "discovery.json").read_text())
+    assert found["effects"] == ["coulomb_friction"]
+
+
+def test_simulate_refuses_a_model_it_cannot_simulate(tmp_path, capsys):
+    from monitor.datasets.discovery import simulate_recording, simulate_sweep
+
+    toml = tmp_path / "modelled.toml"
+    toml.write_text(MODEL_SCENARIO)
+    sweep = _write_model(tmp_path, simulate_sweep(relative_noise=0.005, seed=1).record)
+    assert main(["simulate", str(toml), "--out", str(tmp_path / "a.mcap"), "--model", str(sweep)]) == 3
+    err = capsys.readouterr().err
+    assert "describes a sweep" in err and err.count("\n") == 1
+    recording = _write_model(tmp_path, simulate_recording(noise_N=15.0, seed=2).record)
+    continuous = tmp_path / "continuous.toml"
+    continuous.write_text(MODEL_SCENARIO.replace('mode = "bursts"', 'mode = "continuous"'))
+    assert main(["simulate", str(continuous), "--out", str(tmp_path / "b.mcap"), "--model", str(recording)]) == 2
+    assert "bursts" in capsys.readouterr().err
+    recording.write_text(recording.read_text().replace('"schema_version": 1', '"schema_version": 7'))
+    assert main(["simulate", str(toml), "--out", str(tmp_path / "c.mcap"), "--model", str(recording)]) == 3
+    assert "schema version 7" in capsys.readouterr().err
+    assert not any((tmp_path / name).exists() for name in ("a.mcap", "b.mcap", "c.mcap"))
