@@ -1,6 +1,14 @@
-"""Reading a job's results store: the fleet's status and a belt's maintenance report."""
+"""Reading a job's results store: each belt's latest state, the fleet's status and a belt's report.
+
+Every reader reads only what it shows: :func:`latest_states` the belts' state files
+(``_belts/<id>.json``, no windows at all), :func:`fleet_status` adds each belt's windows and
+rejects of the last 24 h before its last data (only the month partitions, and inside them the
+row groups, that can hold them), :func:`belt_report` one belt's evidence bins and alerts from
+``--since`` on. None of them grows with the years a store holds.
+"""
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -8,48 +16,89 @@ import pandas as pd
 from monitor.errors import InputDataError
 from monitor.store import ResultsStore
 
-__all__ = ["fleet_status", "format_status", "belt_report"]
+__all__ = ["BeltLatest", "latest_states", "fleet_status", "format_status", "belt_report"]
 
 #: Data quality is summarised over this span before each belt's last data.
 QUALITY_SPAN = pd.Timedelta("24h")
 
 
+@dataclass(frozen=True)
+class BeltLatest:
+    """A belt as the last run that had its data left it (from ``_belts/<id>.json``).
+
+    Attributes
+    ----------
+    belt_id : str
+    last_data : str or None
+        End of its latest window (ISO-8601 UTC).
+    level : str
+        Alert level of its latest bin (``ok``, ``watch``, ``warning``, ``alarm``).
+    cause : str or None
+    risk : float or None
+        Risk of its latest window with detection.
+    baseline : str or None
+        ``learned`` or ``paper``.
+    description : dict
+        The belt description used (docs/contract.md keys).
+    open_alerts : tuple of dict
+        Records of the alert episodes still open.
+    counts : dict
+        ``windows`` (with detection), ``rejects`` and ``late`` (windows stored without detection), in total.
+    notes : tuple of str
+        Detection's notes of that run (e.g. the paper-baseline caution).
+    last_reject : str or None
+    """
+
+    belt_id: str
+    last_data: str | None = None
+    level: str = "ok"
+    cause: str | None = None
+    risk: float | None = None
+    baseline: str | None = None
+    description: dict = field(default_factory=dict)
+    open_alerts: tuple = ()
+    counts: dict = field(default_factory=dict)
+    notes: tuple = ()
+    last_reject: str | None = None
+
+    @classmethod
+    def from_entry(cls, belt_id: str, entry: dict) -> "BeltLatest":
+        return cls(belt_id, entry.get("last_data"), entry.get("level", "ok"), entry.get("cause"), entry.get("risk"),
+                   entry.get("baseline"), dict(entry.get("description") or {}), tuple(entry.get("open_alerts") or ()),
+                   dict(entry.get("counts") or {}), tuple(entry.get("notes") or ()), entry.get("last_reject"))
+
+
 def _open_store(root) -> ResultsStore:
-    store = ResultsStore(root)
-    if not store.manifest_path.exists():
-        raise InputDataError(f"{root}: not a results store (no _manifest.json); run 'belt-monitor job run' first")
-    return store
+    return ResultsStore(root).require()
+
+
+def latest_states(root) -> list[BeltLatest]:
+    """The latest state of every belt, by belt id, without reading any window."""
+    return [BeltLatest.from_entry(b, e) for b, e in sorted(_open_store(root).belts().items())]
 
 
 def fleet_status(root) -> list[dict]:
-    """One row per belt: last data, last risk, alert level and cause, data quality, open alerts."""
-    store = _open_store(root)
-    manifest = store.manifest()
-    open_alerts: dict = {}
-    for record in manifest.get("alerts", []):
-        if record.get("open"):
-            open_alerts.setdefault(record["belt_id"], []).append(f"{record['level']} ({record['cause']})")
+    """One row per belt: last data, last risk, alert level and cause, data quality, open alerts (of one commit)."""
+    return _open_store(root).consistent(_status)
+
+
+def _status(store) -> list[dict]:
     rows = []
-    for belt_id, entry in sorted(manifest.get("belts", {}).items()):
-        w = store.read("windows", belt_id=belt_id, columns=["t_end", "risk", "late_data"], last_days=2)
-        r = store.read("rejects", belt_id=belt_id, columns=["t_end", "reason"], last_days=2)
-        row = {"belt_id": belt_id, "last_data": entry.get("last_data"), "level": entry.get("level", "ok"),
-               "cause": entry.get("cause"), "baseline": entry.get("baseline"), "risk": None,
-               "windows_24h": 0, "rejects_24h": 0, "reject_fraction_24h": None, "main_reject_reason": None,
-               "open_alerts": open_alerts.get(belt_id, [])}
-        if len(w):
-            live = w[~w["late_data"].astype(bool)] if "late_data" in w else w
-            if len(live) and "risk" in live:
-                row["risk"] = round(float(live["risk"].iloc[-1]), 3)
-            end = w["t_end"].max()
-            row["windows_24h"] = int((w["t_end"] > end - QUALITY_SPAN).sum())
+    for belt in (BeltLatest.from_entry(b, e) for b, e in sorted(store.belts().items())):
+        row = {"belt_id": belt.belt_id, "last_data": belt.last_data, "level": belt.level, "cause": belt.cause,
+               "baseline": belt.baseline, "risk": belt.risk, "windows_24h": 0, "rejects_24h": 0,
+               "reject_fraction_24h": None, "main_reject_reason": None,
+               "open_alerts": [f"{a['level']} ({a['cause']})" for a in belt.open_alerts]}
+        ends = [pd.Timestamp(t) for t in (belt.last_data, belt.last_reject) if t]
+        if ends:
+            start = max(ends) - QUALITY_SPAN + pd.Timedelta(1, "ns")  # t_end > end - 24 h
+            w = store.read("windows", belt.belt_id, since=start, columns=["t_end"], time_column="t_end")
+            r = store.read("rejects", belt.belt_id, since=start, columns=["t_end", "reason"], time_column="t_end")
+            row["windows_24h"], row["rejects_24h"] = len(w), len(r)
             if len(r):
-                recent = r[r["t_end"] > end - QUALITY_SPAN]
-                row["rejects_24h"] = len(recent)
-                if len(recent):
-                    row["main_reject_reason"] = str(recent["reason"].value_counts().index[0])
-            total = row["windows_24h"] + row["rejects_24h"]
-            row["reject_fraction_24h"] = round(row["rejects_24h"] / total, 3) if total else None
+                row["main_reject_reason"] = str(r["reason"].value_counts().index[0])
+            total = len(w) + len(r)
+            row["reject_fraction_24h"] = round(len(r) / total, 3) if total else None
         rows.append(row)
     return rows
 
@@ -78,42 +127,46 @@ def format_status(rows: list[dict]) -> str:
 def belt_report(root, belt_id: str, since: str | None = None, out: str | Path = "report.html") -> Path:
     """Regenerate a belt's maintenance report from the store.
 
-    Detection is run again over every window and reject the store holds for the belt, from
-    the start, with the baseline the job used (kept in the store): the same bins and alerts as
-    the runs that wrote it (late data, which those runs stored without detection, is included
-    in its place). ``since`` limits what the report shows.
+    The report is drawn from the evidence bins and alerts the job's runs committed (the very
+    bins and alerts its detection produced, and notified), from ``since`` on: only the
+    belt's partitions of those months are read. Late data (stored without detection) is
+    counted in a note.
     """
-    from monitor.detection import Detector, baseline_for
-    from monitor.identification.frames import empty_windows_frame
+    from monitor.detection import Alert, baseline_for
     from monitor.iotools.detection_files import read_baselines
     from monitor.physics.description import BeltDescription
     from monitor.reports.maintenance import write_maintenance_report
 
     store = _open_store(root)
-    manifest = store.manifest()
-    if belt_id not in manifest.get("belts", {}):
-        known = ", ".join(sorted(manifest.get("belts", {}))) or "none"
-        raise InputDataError(f"{root}: no belt {belt_id!r} in the store (belts: {known})")
-    windows = store.read("windows", belt_id=belt_id)
-    rejects = store.read("rejects", belt_id=belt_id)
-    keep = [c for c in empty_windows_frame().columns if c in windows.columns]
-    windows = windows[keep] if len(windows) else windows
-    if len(rejects):
-        rejects = rejects[rejects["reason"] != "non_positive_stiffness"]  # the detector adds these again
-    baseline_file = store.root / "baselines" / f"{belt_id}.json"
-    own = read_baselines(baseline_file) if baseline_file.exists() else {}
-    description = BeltDescription.from_mapping(manifest["belts"][belt_id].get("description", {}))
-    baseline = baseline_for(belt_id, own, description)
-    result = Detector({belt_id: baseline}).process(windows, rejects)
-    bins, alerts = result.bins, list(result.alerts)
+    start = None
     if since is not None:
         try:
             start = pd.Timestamp(since)
         except ValueError:
             raise InputDataError(f"--since: not a date: {since!r}") from None
         start = start.tz_localize("UTC") if start.tzinfo is None else start.tz_convert("UTC")
-        bins = bins[bins["bin_start"] >= start] if len(bins) else bins
-        alerts = [a for a in alerts if pd.Timestamp(a.t_last) >= start]
-    return write_maintenance_report(Path(out), bins, alerts, {belt_id: baseline.describe()}, result.notes,
-                                    title=f"Belt {belt_id}: condition report")
 
+    def read(view):
+        try:
+            entry = view.belt(belt_id)
+        except InputDataError:  # not a name a belt can have
+            entry = None
+        if entry is None:
+            return None, sorted(view.belts()), None
+        return entry, view.bins(belt_id, since=start), view.alerts(belt_id, since=start)
+
+    entry, bins, records = store.consistent(read)
+    if entry is None:
+        raise InputDataError(f"{root}: no belt {belt_id!r} in the store (belts: {', '.join(bins) or 'none'})")
+    alerts = [Alert.from_record(a) for a in records]
+    baseline_file = store.root / "baselines" / f"{belt_id}.json"
+    own = read_baselines(baseline_file) if baseline_file.exists() else {}
+    baseline = baseline_for(belt_id, own, BeltDescription.from_mapping(entry.get("description", {})))
+    notes = list(entry.get("notes") or [])
+    late = int((entry.get("counts") or {}).get("late", 0))
+    if late:
+        notes.append(f"{late} window(s) arrived after detection had passed their time: stored, not in this evidence")
+    if len(bins) and "complete" in bins:
+        bins = bins.assign(complete=bins["complete"].astype(bool))
+    return write_maintenance_report(Path(out), bins, alerts, {belt_id: baseline.describe()}, tuple(notes),
+                                    title=f"Belt {belt_id}: condition report")

@@ -2,20 +2,24 @@
 
 ``belt-monitor job run JOB.toml`` (spec format in :mod:`pipelines.jobspec`):
 
-1. take the job's lock (a second run exits with a clear message) and finish or discard
-   what a killed run left behind (:meth:`monitor.store.ResultsStore.recover`);
-2. find the input files that are new or changed since the last run and have settled;
+1. take the store's lock (a second run exits with a clear message) and finish or discard
+   what a killed commit left behind (:meth:`monitor.store.ResultsStore.recover`);
+2. list the inputs and find the files that are new or changed since the last run and have
+   settled (:func:`select_new_files`; the ledger's records are read only for the days of
+   modification in which something changed, :mod:`monitor.store.ledger`);
 3. identify them, one task per file, on an engine: in this process (``local``) or on a
    dask.distributed cluster (``dask``); a task is :func:`process_file` (the replay without
    detection), so both engines give identical windows;
 4. run detection over the new windows in time order, one task per belt on the same engine
-   (:func:`detect_belt`; belts are independent), each resuming from its state committed by
-   the previous run (so seven daily runs give the windows, risks and alerts of one run over
-   the week);
-5. commit windows, rejects, alerts, the new state and the list of processed files in one
-   staged commit (a kill at any point leaves the store as before or as after);
+   (:func:`detect_belt`; belts are independent), each resuming from the belt's state
+   committed by the previous run (so seven daily runs give the windows, risks and alerts of
+   one run over the week);
+5. commit windows, rejects, the evidence bins, alerts, each belt's new state, the ledger
+   records of the files and the alerts to notify in one staged commit (a kill at any point
+   leaves the store as before or as after);
 6. notify each new alert once committed: append it to the alerts file and run the alert
-   command (at-least-once: a kill between the commit and the notification re-sends it).
+   command (at-least-once: a kill between the commit and the notification re-sends it);
+7. compact the partitions the run wrote that hold ``[compaction] parts`` files or more.
 
 Each input file is processed on its own: a window never spans two files. Late data (windows
 older than what detection has already processed for that belt, e.g. a file that arrives a
@@ -24,13 +28,15 @@ day late or is rewritten) is stored with ``late_data`` true and no detection col
 from __future__ import annotations
 
 import hashlib
+import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from monitor.detection import (
     Alert,
@@ -39,23 +45,22 @@ from monitor.detection import (
     Detector,
     DetectorState,
     alert_key,
-    alerts_to_jsonl,
     baseline_for,
     merge_alert_records,
 )
-from monitor.errors import InputDataError
+from monitor.errors import InputDataError, MonitorError
 from monitor.identification.stream import identify_frames
 from monitor.iotools.detection_files import read_baselines
 from monitor.iotools.recording import read_recordings
 from monitor.physics.description import BeltDescription
-from monitor.store import ResultsStore
+from monitor.store import FileRecord, InputFile, LedgerPlan, ResultsStore
 from monitor.times import iso_utc, times_ns
 from pipelines.engines import make_engine
 from pipelines.jobspec import JobSpec
 from pipelines.notify import notify
 
 __all__ = ["FileOutcome", "process_file", "BeltDetection", "detect_belt", "run_job", "JobRunReport", "select_new_files",
-           "file_key"]
+           "FileSelection", "file_key", "fleet_detector_state"]
 
 def file_key(path: str | Path) -> str:
     """The deterministic key of an input file's parts (a digest of its resolved path)."""
@@ -130,13 +135,6 @@ def process_file(path: str, belt_overrides: dict | None = None) -> FileOutcome:
     return FileOutcome(*identity, frames.windows, frames.rejects, tuple(report.lost_lines()),
                        tuple(report.ignored_topics), descriptions, None, time.perf_counter() - started)
 
-
-
-
-
-
-
-
 @dataclass(frozen=True)
 class JobRunReport:
     """What one run of a job did."""
@@ -152,6 +150,7 @@ class JobRunReport:
     belts: dict
     elapsed_s: float
     notes: tuple = ()
+    compaction: str | None = None
 
     def lines(self) -> list[str]:
         """A short summary for a person."""
@@ -164,6 +163,8 @@ class JobRunReport:
             out.append(f"  left for the next run (still being written): {len(self.skipped_unsettled)} file(s)")
         if self.late_windows:
             out.append(f"  late data: {self.late_windows} window(s) older than what was already monitored (stored, not detected)")
+        if self.compaction:
+            out.append(f"  store: {self.compaction}")
         for belt_id, b in sorted(self.belts.items()):
             out.append(f"  belt {belt_id}: {b['level']}" + (f" ({b['cause']})" if b.get("cause") else "")
                        + f", last data {b['last_data']}")
@@ -172,22 +173,64 @@ class JobRunReport:
         return out
 
 
-def select_new_files(spec: JobSpec, manifest: dict, now: float | None = None) -> tuple[list[Path], list[Path]]:
-    """Files to process (new or changed since their last processing) and files not yet settled."""
+@dataclass(frozen=True)
+class FileSelection:
+    """What a run is to do with its inputs (:func:`select_new_files`).
+
+    Attributes
+    ----------
+    todo : tuple of Path
+        New or changed files to process.
+    unsettled : tuple of Path
+        Files still being written (left for the next run).
+    touched : tuple of FileRecord
+        Files whose modification time changed but not their content: records to commit.
+    previous : dict
+        ``{resolved path: FileRecord}`` of the earlier processing of each changed file in ``todo``.
+    plan : LedgerPlan
+    """
+
+    todo: tuple
+    unsettled: tuple
+    touched: tuple
+    previous: dict
+    plan: LedgerPlan
+
+
+def select_new_files(spec: JobSpec, store: ResultsStore, now: float | None = None) -> FileSelection:
+    """Files to process (new or changed since their last processing), and files not yet settled.
+
+    Every input is listed (``stat``), but the ledger is read only for the days of modification
+    whose digest changed (:func:`monitor.store.ledger.plan`). A file whose modification time
+    changed but whose size and content did not (a touch, a copy) is recorded, not processed.
+    """
     now = time.time() if now is None else now
-    todo, unsettled = [], []
-    for path in spec.input_files():
-        st = path.stat()
-        if now - st.st_mtime < spec.settle_s:
-            unsettled.append(path)
-            continue
-        known = manifest["files"].get(str(path.resolve()))
-        if known and known["size"] == st.st_size and known["mtime_ns"] == st.st_mtime_ns:
-            continue
-        if known and known["size"] == st.st_size and known.get("sha256") == _digest(path):
-            continue  # touched, not changed
-        todo.append(path)
-    return todo, unsettled
+    listing, paths, settled, folders = [], {}, {}, {}
+    for path, st, link in spec.input_listing():
+        if link:
+            resolved = os.path.realpath(path)
+        else:  # the folder resolved once for all its files
+            folder, name = os.path.split(path)
+            if folder not in folders:
+                folders[folder] = os.path.realpath(folder)
+            resolved = os.path.join(folders[folder], name)
+        f = InputFile(resolved, st.st_size, st.st_mtime_ns)
+        listing.append(f)
+        paths[resolved], settled[resolved] = path, now - st.st_mtime >= spec.settle_s
+    plan = store.ledger_plan(listing)
+    todo, unsettled, touched, previous = [], [], [], {}
+    for f in plan.new:
+        (todo if settled[f.path] else unsettled).append(paths[f.path])
+    for f, record in plan.changed:
+        if not settled[f.path]:
+            unsettled.append(paths[f.path])
+        elif record.size == f.size and record.sha256 and _digest(Path(paths[f.path])) == record.sha256:
+            touched.append(replace(record, mtime_ns=f.mtime_ns, status="touched"))
+        else:
+            todo.append(paths[f.path])
+            previous[f.path] = record
+    return FileSelection(tuple(map(Path, sorted(todo))), tuple(map(Path, sorted(unsettled))), tuple(touched),
+                         previous, plan)
 
 
 def _baselines(spec: JobSpec) -> tuple[dict, dict]:
@@ -266,10 +309,12 @@ def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, base
         late = w[old_w].assign(late_data=True) if np.any(old_w) else late
         w, r = (w[~old_w] if len(w) else w), (r[~old_r] if len(r) else r)
     detected = pd.DataFrame()
-    if len(w) or len(r):
-        detected = detector.update(w if len(w) else None, r if len(r) else None)  # extra columns pass through
+    if len(w) or len(r):  # every window with its bin's outcome; extra columns pass through
+        result = detector.process(w if len(w) else None, r if len(r) else None)
+        detected = result.windows if result.windows is not None else detected
         detected = detected.assign(late_data=False) if len(detected) else detected
-    result = detector.finish()
+    else:
+        result = detector.finish()
     if len(result.rejects) and len(windows):
         sources = windows[["belt_id", "t_start", "t_end", "_source"]].drop_duplicates(["belt_id", "t_start", "t_end"])
         rejects = _concat([rejects, result.rejects.merge(sources, on=["belt_id", "t_start", "t_end"], how="left")])
@@ -279,41 +324,35 @@ def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, base
                          tuple(a.to_record() for a in result.alerts), result.bins, tuple(result.notes), len(late))
 
 
-def _detection_tasks(outcomes, manifest, baselines, descriptions):
+
+def _detection_tasks(outcomes, belts: dict, baselines, descriptions):
     """Arguments of :func:`detect_belt` for every belt with new data."""
-    states = (manifest.get("detector_state") or {}).get("belts", {})
     windows = _concat([o.windows.assign(_source=o.key) for o in outcomes if len(o.windows)])
     rejects = _concat([o.rejects.assign(_source=o.key) for o in outcomes if len(o.rejects)])
-    belts = sorted({str(b) for frame in (windows, rejects) if "belt_id" in frame for b in frame["belt_id"]})
+    ids = sorted({str(b) for frame in (windows, rejects) if "belt_id" in frame for b in frame["belt_id"]})
     columns = ([], [], [], [], [])
-    for belt_id in belts:
+    for belt_id in ids:
         baseline = baseline_for(belt_id, baselines, BeltDescription.from_mapping(descriptions.get(belt_id, {})))
         for column, value in zip(columns, (
             belt_id,
             windows[windows["belt_id"] == belt_id] if len(windows) else windows,
             rejects[rejects["belt_id"] == belt_id] if len(rejects) else rejects,
             baseline,
-            states.get(belt_id),
+            (belts.get(belt_id) or {}).get("state"),
         )):
             column.append(value)
     return columns
 
 
-def _combined_state(manifest, detections) -> dict:
-    """The detector state of the whole fleet: the belts of this run updated, the others kept."""
-    previous = manifest.get("detector_state") or {}
-    state = DetectorState.from_dict(previous) if previous else DetectorState(parameters=DetectionParameters().to_dict())
-    belts = dict(state.belts)
-    for d in detections:
-        if d.state is not None:
-            belts[d.belt_id] = BeltState.from_dict(d.state)
+def fleet_detector_state(store: ResultsStore) -> dict:
+    """The detector state of the whole fleet (``DetectorState.to_dict()``), from the belts' committed states."""
+    belts = {b: BeltState.from_dict(r["state"]) for b, r in store.belts().items() if r.get("state")}
     return DetectorState(belts, DetectionParameters().to_dict()).to_dict()
 
 
 def _concat(frames) -> pd.DataFrame:
     frames = [f for f in frames if len(f)]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-
 
 
 
@@ -343,112 +382,160 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
     own_engine = engine is None
     with store.lock(f"job {spec.name}"):
         recovered = tuple(store.recover())
-        manifest = store.manifest()
-        todo, unsettled = select_new_files(spec, manifest, now)
+        selection = select_new_files(spec, store, now)
+        todo = selection.todo
         baselines, baseline_texts = _baselines(spec)
         overrides = {b: dict(c.overrides) for b, c in spec.belts.items() if c.overrides}
+        belts = store.belts()
         bar = _progress(len(todo), progress)
-        engine = make_engine(spec.engine, spec.scheduler, spec.workers) if own_engine else engine
-        try:
-            outcomes = engine.map(process_file, [str(p) for p in todo], [overrides] * len(todo),
-                                  progress=bar.update if bar is not None else None)
-            if bar is not None:
-                bar.close()
-                bar = None
+        outcomes, detections = [], []
+        if todo:
+            engine = make_engine(spec.engine, spec.scheduler, spec.workers) if own_engine else engine
+            try:
+                outcomes = engine.map(process_file, [str(p) for p in todo], [overrides] * len(todo),
+                                      progress=bar.update if bar is not None else None)
+                if bar is not None:
+                    bar.close()
+                    bar = None
+                descriptions = {}
+                for o in outcomes:
+                    descriptions.update(o.descriptions)
+                detections = engine.map(detect_belt, *_detection_tasks(outcomes, belts, baselines, descriptions))
+            finally:
+                if bar is not None:
+                    bar.close()
+                if own_engine:
+                    engine.close()
+        else:
             descriptions = {}
-            for o in outcomes:
-                descriptions.update(o.descriptions)
-            detections = engine.map(detect_belt, *_detection_tasks(outcomes, manifest, baselines, descriptions))
-        finally:
-            if bar is not None:
-                bar.close()
-            if own_engine:
-                engine.close()
         windows = _concat([d.windows for d in detections])
         rejects = _concat([d.rejects for d in detections])
-        bins = _concat([d.bins for d in detections])
-        late = sum(d.late for d in detections)
-        new_records = [Alert.from_record(a) for d in detections for a in d.alerts]
-        notes = tuple(n for d in detections for n in d.notes)
-
-        run = store.begin()
-        _stage_files(run, outcomes, windows, rejects, manifest)
-        for belt_id, text in baseline_texts.items():
-            run.write_side_file(f"baselines/{belt_id}.json", text)
-        previous = [Alert.from_record(r) for r in manifest.get("alerts", [])]
-        merged = merge_alert_records(previous + new_records)
-        known = {a.key for a in previous}
-        new = [a.to_record() for a in merged if a.key not in known]
-        run.manifest["alerts"] = [a.to_record() for a in merged]
-        run.manifest["pending_notifications"] = list(manifest.get("pending_notifications", [])) + new
-        run.manifest["detector_state"] = _combined_state(manifest, detections)
-        belts = _belt_entries(manifest.get("belts", {}), descriptions, baselines, windows, bins)
-        run.manifest["belts"] = belts
-        run.commit(alerts_jsonl=alerts_to_jsonl(merged))
-        _send_pending(store, spec, stream, alerts_to_jsonl(merged))
+        new: list[dict] = []
+        compaction = None
+        if outcomes or selection.touched or selection.plan.days_read:
+            run = store.begin()
+            records = _stage_files(run, outcomes, windows, rejects, selection.previous)
+            store.record_files(run, selection.plan, records + list(selection.touched))
+            new = _stage_belts(run, belts, detections, descriptions, baselines, baseline_texts)
+            if new:
+                run.put_json("_outbox.json", {"pending": store.outbox() + new})
+            run.commit()
+            belts = store.belts()
+            _send_pending(store, spec, stream)
+            if spec.compact_parts:
+                compaction = _compact(store, spec, run.partitions)
+        else:
+            _send_pending(store, spec, stream)
     unusable = {o.path: o.error for o in outcomes if o.error}
+    late = sum(d.late for d in detections)
     return JobRunReport(
-        processed=tuple(o.path for o in outcomes), skipped_unsettled=tuple(map(str, unsettled)), unusable=unusable,
-        windows=int((~windows["late_data"]).sum()) if len(windows) else 0, rejects=len(rejects), late_windows=late,
-        new_alerts=tuple(new), recovered=recovered,
+        processed=tuple(o.path for o in outcomes), skipped_unsettled=tuple(map(str, selection.unsettled)),
+        unusable=unusable, windows=int((~windows["late_data"].astype(bool)).sum()) if len(windows) else 0,
+        rejects=len(rejects), late_windows=late, new_alerts=tuple(new), recovered=recovered,
         belts={b: {"level": e.get("level", "ok"), "cause": e.get("cause"), "last_data": e.get("last_data")}
                for b, e in belts.items()},
-        elapsed_s=time.perf_counter() - started, notes=notes,
+        elapsed_s=time.perf_counter() - started, notes=tuple(n for d in detections for n in d.notes),
+        compaction=compaction,
     )
 
 
-def _stage_files(run, outcomes, windows: pd.DataFrame, rejects: pd.DataFrame, manifest: dict) -> None:
-    """Stage each processed file's parts (per belt and day) and its manifest entry; retire the parts
-    an earlier processing of the same file wrote that this one does not overwrite."""
+def _stage_files(run, outcomes, windows: pd.DataFrame, rejects: pd.DataFrame, previous: dict) -> list[FileRecord]:
+    """Stage each processed file's parts (per belt and month) and return its ledger record; the
+    rows an earlier processing of the same file left in partitions this one does not write are retired."""
+    records = []
     for o in outcomes:
         resolved = str(Path(o.path).resolve())
-        parts = []
+        parts, counts = [], {}
         for kind, frame in (("windows", windows), ("rejects", rejects)):
-            if not len(frame):
-                continue
-            mine = frame[frame["_source"] == o.key]
-            for belt_id, part in mine.groupby("belt_id", sort=True):
-                parts += run.write_parts(kind, str(belt_id), part.drop(columns=["_source"]), key=o.key)
-        old = manifest["files"].get(resolved, {}).get("parts", [])
-        run.retire(set(old) - set(parts))
-        run.manifest["files"][resolved] = {
-            "size": o.size, "mtime_ns": o.mtime_ns, "sha256": o.sha256, "key": o.key,
-            "parts": parts, "error": o.error, "lost": list(o.lost), "run": manifest["runs"] + 1,
-            "windows": int((windows["_source"] == o.key).sum()) if len(windows) else 0,
-        }
+            mine = frame[frame["_source"] == o.key] if len(frame) else frame
+            counts[kind] = len(mine)
+            for belt_id, part in (mine.groupby("belt_id", sort=True) if len(mine) else ()):
+                parts += run.write_parts(kind, str(belt_id), part, key=o.key)
+        old = previous.get(resolved)
+        for partition in sorted(set(old.parts) - set(parts)) if old is not None else ():
+            run.retire_source(partition, old.key)
+        records.append(FileRecord(resolved, o.key, o.size, o.mtime_ns, o.sha256, "processed", o.error, tuple(o.lost),
+                                  tuple(sorted(parts)), counts["windows"], counts["rejects"]))
+    return records
 
 
-def _belt_entries(previous: dict, descriptions: dict, baselines: dict, windows: pd.DataFrame,
-                  bins: pd.DataFrame) -> dict:
-    """Each belt's entry of the manifest: last data, description, baseline source, level and cause now."""
-    belts = dict(previous)
-    for belt_id in sorted(set(descriptions) | set(belts)):
-        entry = dict(belts.get(belt_id, {}))
-        mine = windows[windows["belt_id"] == belt_id] if len(windows) else windows
-        if len(mine):
-            entry["last_data"] = iso_utc(mine["t_end"].max())
+def _stage_belts(run, belts: dict, detections, descriptions: dict, baselines: dict, texts: dict) -> list[dict]:
+    """Stage the new state of every belt with new data, its bins and alerts; return the alerts never seen before."""
+    detected = {d.belt_id: d for d in detections}
+    new = []
+    for belt_id in sorted(set(descriptions) | set(detected)):
+        entry = dict(belts.get(belt_id) or {"belt_id": belt_id, "level": "ok", "cause": None, "risk": None,
+                                            "counts": {"windows": 0, "rejects": 0, "late": 0}, "open_alerts": []})
         if belt_id in descriptions:
             entry["description"] = descriptions[belt_id]
         entry["baseline"] = "learned" if belt_id in baselines else "paper"
-        mine_bins = bins[bins["belt_id"] == belt_id] if len(bins) else bins
-        if len(mine_bins):
-            last = mine_bins.iloc[-1]
-            entry["level"] = str(last["alert_level"])
-            entry["cause"] = None if pd.isna(last["cause"]) else str(last["cause"])
-        entry.setdefault("level", "ok")
-        belts[belt_id] = entry
-    return belts
+        if belt_id in texts:
+            digest = hashlib.sha256(texts[belt_id].encode()).hexdigest()
+            if entry.get("baseline_sha256") != digest:
+                run.write_side_file(f"baselines/{belt_id}.json", texts[belt_id])
+                entry["baseline_sha256"] = digest
+        d = detected.get(belt_id)
+        if d is not None:
+            _update_entry(entry, d)
+            previous = {alert_key(a) for a in entry.get("open_alerts", [])}
+            alerts = merge_alert_records(Alert.from_record(a) for a in d.alerts)
+            records = [a.to_record() for a in alerts]
+            new += [r for r in records if alert_key(r) not in previous]
+            opened = {alert_key(a): a for a in entry.get("open_alerts", [])} | {alert_key(r): r for r in records}
+            entry["open_alerts"] = [r for r in opened.values() if r.get("open")]
+            if records:
+                run.append_alerts(belt_id, records)
+            if len(d.bins):
+                run.append_log("bins", belt_id, d.bins)
+        run.put_json(f"_belts/{belt_id}.json", entry)
+    return new
 
 
-def _send_pending(store: ResultsStore, spec: JobSpec, stream, alerts_jsonl: str) -> None:
+def _update_entry(entry: dict, d: "BeltDetection") -> None:
+    """A belt's entry after its detection: state, last data, level and cause, latest risk, counts, notes."""
+    entry["state"] = d.state if d.state is not None else entry.get("state")
+    w = d.windows
+    if len(w):
+        last = iso_utc(w["t_end"].max())
+        entry["last_data"] = max(filter(None, (entry.get("last_data"), last)), key=pd.Timestamp)
+        live = w[~w["late_data"].astype(bool)] if "late_data" in w else w
+        if len(live) and "risk" in live and live["risk"].notna().any():
+            entry["risk"] = round(float(live.sort_values("t_start", kind="stable")["risk"].dropna().iloc[-1]), 3)
+    if len(d.rejects):
+        last = iso_utc(d.rejects["t_end"].max())
+        entry["last_reject"] = max(filter(None, (entry.get("last_reject"), last)), key=pd.Timestamp)
+    if len(d.bins):
+        final = d.bins.iloc[-1]
+        entry["level"] = str(final["alert_level"])
+        entry["cause"] = None if pd.isna(final["cause"]) else str(final["cause"])
+    counts = dict(entry.get("counts") or {})
+    live_n = int((~w["late_data"].astype(bool)).sum()) if len(w) else 0
+    counts = {"windows": counts.get("windows", 0) + live_n, "rejects": counts.get("rejects", 0) + len(d.rejects),
+              "late": counts.get("late", 0) + d.late}
+    entry["counts"] = counts
+    entry["notes"] = list(d.notes)
+
+
+def _compact(store: ResultsStore, spec: JobSpec, partitions) -> str | None:
+    """Compact the partitions a run wrote that hold ``[compaction] parts`` files; one line, or None if none did."""
+    try:
+        report = store.compact(spec.compact_parts, candidates=partitions,
+                               max_file_bytes=int(spec.compact_max_file_mb * 2**20))
+    except pa.ArrowException as exc:  # e.g. parts whose columns cannot be unified
+        raise MonitorError(f"the run was committed, but compacting its partitions failed ({type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())[:200]}); 'belt-monitor store compact' retries it") from None
+    return report.line() if report.partitions else None
+
+
+def _send_pending(store: ResultsStore, spec: JobSpec, stream) -> None:
     """Notify the committed pending alerts; commit those sent as no longer pending."""
-    pending = store.manifest().get("pending_notifications", [])
+    pending = store.outbox()
     sent = notify(spec, pending, stream) if pending else []
     if sent:
         done = {alert_key(a) for a in sent}
         run = store.begin()
-        run.manifest["pending_notifications"] = [a for a in pending if alert_key(a) not in done]
-        run.commit(alerts_jsonl=alerts_jsonl, count_as_run=False)
+        run.put_json("_outbox.json", {"pending": [a for a in pending if alert_key(a) not in done]})
+        run.commit(count_as_run=False)
 
 
 def _progress(total: int, show: bool | None):

@@ -16,17 +16,26 @@ A job spec is a TOML file (examples in ``pipelines/examples/``)::
     gauge_length_mm = 1000              # belt description overrides (docs/contract.md keys)
 
     [alerts]
-    file = "alerts.jsonl"               # new alerts appended here (every alert, latest record,
-                                        # is also in <store>/alerts.jsonl)
+    file = "alerts.jsonl"               # new alerts appended here (every alert's latest record
+                                        # is also in the store: ResultsStore.alerts())
     command = "notify-planner"          # run once per new alert (a shell command, in the spec's
                                         # directory): the alert's JSON on stdin, BELT_ID,
                                         # ALERT_LEVEL, ALERT_CAUSE in the environment
+
+    [compaction]                        # after each run, in the same lock (belt-monitor store compact)
+    parts = 24                          # merge a partition the run wrote (a belt's month of windows,
+                                        # rejects or bins; a belt's alerts) once it holds this many
+                                        # files; 0: never (default 24)
+    max_file_mb = 512                   # rows per compacted file, in MiB in memory (default 512)
 
 Relative paths are resolved against the directory of the spec file.
 """
 from __future__ import annotations
 
+import contextlib
 import glob
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,10 +44,13 @@ from monitor.iotools.config import read_toml
 from monitor.physics.description import BELT_KEYS, BeltDescription
 from pipelines.engines import ENGINES
 
-__all__ = ["JobSpec", "BeltJobConfig", "load_job_spec"]
+__all__ = ["JobSpec", "BeltJobConfig", "load_job_spec", "COMPACT_PARTS"]
 
 _JOB_KEYS = {"name", "inputs", "store", "settle_s", "engine", "scheduler", "workers"}
 _ALERT_KEYS = {"file", "command"}
+_COMPACTION_KEYS = {"parts", "max_file_mb"}
+#: Default of ``[compaction] parts``: a store's current month stays at most this many files per belt and kind.
+COMPACT_PARTS = 24
 
 
 @dataclass(frozen=True)
@@ -71,17 +83,30 @@ class JobSpec:
     alerts_file: Path | None = None
     alert_command: str | None = None
     source: Path | None = None
+    compact_parts: int = COMPACT_PARTS
+    compact_max_file_mb: float = 512.0
 
     def input_files(self) -> list[Path]:
         """Every ``*.mcap`` matched by the inputs, sorted by path."""
-        found: set[Path] = set()
+        return [Path(path) for path, _, _ in self.input_listing()]
+
+    def input_listing(self) -> list[tuple[str, os.stat_result, bool]]:
+        """``(path, stat, is_symlink)`` of every ``*.mcap`` matched by the inputs, sorted by path.
+
+        Folders are walked with ``os.scandir``: one ``stat`` per file, and plain strings, however
+        many files there are.
+        """
+        found: dict[str, tuple] = {}
         for pattern in self.inputs:
-            p = Path(pattern)
-            if p.is_dir():
-                found.update(q for q in p.rglob("*.mcap") if q.is_file())
-            else:
-                found.update(Path(q) for q in glob.glob(pattern, recursive=True) if Path(q).is_file())
-        return sorted(found)
+            if os.path.isdir(pattern):
+                found.update((path, (st, link)) for path, st, link in _walk(pattern))
+                continue
+            for q in glob.glob(pattern, recursive=True):
+                with contextlib.suppress(OSError):
+                    st = os.stat(q)
+                    if stat.S_ISREG(st.st_mode):
+                        found[os.path.normpath(q)] = (st, os.path.islink(q))
+        return [(path, st, link) for path, (st, link) in sorted(found.items())]
 
     def belt(self, belt_id: str) -> BeltJobConfig:
         """The job's configuration of one belt (empty when it has none)."""
@@ -99,9 +124,10 @@ def load_job_spec(path: str | Path) -> JobSpec:
     path = Path(path)
     data = read_toml(path, "job spec")
     base = path.resolve().parent
-    unknown = set(data) - {"job", "belts", "alerts"}
+    unknown = set(data) - {"job", "belts", "alerts", "compaction"}
     if unknown:
-        raise ConfigError(f"{path}: unknown table(s) {', '.join(sorted(unknown))}; expected [job], [belts.<id>], [alerts]")
+        raise ConfigError(f"{path}: unknown table(s) {', '.join(sorted(unknown))}; "
+                          "expected [job], [belts.<id>], [alerts], [compaction]")
     job = data.get("job")
     if not isinstance(job, dict):
         raise ConfigError(f"{path}: a [job] table is required")
@@ -135,6 +161,15 @@ def load_job_spec(path: str | Path) -> JobSpec:
 
     alerts = data.get("alerts", {})
     _no_unknown(alerts, _ALERT_KEYS, f"{path} [alerts]")
+    compaction = data.get("compaction", {})
+    if not isinstance(compaction, dict):
+        raise ConfigError(f"{path}: [compaction] must be a table")
+    _no_unknown(compaction, _COMPACTION_KEYS, f"{path} [compaction]")
+    parts, max_mb = compaction.get("parts", COMPACT_PARTS), compaction.get("max_file_mb", 512.0)
+    if not isinstance(parts, int) or isinstance(parts, bool) or parts < 0 or parts == 1:
+        raise ConfigError(f"{path} [compaction]: parts must be 0 (never) or an integer >= 2")
+    if not isinstance(max_mb, (int, float)) or isinstance(max_mb, bool) or max_mb <= 0:
+        raise ConfigError(f"{path} [compaction]: max_file_mb must be a number > 0")
     return JobSpec(
         name=str(job["name"]),
         inputs=tuple(str(_resolve(base, i)) for i in inputs),
@@ -147,7 +182,29 @@ def load_job_spec(path: str | Path) -> JobSpec:
         alerts_file=_resolve(base, alerts["file"]) if "file" in alerts else None,
         alert_command=alerts.get("command"),
         source=path,
+        compact_parts=parts,
+        compact_max_file_mb=float(max_mb),
     )
+
+
+def _walk(folder: str):
+    """``(path, stat, is_symlink)`` of every regular ``*.mcap`` file below ``folder`` (symlinked folders not followed)."""
+    stack = [os.path.normpath(folder)]
+    while stack:
+        try:
+            entries = list(os.scandir(stack.pop()))
+        except OSError:  # gone or unreadable since it was listed
+            continue
+        for entry in entries:
+            try:
+                if entry.is_dir(follow_symlinks=False):
+                    stack.append(entry.path)
+                elif entry.name.endswith(".mcap"):
+                    st = entry.stat()
+                    if stat.S_ISREG(st.st_mode):
+                        yield entry.path, st, entry.is_symlink()
+            except OSError:
+                continue
 
 
 def _resolve(base: Path, value: str) -> Path:

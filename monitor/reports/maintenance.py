@@ -26,8 +26,16 @@ import pandas as pd
 
 from monitor.detection import CAUSES
 from monitor.iotools.files import atomic_write_text
-from monitor.reports.condition import (LEVEL_COLOURS, Z95, change_figure, quality_figure, quality_score_text,
-                                       risk_figure, rubber_figure, values_figure)
+from monitor.reports.condition import (
+    LEVEL_COLOURS,
+    Z95,
+    change_figure,
+    quality_figure,
+    quality_score_text,
+    risk_figure,
+    rubber_figure,
+    values_figure,
+)
 from monitor.reports.html import Markup, html_page, html_table
 from monitor.reports.reasons import REJECT_REASONS, explain, reason_rows
 

@@ -1,12 +1,16 @@
-"""Data for the job tests: a simulated week of two belts, split into daily (rotated) files."""
+"""Data for the job tests: a simulated week of two belts, split into daily (rotated) files; what a
+store holds that must not depend on how the inputs were cut into runs or which engine ran them."""
 from __future__ import annotations
 
 from pathlib import Path
 
+import pandas as pd
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from monitor.datasets import Scenario, write_scenario
+from monitor.store import ResultsStore
+from pipelines.job import fleet_detector_state
 
 DAY_NS = 86_400 * 10**9
 
@@ -56,7 +60,31 @@ def split_by_day(source: Path, out_dir: Path) -> list[Path]:
     return sorted(out_dir / f"logger-{d}.mcap" for d in writers)
 
 
-def week_of_daily_files(out_dir: Path) -> list[Path]:
-    """Seven daily files of two belts (b1 degumming from day 3), and the truth beside them."""
-    recording, _ = write_scenario(Scenario.from_mapping(WEEK), out_dir / "source" / "week.mcap")
+def week_of_daily_files(out_dir: Path, days: int = 7) -> list[Path]:
+    """Daily files of two belts (b1 degumming from day 3; seven days unless ``days``), and the truth beside them."""
+    recording, _ = write_scenario(Scenario.from_mapping(dict(WEEK, duration=f"{days}d")), out_dir / "source" / "week.mcap")
     return split_by_day(recording, out_dir / "days")
+
+
+def snapshot(store_root: Path) -> dict:
+    """Everything a store holds that must not depend on how the inputs were cut into runs."""
+    store = ResultsStore(store_root)
+    windows = store.read("windows").sort_values(["belt_id", "t_start"], kind="stable").reset_index(drop=True)
+    rejects = store.read("rejects").sort_values(["belt_id", "t_start", "reason"], kind="stable").reset_index(drop=True)
+    bins = store.bins()
+    return {"windows": windows, "rejects": rejects, "alerts": store.alerts(),
+            "bins": bins[bins["complete"].astype(bool)].reset_index(drop=True),
+            "state": fleet_detector_state(store), "files": sorted(Path(f).name for f in store.processed_files()),
+            "belts": {b: {k: e.get(k) for k in ("last_data", "level", "cause", "risk", "counts", "open_alerts")}
+                      for b, e in store.belts().items()}}
+
+
+def assert_same(a: dict, b: dict) -> None:
+    """Two :func:`snapshot` are equal."""
+    pd.testing.assert_frame_equal(a["windows"], b["windows"])
+    pd.testing.assert_frame_equal(a["rejects"], b["rejects"])
+    pd.testing.assert_frame_equal(a["bins"], b["bins"])
+    assert a["alerts"] == b["alerts"]
+    assert a["state"] == b["state"]
+    assert a["files"] == b["files"]
+    assert a["belts"] == b["belts"]

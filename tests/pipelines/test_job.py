@@ -16,12 +16,14 @@ import pytest
 
 from monitor.errors import JobLockedError
 from monitor.store import ResultsStore
+from monitor.times import iso_utc
 from pipelines.cli import main
 from pipelines.engines import DaskEngine
+from pipelines.fleet import latest_states
 from pipelines.job import run_job
 from pipelines.jobspec import load_job_spec
 from tests.helpers import BASELINE_B1, FIXTURES, REPO
-from tests.pipelines.jobdata import week_of_daily_files
+from tests.pipelines.jobdata import assert_same, snapshot, week_of_daily_files
 
 BASELINE = BASELINE_B1
 FOREIGN = FIXTURES / "data" / "mcap-foreign" / "talker.mcap"
@@ -46,24 +48,6 @@ def make_job(root: Path, inputs: Path, extra: str = "") -> Path:
         command = "cat >> commands.log && echo >> commands.log"
     """) + extra)
     return spec
-
-
-def snapshot(store_root: Path) -> dict:
-    """Everything a run leaves that must not depend on how the week was cut into runs."""
-    store = ResultsStore(store_root)
-    manifest = store.manifest()
-    windows = store.read("windows").sort_values(["belt_id", "t_start"], kind="stable").reset_index(drop=True)
-    rejects = store.read("rejects").sort_values(["belt_id", "t_start", "reason"], kind="stable").reset_index(drop=True)
-    return {"windows": windows, "rejects": rejects, "alerts": (store_root / "alerts.jsonl").read_text(),
-            "state": manifest["detector_state"], "files": sorted(Path(f).name for f in manifest["files"])}
-
-
-def assert_same(a: dict, b: dict) -> None:
-    pd.testing.assert_frame_equal(a["windows"], b["windows"])
-    pd.testing.assert_frame_equal(a["rejects"], b["rejects"])
-    assert a["alerts"] == b["alerts"]
-    assert a["state"] == b["state"]
-    assert a["files"] == b["files"]
 
 
 @pytest.fixture(scope="module")
@@ -98,17 +82,22 @@ def test_rerun_adds_nothing(one_run):
 
 
 def test_seven_daily_runs_equal_one_run(days, one_run, tmp_path):
+    """Also with the store compacted by the runs themselves (each partition once it has 3 files)."""
     inputs = tmp_path / "in"
     inputs.mkdir()
-    spec = make_job(tmp_path, inputs)
-    alerts = 0
+    spec = make_job(tmp_path, inputs, "[compaction]\nparts = 3\n")
+    alerts, compacted = 0, 0
     for p in days:
         shutil.copy2(p, inputs / p.name)
         report = run_job(load_job_spec(spec), progress=False)
         assert len(report.processed) == 1 and report.late_windows == 0
         alerts += len(report.new_alerts)
+        compacted += report.compaction is not None
     assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))
     assert alerts == len(one_run[1].new_alerts)
+    assert compacted >= 3  # windows after the 3rd, 5th and 7th day (a compacted file and 2 new parts make 3)
+    months = list((tmp_path / "store" / "windows").glob("belt_id=*/month=*"))
+    assert months and all(len(list(m.iterdir())) <= 2 for m in months)
 
 
 def test_dask_engine_gives_the_local_results(days, one_run, tmp_path):
@@ -167,7 +156,7 @@ def test_kill_at_random_instants(days, one_run, tmp_path):
             proc.send_signal(signal.SIGKILL)
             proc.wait()
         store = ResultsStore(tmp_path / "store")
-        if store.manifest_path.exists():  # what is visible is always a whole committed run
+        if store.exists():  # what is visible is always a whole committed run
             snap = snapshot(tmp_path / "store")
             assert len(snap["files"]) in (0, 7)
     assert _cli_run(tmp_path).returncode == 0
@@ -185,6 +174,16 @@ def test_a_second_run_exits_with_a_clear_message(days, tmp_path, capsys):
     with ResultsStore(tmp_path / "store").lock("job nightly"):
         with pytest.raises(JobLockedError):
             run_job(load_job_spec(spec), progress=False)
+
+
+def test_a_store_of_the_single_manifest_layout_is_refused(days, tmp_path):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    make_job(tmp_path, inputs)
+    (tmp_path / "store").mkdir()
+    (tmp_path / "store" / "_manifest.json").write_text('{"manifest_version": 1, "files": {}}')
+    proc = _cli_run(tmp_path)
+    assert proc.returncode == 3 and proc.stderr.count("\n") == 1 and "layout 1 (_manifest.json)" in proc.stderr
 
 
 def test_changed_and_unusable_files(days, tmp_path):
@@ -228,6 +227,15 @@ def test_status_and_report_commands(one_run, capsys, tmp_path):
     assert main(["status", str(root / "store"), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert {r["belt_id"]: r["level"] for r in rows} == {"b1": "alarm", "b2": "ok"}
+    windows, rejects = (ResultsStore(root / "store").read(kind, "b1") for kind in ("windows", "rejects"))
+    last = windows["t_end"].max()
+    end = max(last, rejects["t_end"].max())  # the 24 h before the belt's last data, accepted or not
+    b1 = next(r for r in rows if r["belt_id"] == "b1")
+    assert b1["windows_24h"] == int((windows["t_end"] > end - pd.Timedelta("24h")).sum()) > 0
+    assert b1["rejects_24h"] == int((rejects["t_end"] > end - pd.Timedelta("24h")).sum())
+    latest = {b.belt_id: b for b in latest_states(root / "store")}  # the belts' state files alone
+    assert latest["b1"].level == "alarm" and latest["b1"].last_data == iso_utc(last) and latest["b1"].open_alerts
+    assert latest["b1"].risk == b1["risk"] and latest["b2"].baseline == "paper"
     out = tmp_path / "b1.html"
     assert main(["report", str(root / "store"), "--belt", "b1", "--since", "2024-03-03", "--out", str(out)]) == 0
     text = out.read_text()
@@ -241,6 +249,7 @@ def test_example_job_spec_parses():
     examples = REPO / "pipelines" / "examples"
     spec = load_job_spec(examples / "nightly.toml")
     assert spec.name == "mine-a-nightly" and spec.settle_s == 600 and spec.belt("trunk-2").overrides == {"cord_count": 6}
+    assert spec.compact_parts == 24 and spec.compact_max_file_mb == 512
     assert "job run /etc/belt-monitor/nightly.toml" in (examples / "belt-monitor.cron").read_text()
     assert "OnCalendar=" in (examples / "belt-monitor.timer").read_text()
 
@@ -252,6 +261,7 @@ def test_example_job_spec_parses():
         ('[job]\nname = "x"\ninputs = "in"\nstore = "s"\nengine = "spark"\n', "engine must be one of local, dask"),
         ('[job]\nname = "x"\ninputs = "in"\nstore = "s"\nworker = 2\n', "unknown key(s) worker"),
         ('[job]\nname = "x"\ninputs = "in"\nstore = "s"\n[belts.b1]\nbaselin = "b.json"\n', "unknown key(s) baselin"),
+        ('[job]\nname = "x"\ninputs = "in"\nstore = "s"\n[compaction]\nparts = 1\n', "parts must be 0 (never)"),
         ("[job\n", "not valid TOML"),
     ],
 )

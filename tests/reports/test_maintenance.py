@@ -6,8 +6,13 @@ import pytest
 
 from monitor.datasets import DAY_S, Degumming, EvaluationScenario, Fault, generate
 from monitor.detection import Detector, fit_baseline
-from monitor.reports.maintenance import (ci95_text, fallback_verdict, recommendation, render_maintenance_report,
-                                         write_maintenance_report)
+from monitor.reports.maintenance import (
+    ci95_text,
+    fallback_verdict,
+    recommendation,
+    render_maintenance_report,
+    write_maintenance_report,
+)
 from monitor.reports.reasons import PIPELINE_REASONS
 
 EXTERNAL = ("<script src", "<link", 'src="http', "src='http", "url(http", "@import", 'href="http')
