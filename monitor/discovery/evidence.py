@@ -99,7 +99,7 @@ def sweep_gap_metric(held_out: str, rule: str) -> dict:
     (``"temperatures"``) chosen by ``rule`` (``"leave one temperature level out"``)."""
     return {
         "name": f"RMS relative modulus error on held-out {held_out}",
-        "unit": "1 (fraction; x100 for %)",
+        "unit": "fraction",
         "definition": (
             f"square root of the mean over held-out points ({rule}) of (E'_pred/E'_meas - 1)^2 "
             "and (E''_pred/E''_meas - 1)^2"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import html
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +19,9 @@ from monitor.discovery.data import SweepRecord
 from monitor.discovery.effects import EFFECT_NAMES, effect_by_name
 from monitor.iotools.discovery import write_model
 from monitor.reports.html import figure_svg, html_page, html_table, new_figure
+from monitor.reports.svgchart import Panel, Points, XYChart
 
-__all__ = ["write_discovery", "discovery_json", "report_html"]
+__all__ = ["write_discovery", "discovery_json", "report_html", "gap_text", "gap_unit"]
 
 #: Runs shown in the residual figure of a recording.
 _RUNS_SHOWN = 4
@@ -55,45 +57,124 @@ def _fmt(value, digits: int = 4) -> str:
     return f"{value:.{digits}g}"
 
 
-def _gap_text(result, value: float) -> str:
-    if result.domain == "sweep":
+def gap_unit(domain: str) -> str:
+    """The unit a gap is shown in: ``%`` (a sweep's relative gap) or ``N`` (a recording's force)."""
+    return "%" if domain == "sweep" else "N"
+
+
+def gap_text(domain: str, value: float) -> str:
+    """A held-out gap as shown: a sweep's fraction in %, a recording's force in N."""
+    if domain == "sweep":
         return f"{100 * value:.2f} %"
     return f"{value:.3g} N"
 
 
+def _gap_text(result, value: float) -> str:
+    return gap_text(result.domain, value)
+
+
+#: A branch of a relaxation spectrum: ``branch_<relaxation time>s_MPa``.
+_BRANCH = re.compile(r"^branch_(?P<tau>[0-9.e+-]+)s_MPa$")
+
+
+def _branch_time(name: str) -> float | None:
+    """The relaxation time (s) of a spectrum branch's parameter name, else ``None``."""
+    match = _BRANCH.match(name)
+    return float(match["tau"]) if match else None
+
+
+def _seconds_text(value: float, se: float | None = None, like: float | None = None) -> str:
+    """A short time in the unit that reads best for ``like`` (default ``value``: µs, ms or s), with
+    its standard error in the same unit."""
+    size = abs(value if like is None else like)
+    scale, unit = (1e6, "µs") if size < 1e-3 else (1e3, "ms") if size < 1 else (1.0, "s")
+    text = f"{value * scale:.4g} {unit}"
+    return text + (f" ± {se * scale:.2g} {unit}" if se is not None and np.isfinite(se) else "")
+
+
+def _value_cells(p: dict) -> tuple[str, str]:
+    """``(value, standard error)`` cells of a parameter row; a channel skew in µs or ms."""
+    if p["name"] == "skew_s" and p["value"] is not None:
+        se = p["standard_error"]
+        return _seconds_text(p["value"]), "-" if se is None else _seconds_text(se, like=p["value"])
+    return _fmt(p["value"], 5), _fmt(p["standard_error"], 2)
+
+
+def _skew_note(p: dict) -> str:
+    """What a fitted channel skew means and what to check on the instrument."""
+    v = p["value"]
+    which = "after" if v > 0 else "before"
+    return (f"<p class='note'>The force channel is recorded {html.escape(_seconds_text(abs(v), p['standard_error']))} "
+            f"{which} the displacement (a phase error 2&pi; f &tau; growing in proportion to frequency). Check the "
+            "channels' relative delay on the instrument: their anti-aliasing filters (a filter's group delay differs "
+            "between channels of different bandwidth) and their sample clocks (channels sampled by different "
+            "converters, or one sampled after the other).</p>")
+
+
+def _parameter_rows(parameters) -> list[tuple]:
+    """Rows of a parameter table: a spectrum's branches left out (they are plotted), undetermined
+    derived values left out."""
+    return [(p["name"], *_value_cells(p)) for p in parameters
+            if _branch_time(p["name"]) is None and p["value"] is not None]
+
+
+def _legend_above(fig, axes, ncol: int = 4) -> None:
+    """One legend for the figure, above its axes (never over the data); each label once."""
+    seen = {}
+    for ax in np.ravel(axes):
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(label, handle)
+    if seen:
+        fig.legend(list(seen.values()), list(seen), loc="outside upper center", ncol=min(ncol, len(seen)),
+                   fontsize=7, frameon=False)
+
+
 def report_html(result, data, model_file: str | Path = "model.json") -> str:
     """The report page (see the module notes); ``model_file``: where the model was written."""
-    parts = [_summary(result)]
+    parts = [_summary(result, data)]
     if result.domain == "time":
         parts.append(_time_figures(result))
     else:
         parts.append(_sweep_figures(result, data))
     parts.append(_steps(result))
     parts.append(_model(result, Path(model_file)))
+    parts.append(_spectrum(result))
     parts.append(_candidates(result))
     parts.append(_diagnostics(result))
     return html_page("Discovery of missing effects", "".join(parts))
 
 
-def _summary(result) -> str:
+def _data_text(result, data) -> str:
+    """What the input holds, in words (a recording's load frequencies and sample rates)."""
+    if result.domain == "time":
+        runs = data.runs
+        rates = sorted({round(r.sample_rate_Hz, 6) for r in runs})
+        loads = [row["frequency_Hz"] for row in result.diagnostics_before["runs"]]
+        rate = " to ".join(f"{v:.4g}" for v in (rates[0], rates[-1])) if len(rates) > 1 else f"{rates[0]:.4g}"
+        load = (f"loaded at {min(loads):.3g} to {max(loads):.3g} Hz" if max(loads) > min(loads)
+                else f"loaded at {loads[0]:.3g} Hz")
+        return f"recording (time domain): {len(runs)} runs {load}, sampled at {rate} Hz"
+    return (f"sweep of moduli (frequency domain): {len(data)} points, {data.n_levels} temperatures, "
+            f"{float(np.min(data.frequency_Hz)):.3g} to {float(np.max(data.frequency_Hz)):.3g} Hz")
+
+
+def _summary(result, data) -> str:
     found = ", ".join(result.effects) if result.effects else "none: the base model explains the data"
     metric = result.gap_metric
     rows = [
         ("input", result.source or "-"),
-        ("data", "recording (time domain)" if result.domain == "time" else "sweep of moduli (frequency domain)"),
+        ("data", _data_text(result, data)),
         ("base model", result.base),
-        ("model written", result.model.describe() if result.model is not None else "-"),
         ("effects found, in order", found),
-        ("held-out gap before", _gap_text(result, result.gap_before)),
-        ("held-out gap after", _gap_text(result, result.gap_after)),
-        ("shrink", f"{100 * result.gap_shrink:.1f} %"),
+        ("held-out gap", f"{_gap_text(result, result.gap_before)} before, {_gap_text(result, result.gap_after)} after "
+                         f"({100 * result.gap_shrink:.1f} % less)"),
     ]
     if result.rejected_runs:
         rows.append(("runs left out", "; ".join(f"{k}: {v}" for k, v in result.rejected_runs.items())))
     table = html_table(["", ""], rows)
     return (
         "<h2>Summary</h2>" + table
-        + f"<p class='note'><b>Gap</b>: {html.escape(metric['name'])} ({html.escape(metric['unit'])}): "
+        + f"<p class='note'><b>Gap</b>: {html.escape(metric['name'])}, in {gap_unit(result.domain)}: "
         f"{html.escape(metric['definition'])}.</p>"
     )
 
@@ -103,7 +184,7 @@ def _time_figures(result) -> str:
     rows_before = {row["run_id"]: row for row in result.diagnostics_before["runs"]}
     rows_after = {row["run_id"]: row for row in result.diagnostics_after["runs"]}
     order = sorted(groups, key=lambda g: -float(np.std(result.heldout_before[g])))[:_RUNS_SHOWN]
-    fig, axes = new_figure(len(order), 1, size=(8.0, 1.9 * len(order) + 0.6), squeeze=False)
+    fig, axes = new_figure(len(order), 1, size=(8.0, 1.9 * len(order) + 0.9), squeeze=False)
     for ax, g in zip(axes[:, 0], sorted(order)):
         row, t = rows_before[result.groups[g]], result.group_times[g]
         ax.plot(t, result.heldout_before[g], lw=0.6, color="#c0504d", label="base model")
@@ -111,11 +192,11 @@ def _time_figures(result) -> str:
         ax.set_ylabel("N")
         ax.set_title(f"{row['run_id']}: f {row['frequency_Hz']:.3g} Hz, M {row['amplitude_mm']:.3g} mm"
                      + (f", T {row['temperature_C']:.3g} degC" if row["temperature_C"] is not None else ""), fontsize=9)
-    axes[0, 0].legend(fontsize=8, loc="upper right")
+    _legend_above(fig, axes)
     axes[-1, 0].set_xlabel("time in run, s")
     residual_fig = figure_svg(fig)
 
-    fig, (ax1, ax2) = new_figure(1, 2, size=(9.0, 3.2))
+    fig, (ax1, ax2) = new_figure(1, 2, size=(9.0, 3.5))
     labels = [result.groups[g] for g in groups]
     x = np.arange(len(groups))
     before = [rows_before[label]["rms_N"] for label in labels]
@@ -126,13 +207,12 @@ def _time_figures(result) -> str:
     ax1.plot(x, noise, "k_", markersize=14, label="noise")
     ax1.set_xticks(x, labels, rotation=60, fontsize=7)
     ax1.set_ylabel("held-out residual RMS, N")
-    ax1.legend(fontsize=8)
     spec_b, spec_a = result.diagnostics_before["spectrum"], result.diagnostics_after["spectrum"]
     ax2.semilogy(spec_b["harmonic_order"], spec_b["amplitude_N"], color="#c0504d", label="base model")
     ax2.semilogy(spec_a["harmonic_order"], spec_a["amplitude_N"], color="#1f5fa0", label="final model")
     ax2.set_xlabel("frequency / load frequency (harmonic order)")
     ax2.set_ylabel("residual amplitude, N")
-    ax2.legend(fontsize=8)
+    _legend_above(fig, (ax1, ax2))
     bars_fig = figure_svg(fig)
     return ("<h2>Disagreement on held-out runs</h2><p class='note'>Each run predicted by the model fitted to the "
             "other runs; residual = measured - predicted force.</p>" + residual_fig + bars_fig)
@@ -142,7 +222,7 @@ def _sweep_figures(result, data: SweepRecord) -> str:
     from monitor.discovery.sweep import SweepProblem
 
     problem = SweepProblem(data)
-    fig, axes = new_figure(1, 2, size=(9.5, 3.6))
+    fig, axes = new_figure(1, 2, size=(9.5, 4.0))
     levels = list(problem.folds)
     shown = levels[:: max(1, len(levels) // 5)]
     colours = ["#1f5fa0", "#c0504d", "#2e8b57", "#8064a2", "#e6850e", "#555555"]
@@ -161,10 +241,10 @@ def _sweep_figures(result, data: SweepRecord) -> str:
     axes[1].set_ylabel("loss modulus, MPa")
     for ax in axes:
         ax.set_xlabel("frequency, Hz")
-    axes[0].legend(fontsize=7)
+    _legend_above(fig, axes, ncol=6)
     curves_fig = figure_svg(fig)
 
-    fig, (ax1, ax2) = new_figure(1, 2, size=(9.5, 3.2))
+    fig, (ax1, ax2) = new_figure(1, 2, size=(9.5, 3.6))
     gb, ga = result.diagnostics_before["groups"], result.diagnostics_after["groups"]
     axis_label, axis_value = problem.group_axis
     where = [axis_value[group] for group, _ in problem.folds]
@@ -173,19 +253,19 @@ def _sweep_figures(result, data: SweepRecord) -> str:
         ax1.semilogy(where, [100 * r["loss_rms"] for r in rows], "s--", color=colour, ms=3, label=f"loss, {label}")
     ax1.set_xlabel(axis_label)
     ax1.set_ylabel("RMS relative error, %")
-    ax1.legend(fontsize=7)
     fb, fa = result.diagnostics_before["frequencies"], result.diagnostics_after["frequencies"]
-    ax2.semilogx([r["frequency_Hz"] for r in fb], [r["phase_error_rad"] for r in fb], "o-", color="#c0504d", label="base model")
-    ax2.semilogx([r["frequency_Hz"] for r in fa], [r["phase_error_rad"] for r in fa], "o-", color="#1f5fa0", label="final model")
+    ax2.semilogx([r["frequency_Hz"] for r in fb], [r["phase_error_rad"] for r in fb], "o-", color="#c0504d")
+    ax2.semilogx([r["frequency_Hz"] for r in fa], [r["phase_error_rad"] for r in fa], "o-", color="#1f5fa0")
     ax2.axhline(0, color="k", lw=0.5)
     ax2.set_xlabel("frequency, Hz")
     ax2.set_ylabel("mean loss-angle error, rad")
-    ax2.legend(fontsize=7)
+    _legend_above(fig, (ax1, ax2))
     error_fig = figure_svg(fig)
     held = "temperatures" if problem.by_temperature else "frequency groups"
     return (f"<h2>Disagreement on held-out {held}</h2><p class='note'>Dots: measured; dotted: base model, "
-            f"solid: final model, each group predicted by the model fitted to the others ({html.escape(held)}).</p>"
-            + curves_fig + error_fig)
+            f"solid: final model, each group predicted by the model fitted to the others ({html.escape(held)}). "
+            "Right: the loss-angle error (predicted minus measured) of the base model (red) and the final model "
+            "(blue).</p>" + curves_fig + error_fig)
 
 
 def _steps(result) -> str:
@@ -201,8 +281,15 @@ def _steps(result) -> str:
             f"{_gap_text(result, step.gap_after)}; held-out z = {_fmt(c.statistic, 3)} (p = {_fmt(c.p_value, 2)}), "
             f"reduction of the squared gap {100 * c.relative_reduction:.1f} %.</p>"
         )
-        rows = [(p["name"], _fmt(p["value"], 5), _fmt(p["standard_error"], 2)) for p in step.parameters]
-        parts.append(html_table(["parameter (refitted on all data)", "value", "standard error"], rows))
+        branches = [p for p in step.parameters if _branch_time(p["name"]) is not None]
+        if branches:
+            active = [p for p in branches if p["value"] is not None and p["value"] > 0]
+            parts.append(f"<p class='note'>Relaxation spectrum: {len(active)} branches with a modulus above zero, "
+                         f"{_fmt(sum(p['value'] for p in active), 4)} MPa together (plotted under "
+                         "<i>Relaxation spectrum</i>).</p>")
+        parts.append(html_table(["parameter (refitted on all data)", "value", "standard error"],
+                                _parameter_rows(step.parameters)))
+        parts += [_skew_note(p) for p in step.parameters if p["name"] == "skew_s" and step.effect == "channel_time_skew"]
     return "".join(parts)
 
 
@@ -211,7 +298,8 @@ def _model(result, path: Path) -> str:
     model = result.model
     if model is None:
         return ""
-    rows = [(p.name, p.belongs_to, _fmt(p.value, 6), _fmt(p.standard_error, 2)) for p in model.parameters]
+    rows = [(p.name, p.belongs_to, *_value_cells(p.as_dict())) for p in model.parameters
+            if _branch_time(p.name) is None]
     started = ""
     if result.started_from is not None:
         started = (f" The search started from the model of {html.escape(result.started_from.source or 'a previous run')} "
@@ -232,15 +320,63 @@ def _model(result, path: Path) -> str:
         lines.append("model.predict_moduli(frequency_Hz, temperature_C, uncertainty=True).storage_MPa")
     commands = "\n".join(lines)
     refs = ", ".join(f"{k} {_fmt(v, 5) if not isinstance(v, (list, tuple)) else ' to '.join(_fmt(x, 5) for x in v)}"
-                     for k, v in model.references.items())
+                     for k, v in model.references.items() if v is not None)
+    n_branches = sum(1 for p in model.parameters if _branch_time(p.name) is not None)
+    spectrum = f" The {n_branches} branches of its relaxation spectrum are plotted below." if n_branches else ""
+    usage = ("<p class='note'>Use it: <code>discover --model</code> continues the search from it (its effects are "
+             "refitted to the new data and not offered again)"
+             + ("; <code>simulate --model</code> writes recordings that carry its effects, each burst one run."
+                if model.data == "time" else "; <code>simulate --model</code> takes models of recordings only.")
+             + "</p>")
     return (
         f"<h2>The discovered model ({html.escape(name)})</h2><p>{html.escape(model.describe())}, fitted to all the data; "
-        f"{len(model.parameters)} parameters with their covariance, relative to {html.escape(refs)}.{started}</p>"
+        f"{len(model.parameters)} parameters with their covariance, relative to {html.escape(refs)}.{started}"
+        f"{spectrum}</p>"
         + html_table(["parameter", "belongs to", "value", "standard error"], rows)
-        + f"<p class='note'>Use it:</p><pre>{html.escape(commands)}</pre>"
+        + usage + f"<pre>{html.escape(commands)}</pre>"
         "<p class='note'>Predictions outside the data it was fitted on (frequencies, amplitudes, temperatures "
         "of the domain in the file) are flagged as extrapolated.</p>"
     )
+
+
+def _spectrum(result) -> str:
+    """The relaxation spectrum of the final model, and of each step that had one: modulus of each
+    branch against its relaxation time (log scale), with standard errors; a short table."""
+    series = []
+    final_shown = result.model is not None and result.model.spectrum_s is not None
+    for k, step in enumerate(result.steps, 1):
+        rows = [(_branch_time(p["name"]), p["value"], p["standard_error"]) for p in step.parameters
+                if _branch_time(p["name"]) is not None and p["value"] is not None]
+        if rows and not (final_shown and k == len(result.steps)):  # the last step's fit is the final model
+            series.append((f"after step {k} ({step.effect})", rows))
+    if final_shown:
+        rows = [(_branch_time(p.name), p.value, p.standard_error) for p in result.model.parameters
+                if _branch_time(p.name) is not None]
+        series.append(("final model (model.json)", rows))
+    if not series:
+        return ""
+    colours = ["#bbbbbb", "#8064a2", "#e6850e", "#2e8b57", "#1f5fa0"]
+    layers = []
+    for (label, rows), colour in zip(series[-len(colours):], colours[-len(series):]):
+        tau, value, se = (np.array([r[j] if r[j] is not None else 0.0 for r in sorted(rows)], dtype=float)
+                          for j in range(3))
+        layers.append(Points(tau, value, label, colour, 2.6, yerr=se))
+    chart = XYChart((Panel(tuple(layers), "branch modulus [MPa]"),), "Relaxation spectrum",
+                    "relaxation time τ [s] (log scale)", xlog=True,
+                    caption="Each point a Maxwell branch of the spectrum (modulus and its standard error); branches "
+                            "held at zero lie on the axis. Relaxation times are at the reference temperature of the "
+                            "shift.")
+    final = series[-1][1]
+    active = [(t, v) for t, v, _ in final if v is not None and v > 0]
+    total = sum(v for _, v in active)
+    centre = 10 ** (sum(v * np.log10(t) for t, v in active) / total) if total > 0 else float("nan")
+    table = html_table(["spectrum", series[-1][0]], [
+        ("branches (above zero)", f"{len(final)} ({len(active)})"),
+        ("relaxation times", f"{_fmt(min(t for t, _, _ in final), 3)} to {_fmt(max(t for t, _, _ in final), 3)} s"),
+        ("moduli together", f"{_fmt(total, 4)} MPa"),
+        ("modulus-weighted centre", f"{_fmt(centre, 3)} s"),
+    ])
+    return "<h2>Relaxation spectrum</h2>" + chart.html() + table
 
 
 def _candidates(result) -> str:
@@ -266,6 +402,8 @@ def _candidates(result) -> str:
         parts.append(f"<h3>{html.escape(title)}</h3>")
         parts.append(html_table(["candidate", "signature F", "held-out gap", "z", "reduction", "significant", "why not"],
                                 rows))
+    if len(parts) == 1:
+        return ""
     if result.not_applicable:
         parts.append("<h3>Not testable on this input</h3>")
         parts.append(html_table(["effect", "why"], sorted(result.not_applicable.items())))
@@ -279,25 +417,29 @@ def _candidates(result) -> str:
     return "".join(parts)
 
 
+def _correlations(corr: dict) -> str:
+    """The residual's correlations across held-out groups, one row per variable and quantity;
+    empty when there is none."""
+    rows = [(var, quantity, _fmt(value, 2)) for var, values in corr.items() for quantity, value in values.items()
+            if value is not None]
+    if not rows:
+        return ""
+    return ("<p class='note'>Correlation across held-out groups of the residual with:</p>"
+            + html_table(["variable", "residual quantity", "correlation"], rows))
+
+
 def _diagnostics(result) -> str:
     parts = ["<h2>Residual diagnostics (held-out)</h2>"]
     for title, diag in (("base model", result.diagnostics_before), ("final model", result.diagnostics_after)):
-        parts.append(f"<h3>{title}</h3>")
         if result.domain == "time":
             keys = ["run_id", "frequency_Hz", "amplitude_mm", "temperature_C", "rms_N", "noise_N", "in_phase_N",
                     "quadrature_N", "phase_error_rad", "harmonic2_N", "harmonic3_N", "mean_N", "velocity_sign_step_N",
                     "first_over_last_cycle"]
             rows = [[r[k] if isinstance(r[k], str) else _fmt(r[k], 3) for k in keys] for r in diag["runs"]]
-            parts.append(html_table(keys, rows))
         else:
             keys = ["group", "temperature_C", "storage_rms", "loss_rms"]
             rows = [[r[k] if isinstance(r[k], str) else _fmt(r[k], 3) for k in keys] for r in diag["groups"]]
-            parts.append(html_table(keys, rows))
-        corr = diag["correlations"]
-        rows = [(var, *(f"{k} {_fmt(v, 2)}" for k, v in vals.items())) for var, vals in corr.items()]
-        if rows:
-            width = max(len(r) for r in rows)
-            rows = [r + ("",) * (width - len(r)) for r in rows]
-            parts.append("<p class='note'>Correlation across held-out groups of the residual with:</p>")
-            parts.append(html_table(["variable"] + [""] * (width - 1), rows))
-    return "".join(parts)
+        body = (html_table(keys, rows) if rows else "") + _correlations(diag["correlations"])
+        if body:
+            parts.append(f"<h3>{title}</h3>" + body)
+    return "".join(parts) if len(parts) > 1 else ""

@@ -5,7 +5,7 @@ from monitor.discovery import Discovery, TimeSeriesRecord
 from monitor.iotools.config import load_belt_file
 from monitor.iotools.discovery import load_input, load_model, parse_column_mapping
 from monitor.physics.description import BeltDescription
-from monitor.reports.discovery import write_discovery
+from monitor.reports.discovery import gap_text, write_discovery
 from pipelines.belt_options import add_belt_options, belt_from_args
 from pipelines.commands import COMMANDS
 
@@ -63,9 +63,9 @@ def run(args) -> int:
     paths = write_discovery(result, data, args.out)
     kind = "runs" if isinstance(data, TimeSeriesRecord) else "points"
     size = len(data.runs) if isinstance(data, TimeSeriesRecord) else len(data)
-    unit = result.gap_metric["unit"]
     started = f" (started from {', '.join(model.effects) or 'its base'})" if isinstance(model, DiscoveredModel) else ""
     print(f"{data.source}: {size} {kind}; effects found{started}: {', '.join(result.effects) or 'none'}")
-    print(f"held-out gap {result.gap_before:.4g} -> {result.gap_after:.4g} ({unit}: {result.gap_metric['name']})")
+    print(f"held-out gap {gap_text(result.domain, result.gap_before)} -> {gap_text(result.domain, result.gap_after)} "
+          f"({result.gap_metric['name']})")
     print(f"wrote {paths['json']}, {paths['model']} and {paths['report']}")
     return 0

@@ -47,6 +47,7 @@ KINDS = {
     "replay-truncated": (["replay", str(RECORDINGS / "truncated.mcap"), "--out", "{out}"], "maintenance"),
     "paper": (["reproduce-paper", "--out", "{out}"], "paper"),
     "discovery": (["discover", str(DMA_SWEEP), "--out", "{out}"], "discovery"),
+    "discovery-recording": (["discover", str(RECORDINGS / "healthy.mcap"), "--out", "{out}"], "discovery"),
 }
 
 #: Checked by script in the page: every element against its container (see the module docstring).
