@@ -227,12 +227,9 @@ def test_status_and_report_commands(one_run, capsys, tmp_path):
     assert main(["status", str(root / "store"), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert {r["belt_id"]: r["level"] for r in rows} == {"b1": "alarm", "b2": "ok"}
-    windows, rejects = (ResultsStore(root / "store").read(kind, "b1") for kind in ("windows", "rejects"))
-    last = windows["t_end"].max()
-    end = max(last, rejects["t_end"].max())  # the 24 h before the belt's last data, accepted or not
+    last = ResultsStore(root / "store").read("windows", "b1")["t_end"].max()
     b1 = next(r for r in rows if r["belt_id"] == "b1")
-    assert b1["windows_24h"] == int((windows["t_end"] > end - pd.Timedelta("24h")).sum()) > 0
-    assert b1["rejects_24h"] == int((rejects["t_end"] > end - pd.Timedelta("24h")).sum())
+    assert b1["stale"] and b1["windows_24h"] == b1["rejects_24h"] == 0  # counted back from now: the data is of 2024
     latest = {b.belt_id: b for b in latest_states(root / "store")}  # the belts' state files alone
     assert latest["b1"].level == "alarm" and latest["b1"].last_data == iso_utc(last) and latest["b1"].open_alerts
     assert latest["b1"].risk == b1["risk"] and latest["b2"].baseline == "paper"

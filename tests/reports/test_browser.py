@@ -1,13 +1,15 @@
 """The reports in a real browser: Debian's chromium driven by Playwright.
 
 Each kind of report is generated once per session by the real command line (``belt-monitor
-replay``, ``reproduce-paper``, ``discover``), then opened at 1366 x 768 and at 420 px wide:
+replay``, ``reproduce-paper``, ``discover``; ``job run`` then ``report STORE --out DIR`` for the
+fleet page), then opened at 1366 x 768 and at 420 px wide:
 
 - it loads offline (every request that is not a ``file:`` URL is blocked, and none is made)
   with no console error;
 - the verdict (``.verdict .headline`` and ``.verdict .action``; the belt's ``h2`` if a report
-  has no verdict block) or, for the paper and discovery reports, the title and the first
-  section are on the first 1366 x 768 screen;
+  has no verdict block; on the fleet page its summary and the belts to look at first) or, for
+  the paper and discovery reports, the title and the first section are on the first 1366 x 768
+  screen;
 - the page never scrolls sideways, at either width;
 - no element sticks out of its container (an element of an SVG out of its ``<svg>``, any
   other element out of its parent unless the parent scrolls sideways by design);
@@ -48,7 +50,10 @@ KINDS = {
     "paper": (["reproduce-paper", "--out", "{out}"], "paper"),
     "discovery": (["discover", str(DMA_SWEEP), "--out", "{out}"], "discovery"),
     "discovery-recording": (["discover", str(RECORDINGS / "healthy.mcap"), "--out", "{out}"], "discovery"),
+    "fleet": (["report", "{store}", "--out", "{out}"], "fleet"),
 }
+#: The page each report kind writes in its output directory (default ``report.html``).
+PAGES = {"fleet": "index.html"}
 
 #: Checked by script in the page: every element against its container (see the module docstring).
 OVERFLOW_JS = """() => {
@@ -99,14 +104,23 @@ def generated(tmp_path_factory):
     root = tmp_path_factory.mktemp("browser-reports")
     cache = {}
 
+    def run(args: list[str]) -> None:
+        done = subprocess.run(_belt_monitor() + ["--debug"] + args, cwd=REPO, capture_output=True, text=True,
+                              timeout=600, check=False)
+        assert done.returncode == 0, f"belt-monitor {' '.join(args)} failed:\n{done.stderr[-3000:]}"
+
     def get(kind: str) -> Path:
         if kind not in cache:
             out = root / kind
-            args = [a.replace("{out}", str(out)) for a in KINDS[kind][0]]
-            done = subprocess.run(_belt_monitor() + ["--debug"] + args, cwd=REPO, capture_output=True, text=True,
-                                  timeout=600, check=False)
-            assert done.returncode == 0, f"belt-monitor {' '.join(args)} failed:\n{done.stderr[-3000:]}"
-            cache[kind] = out / "report.html"
+            args = KINDS[kind][0]
+            if "{store}" in args:  # a job's results store: the fleet of tests/pipelines/test_fleet.py
+                from tests.pipelines.test_fleet import write_fleet_job
+
+                spec = write_fleet_job(root / f"{kind}-job")
+                run(["job", "run", str(spec), "--quiet"])
+                args = [a.replace("{store}", str(spec.parent / "store")) for a in args]
+            run([a.replace("{out}", str(out)) for a in args])
+            cache[kind] = out / PAGES.get(kind, "report.html")
         return cache[kind]
 
     return get
@@ -156,6 +170,8 @@ def _headline_selectors(kind: str) -> list[tuple[str, str]]:
     """(label, CSS selector) of what must be on the first screen, best first."""
     if KINDS[kind][1] == "maintenance":
         return [("verdict", ".verdict .headline"), ("verdict", ".verdict .action")]
+    if KINDS[kind][1] == "fleet":
+        return [("summary", ".verdict .headline"), ("belts to look at first", ".verdict .action")]
     return [("title", "h1"), ("first section", "h2")]
 
 
@@ -197,6 +213,26 @@ def test_report_in_the_browser(kind, generated, browser, summary):
         assert not blocked and not errors, f"{kind} at 420 px: requests {blocked}, console errors {errors}"
         _layout_holds(page, kind, PHONE["width"])
         page.screenshot(path=str(SCREENSHOTS / f"{kind}-420.png"), full_page=True)
+    finally:
+        page.context.close()
+
+
+def test_fleet_page_links_open_each_belt_report(generated, browser):
+    """Every belt of the fleet page links to its report, whatever its id (``b 3#x`` needs encoding)."""
+    path = generated("fleet")
+    page, blocked, errors = _open(browser, path, DESKTOP)
+    try:
+        links = page.locator("table.fleet a")
+        belts = links.all_inner_texts()
+        assert sorted(belts) == ["b 3#x", "b1", "b2"]
+        assert page.locator("table.fleet .stale").count() == len(belts)  # recorded in 2024: all stale now
+        for i, belt in enumerate(belts):
+            links.nth(i).click()
+            page.wait_for_load_state("load")
+            assert page.locator("h1").inner_text() == f"Belt {belt}: condition report"
+            assert page.locator(".verdict .headline").first.is_visible()
+            page.go_back()
+        assert not blocked and not errors, (blocked, errors)
     finally:
         page.context.close()
 
