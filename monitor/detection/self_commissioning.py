@@ -206,7 +206,8 @@ class SelfCommissioningStage:
         known = (iso_utc(int(t_start[0])), iso_utc(int(column(period, "t_end")[-1])), period.num_rows, n_bins)
         if inside.all():  # the input ended within the period
             held_days = (int(column(windows, "t_end")[-1]) - int(t_start[0])) / _DAY_NS
-            return SelfCommissioningOutcome(belt_id, False, *known, f"the recording holds {held_days:.1f} days of it, "
+            held = f"{held_days:.1f} days" if held_days >= 1 else f"{held_days * 24:.1f} hours"
+            return SelfCommissioningOutcome(belt_id, False, *known, f"the recording holds {held} of it, "
                                                                     f"fewer than the {days:g} days of a commissioning")
         if n_bins < self.policy.min_bins:
             return SelfCommissioningOutcome(belt_id, False, *known,

@@ -8,6 +8,7 @@ week. Targets as in the evaluation: no warning while healthy, warning before 1 %
 """
 import io
 import json
+import re
 from contextlib import redirect_stderr, redirect_stdout
 
 import numpy as np
@@ -89,6 +90,14 @@ def test_replay_outputs_carry_the_detection_columns_and_files(demo_run, alerts):
     assert (out / "report.html").read_text().startswith("<!DOCTYPE html>")
     for name in ("detection_state.json", "bins.parquet", "results.mcap"):
         assert (out / name).stat().st_size > 0
+
+
+def test_a_recording_of_an_hour_says_how_long_it_is_in_hours(tmp_path, capsys):
+    """Under a day, the caution gives the recording's length in hours, not as 0.0 days."""
+    assert main(["replay", str(SENSOR_FAULT), "--out", str(tmp_path / "out"), "--no-results-mcap", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    held = re.search(r"the recording holds ([0-9.]+) (hours|days) of it", err)
+    assert held is not None and held.group(2) == "hours" and 0.5 < float(held.group(1)) < 24
 
 
 def test_a_short_healthy_log_without_baseline_is_judged_against_the_paper_and_raises_no_warning(tmp_path, capsys):
