@@ -92,7 +92,9 @@ def belt_file_name(belt_id: str) -> str:
     if name.lower() in _RESERVED:
         name = f"%{ord(name[0]):02X}{name[1:]}"
     if len(name) > _MAX_NAME:
-        name = name[:_MAX_NAME - 17].rstrip("%") + "-" + hashlib.sha256(str(belt_id).encode()).hexdigest()[:16]
+        cut = name[:_MAX_NAME - 17]
+        cut = cut[:cut.rfind("%")] if "%" in cut[-2:] else cut  # no escape cut in two
+        name = cut + "-" + hashlib.sha256(str(belt_id).encode()).hexdigest()[:16]
     return name + ".html"
 
 

@@ -187,3 +187,29 @@ def test_fleet_out_must_not_be_a_file(store, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["report", str(store), "--out", str(existing)])
     assert exit_.value.code == 2 and "not a directory" in capsys.readouterr().err
+
+
+def test_a_self_commissioned_baseline_is_named_so(tmp_path, capsys, monkeypatch):
+    from dataclasses import replace
+
+    from monitor.iotools.detection_files import read_baselines, write_baselines
+    from tests.helpers import BASELINE_B1
+
+    own = read_baselines(BASELINE_B1)["b1"]
+    learned = write_baselines(tmp_path / "self.json", [replace(own, origin="self-commissioning")])
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    week = dict(WEEK, duration="1d", belts=[WEEK["belts"][0]])
+    recording, _ = write_scenario(Scenario.from_mapping(week), tmp_path / "source" / "b1.mcap")
+    shutil.copy2(recording, inputs / "b1.mcap")
+    spec = make_job(tmp_path, inputs)
+    spec.write_text(spec.read_text().replace(str(BASELINE_B1), str(learned)))
+    run_job(load_job_spec(spec), progress=False)
+    monkeypatch.setattr(fleet, "utc_now", lambda: _last(tmp_path / "store"))
+    assert main(["status", str(tmp_path / "store")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    row = dict(zip(re.split(r"\s{2,}", lines[0]), re.split(r"\s{2,}", lines[1])))
+    assert (row["belt"], row["stale"], row["baseline"]) == ("b1", "no", "self-commissioned")
+    page = fleet.fleet_report(tmp_path / "store", tmp_path / "fleet").read_text()
+    assert ">self-commissioned</td>" in page
+    assert "Judged against its own first days" in (tmp_path / "fleet" / "b1.html").read_text()  # the verdict says so

@@ -117,10 +117,11 @@ def test_provenance_block_and_lead():
 
 
 def test_links_and_file_names_of_any_belt_id():
-    ids = ["b1", "b 1", "b%1", "B#1?", "index", "Index", "é-7", "x" * 300, "x" * 299 + "y"]
+    ids = ["b1", "b 1", "b%1", "B#1?", "index", "Index", "é-7", "x" * 300, "x" * 299 + "y",
+           "é" * 100, "a" + "é" * 100, "aa" + "é" * 100]  # the last two are cut at an escape's middle
     names = [belt_file_name(b) for b in ids]
     assert len(set(names)) == len(ids)
-    assert all(re.fullmatch(r"[A-Za-z0-9%._~-]+\.html", n) and len(n) <= 255 for n in names)
+    assert all(re.fullmatch(r"([A-Za-z0-9._~-]|%[0-9A-F]{2})+\.html", n) and len(n) <= 205 for n in names), names
     assert [unquote(n[:-5]) for n in names[:7]] == ids[:7]  # reversible unless cut for length
     assert names[4] != "index.html" and names[5].lower() != "index.html"
     page = render_fleet_page([_row(b) for b in ids[:4]], NOW)
