@@ -119,22 +119,30 @@ def _since(since) -> pd.Timestamp | None:
         raise InputDataError(f"--since: not a date: {since!r}") from None
 
 
-def _baseline(view, belt_id: str, entry: dict):
-    """The baseline the belt is monitored with: its own (``baselines/<id>.json``) when learned, else the paper's."""
-    from monitor.detection import baseline_for
+def _own_baseline(view, belt_id: str, entry: dict) -> dict:
+    """``{belt_id: LearnedBaseline}`` of the belt's own baseline (``baselines/<id>.json``), or ``{}``."""
     from monitor.iotools.detection_files import read_baselines
-    from monitor.physics.description import BeltDescription
 
     path = view.snap.path(f"baselines/{belt_id}.json") if entry.get("baseline") == "learned" else None
-    own = read_baselines(path) if path is not None else {}
+    return read_baselines(path) if path is not None else {}
+
+
+def _baseline(view, belt_id: str, entry: dict):
+    """The baseline the belt is monitored with: its own when learned, else the paper's."""
+    from monitor.detection import baseline_for
+    from monitor.physics.description import BeltDescription
+
+    own = _own_baseline(view, belt_id, entry)
     return baseline_for(belt_id, own, BeltDescription.from_mapping(entry.get("description") or {}))
 
 
-def _source(described: dict) -> str:
-    """``own``, ``self-commissioned`` or ``paper``: what the belt is compared with, as its verdict says it."""
-    if described.get("kind") == "paper":
+def _source(view, belt_id: str, entry: dict) -> str:
+    """``own``, ``self-commissioned`` or ``paper``: what the belt is compared with, as its verdict says it
+    (without building the paper's baseline, which refits its laws)."""
+    own = _own_baseline(view, belt_id, entry).get(belt_id)
+    if own is None:
         return "paper"
-    return "self-commissioned" if described.get("origin") == "self-commissioning" else "own"
+    return "self-commissioned" if own.origin == "self-commissioning" else "own"
 
 
 # -- status ------------------------------------------------------------------------------------
@@ -171,7 +179,7 @@ def _status(view, now: pd.Timestamp, stale_after: timedelta) -> list[dict]:
         row = {"belt_id": belt_id, "last_data": belt.last_data, "last_window": last,
                "without_data_s": None if last is None else round((now - _utc(last)).total_seconds(), 1),
                "stale": stale_for(last, now, stale_after) is not None, "level": belt.level, "cause": belt.cause,
-               "baseline": belt.baseline, "baseline_source": _source(_baseline(view, belt_id, entry).describe()),
+               "baseline": belt.baseline, "baseline_source": _source(view, belt_id, entry),
                "risk": belt.risk, "windows_24h": 0, "rejects_24h": 0, "reject_fraction_24h": None,
                "main_reject_reason": None,
                "open_alerts": [f"{a['level']} ({a['cause']})" for a in belt.open_alerts]}
