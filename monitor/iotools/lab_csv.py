@@ -12,12 +12,17 @@ import pandas as pd
 
 from monitor.errors import InputDataError
 from monitor.identification.lab import MIN_SAMPLES_PER_PERIOD, LabRecord
+from monitor.iotools.recording.limits import MAX_TIME_NS, MIN_TIME_NS
 
 __all__ = ["read_lab_csv", "is_mcap", "read_csv_strings", "require_columns", "split_units_row", "numeric_column", "REQUIRED",
            "OPTIONAL"]
 
 REQUIRED = ("time_s", "displacement_mm", "tension_N")
 OPTIONAL = ("temperature_C",)
+
+#: Longest span of ``time_s`` (s): a record placed on the timeline must fit in the time range a
+#: recording may hold (1970-2100, :mod:`monitor.iotools.recording.limits`), wherever it starts.
+MAX_SPAN_S = (MAX_TIME_NS - MIN_TIME_NS) / 1e9
 
 
 def read_csv_strings(path: Path) -> pd.DataFrame:
@@ -97,9 +102,19 @@ def read_lab_csv(path: str | Path) -> LabRecord:
         values[col] = numeric_column(frame[col], col, path, header_rows)
     if values["time_s"].size < 2 * MIN_SAMPLES_PER_PERIOD:
         raise InputDataError(f"{path}: too short ({values['time_s'].size} rows) to identify anything")
+    _check_span(values["time_s"], path, header_rows)
     return LabRecord(
         values["time_s"], values["displacement_mm"], values["tension_N"], values.get("temperature_C"), str(path)
     )
+
+
+def _check_span(time_s: np.ndarray, path: Path, header_rows: int) -> None:
+    """Refuse times farther from the first than a record can span (:data:`MAX_SPAN_S`)."""
+    far = np.abs(time_s - time_s[0]) > MAX_SPAN_S
+    if far.any():
+        i = int(np.flatnonzero(far)[0])
+        raise InputDataError(f"{path}: time_s {time_s[i]:.6g} s at line {i + 1 + header_rows} lies more than "
+                             f"{MAX_SPAN_S:.4g} s (130 years) from the first, more than a record can span")
 
 
 def numeric_column(column: pd.Series, name: str, path: Path, header_rows: int) -> np.ndarray:

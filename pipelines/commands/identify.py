@@ -80,11 +80,17 @@ def run(args) -> int:
 
 
 def _utc(text: str) -> pd.Timestamp:
+    """An ISO-8601 time within the range a recording may hold (1970-2100)."""
+    from monitor.iotools.recording.limits import MAX_TIME_NS, MIN_TIME_NS
+
     try:
         stamp = pd.Timestamp(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an ISO-8601 time: {text!r}") from None
-    return stamp.tz_localize("UTC") if stamp.tzinfo is None else stamp.tz_convert("UTC")
+    except (ValueError, OverflowError):
+        raise argparse.ArgumentTypeError(f"not an ISO-8601 time between 1970 and 2100: {text!r}") from None
+    stamp = stamp.tz_localize("UTC") if stamp.tzinfo is None else stamp.tz_convert("UTC")
+    if not pd.Timestamp(MIN_TIME_NS, tz="UTC") <= stamp < pd.Timestamp(MAX_TIME_NS, tz="UTC"):
+        raise argparse.ArgumentTypeError(f"{text!r} is outside 1970-2100, the times a recording may hold")
+    return stamp
 
 
 def _with_times(frame: pd.DataFrame, belt_id: str, start: pd.Timestamp) -> pd.DataFrame:

@@ -85,10 +85,12 @@ def test_identify_cord_specimen_uses_eq_4_5(tmp_path, capsys):
         ("time_s,displacement_mm,tension_N\n" + "".join(f"{i / 20},1.9,abc\n" for i in range(40)), "non-numeric value 'abc' in tension_N at line 2"),
         ("time_s,displacement_mm,tension_N\n" + "".join(f"{i / 20},1.9,3000\n" for i in range(400)), "no oscillation"),
         ("time_s,displacement_mm,tension_N\n" + "".join(f"{(i % 7) / 20},1.9,3000\n" for i in range(40)), "time_s must increase"),
+        ("time_s,displacement_mm,tension_N\n" + "".join(f"{i * 5e298},1.9,3000\n" for i in range(40)),
+         "time_s 5e+298 s at line 3 lies more than 4.102e+09 s (130 years) from the first"),
         ("time_s,displacement_mm,tension_N\n" + "".join(f"{i / 20},{'' if i == 5 else 1.9},3000\n" for i in range(40)), "non-finite value(s) in displacement_mm, first at line 7"),
         ("", "empty"),
     ],
-    ids=["missing-column", "too-short", "non-numeric", "no-oscillation", "time-not-increasing", "empty-cell", "empty-file"],
+    ids=["missing-column", "too-short", "non-numeric", "no-oscillation", "time-not-increasing", "time-beyond-any-record", "empty-cell", "empty-file"],
 )
 def test_bad_input_is_one_line_and_exit_3(tmp_path, capsys, content, message):
     path = tmp_path / "bad.csv"
@@ -126,3 +128,22 @@ def test_python_dash_m_and_console_script_agree(tmp_path):
     for cmd in ([sys.executable, "-m", "monitor"], [str(__import__("pathlib").Path(sys.executable).with_name("belt-monitor"))]):
         proc = subprocess.run(cmd + ["identify", str(path)], capture_output=True, text=True)
         assert proc.returncode == 3 and "missing column(s)" in proc.stderr
+
+
+@pytest.mark.parametrize("start", ["1600-01-01", "2200-01-01T00:00:00Z", "99999-01-01", "soon"])
+def test_a_start_time_outside_what_a_recording_may_hold_is_a_usage_error(tmp_path, capsys, start):
+    """1970-2100 only: pandas' nanosecond times overflow in 1677 and 2262, and windows' midpoints earlier."""
+    path = tmp_path / "lab.csv"
+    write_lab_csv(path, duration=30)
+    with pytest.raises(SystemExit) as exc:
+        main(["identify", str(path), "--start-time", start])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--start-time" in err[0] and "1970" in err[0]
+
+
+def test_a_start_time_in_range_places_the_windows(tmp_path, capsys):
+    path = tmp_path / "lab.csv"
+    write_lab_csv(path, duration=90)
+    assert main(["identify", str(path), "--json", "--start-time", "2099-06-01T00:00:00Z"]) == 0
+    assert json.loads(capsys.readouterr().out)["windows"][0]["t_start"].startswith("2099-06-01T00:0")
