@@ -300,7 +300,7 @@ def render_fleet_page(rows, now, stale_after: timedelta = timedelta(hours=24), p
     if rows:
         parts.append(html_table(_HEADER, [_row(r, now, stale_after) for r in rows],
                                 numeric=[False, False, False, False, False, True, True, False],
-                                nowrap=[False, False, False, False, False, True, False, False], cls="fleet",
+                                nowrap=[True, False, False, False, False, True, False, False], cls="fleet",
                                 stack=True))
         notes = [f"Stale: no data for more than {age_text(stale_after)} before {_when(now)} UTC."]
         if period:

@@ -104,6 +104,7 @@ def test_text_left_numbers_right_and_every_column_filled():
     for text_column in ("belt", "level", "cause", "last data (UTC)", "baseline"):
         assert "num" not in columns[text_column][0], text_column
     assert columns["cause"][1] == "degumming" and columns["baseline"][1] == "paper (not this belt)"
+    assert "nowrap" in columns["belt"][0]  # an id such as "b 3" stays on one line
     assert columns["last data (UTC)"][1] == "2024-03-10 11:00"
     assert '<meta name="viewport"' in page
 
