@@ -88,7 +88,7 @@ class BeltLatest:
 
 
 def _open_store(root) -> ResultsStore:
-    return ResultsStore(root).require()
+    return ResultsStore(root).require().check()
 
 
 def latest_states(root) -> list[BeltLatest]:

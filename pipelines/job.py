@@ -2,8 +2,10 @@
 
 ``belt-monitor job run JOB.toml`` (spec format in :mod:`pipelines.jobspec`):
 
-1. take the store's lock (a second run exits with a clear message) and finish or discard
-   what a killed commit left behind (:meth:`monitor.store.ResultsStore.recover`);
+1. take the store's lock (a second run exits with a clear message), finish or discard what a
+   killed commit left behind (:meth:`monitor.store.ResultsStore.recover`) and check the
+   store's bookkeeping files (:meth:`~monitor.store.ResultsStore.check`: a damaged one stops
+   the run with one line pointing at ``belt-monitor store verify --repair``);
 2. list the inputs and find the files that are new or changed since the last run and have
    settled (:func:`select_new_files`; the ledger's records are read only for the days of
    modification in which something changed, :mod:`monitor.store.ledger`);
@@ -12,13 +14,14 @@
    detection), so both engines give identical windows;
 4. run detection over the new windows in time order, one task per belt on the same engine
    (:func:`detect_belt`; belts are independent), each resuming from the belt's state
-   committed by the previous run (so seven daily runs give the windows, risks and alerts of
-   one run over the week);
-5. commit windows, rejects, the evidence bins, alerts, each belt's new state, the ledger
+   committed by the previous run, and the rubber's daily ratios to the laws likewise (so
+   seven daily runs give the windows, risks, alerts and drift rows of one run over the week);
+5. commit windows, rejects, the evidence bins, alerts, the drift rows, each belt's new state, the ledger
    records of the files and the alerts to notify in one staged commit (a kill at any point
    leaves the store as before or as after);
-6. notify each new alert once committed: append it to the alerts file and run the alert
-   command (at-least-once: a kill between the commit and the notification re-sends it);
+6. notify each new alert once committed: append it to the alerts file, run the alert command,
+   and mark it sent in a commit of its own (:meth:`monitor.store.ResultsStore.mark_notified`);
+   a kill re-sends at most the one alert whose delivery it interrupted (:mod:`pipelines.notify`);
 7. compact the partitions the run wrote that hold ``[compaction] parts`` files or more.
 
 Each input file is processed on its own: a window never spans two files. Late data (windows
@@ -34,28 +37,32 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pyarrow as pa
 
 from monitor.detection import (
     Alert,
-    BeltState,
-    DetectionParameters,
-    Detector,
-    DetectorState,
     alert_key,
-    baseline_for,
     merge_alert_records,
 )
 from monitor.errors import InputDataError, MonitorError
 from monitor.identification.stream import identify_frames
-from monitor.iotools.detection_files import read_baselines
 from monitor.iotools.recording import read_recordings
-from monitor.physics.description import BeltDescription
 from monitor.store import FileRecord, InputFile, LedgerPlan, ResultsStore
-from monitor.times import iso_utc, times_ns
+from monitor.store.layout import belt_id_problem
+from monitor.times import iso_utc
 from pipelines.engines import make_engine
+from pipelines.job_detection import (
+    BeltDetection,
+    JobBaselines,
+    belt_ids,
+    belts_with_data,
+    carried_windows,
+    concat,
+    detect_belt,
+    detection_tasks,
+    fleet_detector_state,
+)
 from pipelines.jobspec import JobSpec
 from pipelines.notify import notify
 
@@ -117,23 +124,45 @@ class FileOutcome:
 def process_file(path: str, belt_overrides: dict | None = None) -> FileOutcome:
     """Identify every window of one recording (the replay's core, without detection).
 
-    Runs on an engine's worker: it reads only ``path`` and returns plain data. Unusable
-    input (not MCAP, no belt channel...) is not an error of the job: it is returned in
-    ``error`` and the file is recorded as processed.
+    Runs on an engine's worker: it reads only ``path`` and returns plain data. Whatever goes
+    wrong with one file stays with that file: unusable input (not MCAP, no belt channel, an
+    error while reading it) is returned in ``error`` and the file is recorded as unusable;
+    the rows of a belt whose id cannot name a store partition
+    (:func:`monitor.store.layout.belt_id_problem`) are dropped with the reason in ``lost``,
+    and a file left with no belt is unusable for that reason.
     """
     started = time.perf_counter()
     st = Path(path).stat()  # before reading: a change while it is read counts as new next time
     identity = (str(path), file_key(path), st.st_size, st.st_mtime_ns, _digest(Path(path)))
+
+    def unusable(reason: str) -> FileOutcome:
+        return FileOutcome(*identity, pd.DataFrame(), pd.DataFrame(), error=reason[:400],
+                           elapsed_s=time.perf_counter() - started)
+
     try:
         reader = read_recordings([path], belt_config=(None, dict(belt_overrides or {})))
         frames = identify_frames(reader)
     except InputDataError as exc:
-        return FileOutcome(*identity, pd.DataFrame(), pd.DataFrame(), error=str(exc),
-                           elapsed_s=time.perf_counter() - started)
+        return unusable(" ".join(str(exc).split()))
+    except Exception as exc:  # noqa: BLE001 - one file's failure is that file's, not the job's
+        return unusable(f"could not be read ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})")
     report = reader.report
+    windows, rejects = frames.windows, frames.rejects
+    lost = list(report.lost_lines())
     descriptions = {b: s.description.to_strings() for b, s in report.belts.items()}
-    return FileOutcome(*identity, frames.windows, frames.rejects, tuple(report.lost_lines()),
-                       tuple(report.ignored_topics), descriptions, None, time.perf_counter() - started)
+    refused = {b: why for b in sorted(set(descriptions) | belt_ids(windows) | belt_ids(rejects))
+               if (why := belt_id_problem(b)) is not None}
+    for belt_id, why in refused.items():
+        n_w, n_r = (int((f["belt_id"].astype(str) == belt_id).sum()) if len(f) else 0 for f in (windows, rejects))
+        lost.append(f"{why}: its {n_w} window(s) and {n_r} reject(s) were not stored")
+        descriptions.pop(belt_id, None)
+    if refused:
+        windows, rejects = (f[~f["belt_id"].astype(str).isin(list(refused))] if len(f) else f for f in (windows, rejects))
+        if not descriptions and not len(windows) and not len(rejects):
+            return unusable("; ".join(refused.values()))
+    return FileOutcome(*identity, windows, rejects, tuple(lost), tuple(report.ignored_topics), descriptions, None,
+                       time.perf_counter() - started)
+
 
 @dataclass(frozen=True)
 class JobRunReport:
@@ -151,6 +180,7 @@ class JobRunReport:
     elapsed_s: float
     notes: tuple = ()
     compaction: str | None = None
+    lost: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:
         """A short summary for a person."""
@@ -159,6 +189,7 @@ class JobRunReport:
         out += [f"  recovery: {r}" for r in self.recovered]
         out += [f"  caution: {n}" for n in self.notes]
         out += [f"  unusable: {Path(p).name}: {why}" for p, why in self.unusable.items()]
+        out += [f"  lost: {Path(p).name}: {line}" for p, lines in self.lost.items() for line in lines]
         if self.skipped_unsettled:
             out.append(f"  left for the next run (still being written): {len(self.skipped_unsettled)} file(s)")
         if self.late_windows:
@@ -233,129 +264,6 @@ def select_new_files(spec: JobSpec, store: ResultsStore, now: float | None = Non
                          previous, plan)
 
 
-def _baselines(spec: JobSpec) -> tuple[dict, dict]:
-    """``{belt_id: baseline}`` and ``{belt_id: JSON text}`` of the job's learned baselines."""
-    baselines, texts = {}, {}
-    for belt_id, config in spec.belts.items():
-        if config.baseline is None:
-            continue
-        found = read_baselines(config.baseline)
-        if belt_id not in found:
-            raise InputDataError(f"{config.baseline} holds no baseline for belt {belt_id} (it has {', '.join(sorted(found))})")
-        baselines[belt_id] = found[belt_id]
-        texts[belt_id] = Path(config.baseline).read_text()
-    return baselines, texts
-
-
-def _current_bin(state: DetectorState, belt_id: str, bin_s: float) -> float | None:
-    """Start (ns) of the earliest bin detection can still accept for a belt."""
-    belt = state.belts.get(belt_id)
-    if belt is None:
-        return None
-    if belt.open_bin is not None:
-        return belt.open_bin.bin * bin_s * 1e9
-    if belt.last_bin is not None:
-        return (belt.last_bin + 1) * bin_s * 1e9
-    return None
-
-
-@dataclass(frozen=True)
-class BeltDetection:
-    """Detection of one belt's new windows (returned by engine tasks; picklable).
-
-    Attributes
-    ----------
-    belt_id : str
-    windows : DataFrame
-        The windows with the detection columns, and the late ones (``late_data`` true) without.
-    rejects : DataFrame
-        The belt's rejects and the detector's own.
-    state : dict or None
-        The belt's detector state afterwards (``BeltState.to_dict()``).
-    alerts : tuple of dict
-        Alert records of this run.
-    bins : DataFrame
-    notes : tuple of str
-    late : int
-        Windows older than what detection had already processed.
-    """
-
-    belt_id: str
-    windows: pd.DataFrame
-    rejects: pd.DataFrame
-    state: dict | None
-    alerts: tuple
-    bins: pd.DataFrame
-    notes: tuple
-    late: int
-
-
-def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, baseline, state: dict | None) -> BeltDetection:
-    """Detection over one belt's new windows in time order, resumed from its state.
-
-    Belts are independent, so each is one task of the engine. Rows keep their ``_source``
-    column (the key of the file they came from).
-    """
-    parameters = DetectionParameters()
-    resumed = DetectorState({belt_id: BeltState.from_dict(state)} if state else {}, parameters.to_dict())
-    detector = Detector({belt_id: baseline}, parameters, resumed)
-    w = windows.sort_values("t_start", kind="stable") if len(windows) else windows
-    r = rejects.sort_values("t_start", kind="stable") if len(rejects) else rejects
-    late = w.iloc[0:0]
-    cutoff = _current_bin(detector.state, belt_id, parameters.drift.bin_s)
-    if cutoff is not None:
-        old_w = times_ns(w["t_start"]) < cutoff if len(w) else np.zeros(0, bool)
-        old_r = times_ns(r["t_start"]) < cutoff if len(r) else np.zeros(0, bool)
-        late = w[old_w].assign(late_data=True) if np.any(old_w) else late
-        w, r = (w[~old_w] if len(w) else w), (r[~old_r] if len(r) else r)
-    detected = pd.DataFrame()
-    if len(w) or len(r):  # every window with its bin's outcome; extra columns pass through
-        result = detector.process(w if len(w) else None, r if len(r) else None)
-        detected = result.windows if result.windows is not None else detected
-        detected = detected.assign(late_data=False) if len(detected) else detected
-    else:
-        result = detector.finish()
-    if len(result.rejects) and len(windows):
-        sources = windows[["belt_id", "t_start", "t_end", "_source"]].drop_duplicates(["belt_id", "t_start", "t_end"])
-        rejects = _concat([rejects, result.rejects.merge(sources, on=["belt_id", "t_start", "t_end"], how="left")])
-    belt_state = result.state.belts.get(belt_id)
-    return BeltDetection(belt_id, _concat([detected, late]), rejects,
-                         None if belt_state is None else belt_state.to_dict(),
-                         tuple(a.to_record() for a in result.alerts), result.bins, tuple(result.notes), len(late))
-
-
-
-def _detection_tasks(outcomes, belts: dict, baselines, descriptions):
-    """Arguments of :func:`detect_belt` for every belt with new data."""
-    windows = _concat([o.windows.assign(_source=o.key) for o in outcomes if len(o.windows)])
-    rejects = _concat([o.rejects.assign(_source=o.key) for o in outcomes if len(o.rejects)])
-    ids = sorted({str(b) for frame in (windows, rejects) if "belt_id" in frame for b in frame["belt_id"]})
-    columns = ([], [], [], [], [])
-    for belt_id in ids:
-        baseline = baseline_for(belt_id, baselines, BeltDescription.from_mapping(descriptions.get(belt_id, {})))
-        for column, value in zip(columns, (
-            belt_id,
-            windows[windows["belt_id"] == belt_id] if len(windows) else windows,
-            rejects[rejects["belt_id"] == belt_id] if len(rejects) else rejects,
-            baseline,
-            (belts.get(belt_id) or {}).get("state"),
-        )):
-            column.append(value)
-    return columns
-
-
-def fleet_detector_state(store: ResultsStore) -> dict:
-    """The detector state of the whole fleet (``DetectorState.to_dict()``), from the belts' committed states."""
-    belts = {b: BeltState.from_dict(r["state"]) for b, r in store.belts().items() if r.get("state")}
-    return DetectorState(belts, DetectionParameters().to_dict()).to_dict()
-
-
-def _concat(frames) -> pd.DataFrame:
-    frames = [f for f in frames if len(f)]
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-
-
-
 def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=None, now: float | None = None) -> JobRunReport:
     """One run of a job (see the module docstring).
 
@@ -382,9 +290,10 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
     own_engine = engine is None
     with store.lock(f"job {spec.name}"):
         recovered = tuple(store.recover())
+        store.check()
         selection = select_new_files(spec, store, now)
         todo = selection.todo
-        baselines, baseline_texts = _baselines(spec)
+        learned = JobBaselines(spec)
         overrides = {b: dict(c.overrides) for b, c in spec.belts.items() if c.overrides}
         belts = store.belts()
         bar = _progress(len(todo), progress)
@@ -400,23 +309,25 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
                 descriptions = {}
                 for o in outcomes:
                     descriptions.update(o.descriptions)
-                detections = engine.map(detect_belt, *_detection_tasks(outcomes, belts, baselines, descriptions))
+                baselines = learned.of(belts_with_data(outcomes) | set(descriptions))
+                carried = carried_windows(store, belts, belts_with_data(outcomes))
+                detections = engine.map(detect_belt, *detection_tasks(outcomes, belts, baselines, descriptions, carried))
             finally:
                 if bar is not None:
                     bar.close()
                 if own_engine:
                     engine.close()
         else:
-            descriptions = {}
-        windows = _concat([d.windows for d in detections])
-        rejects = _concat([d.rejects for d in detections])
+            descriptions, baselines = {}, {}
+        windows = concat([d.windows for d in detections])
+        rejects = concat([d.rejects for d in detections])
         new: list[dict] = []
         compaction = None
         if outcomes or selection.touched or selection.plan.days_read:
             run = store.begin()
             records = _stage_files(run, outcomes, windows, rejects, selection.previous)
             store.record_files(run, selection.plan, records + list(selection.touched))
-            new = _stage_belts(run, belts, detections, descriptions, baselines, baseline_texts)
+            new = _stage_belts(run, belts, detections, descriptions, baselines, learned)
             if new:
                 run.put_json("_outbox.json", {"pending": store.outbox() + new})
             run.commit()
@@ -427,6 +338,7 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         else:
             _send_pending(store, spec, stream)
     unusable = {o.path: o.error for o in outcomes if o.error}
+    lost = {o.path: o.lost for o in outcomes if o.lost}
     late = sum(d.late for d in detections)
     return JobRunReport(
         processed=tuple(o.path for o in outcomes), skipped_unsettled=tuple(map(str, selection.unsettled)),
@@ -435,7 +347,7 @@ def run_job(spec: JobSpec, engine=None, progress: bool | None = None, stream=Non
         belts={b: {"level": e.get("level", "ok"), "cause": e.get("cause"), "last_data": e.get("last_data")}
                for b, e in belts.items()},
         elapsed_s=time.perf_counter() - started, notes=tuple(n for d in detections for n in d.notes),
-        compaction=compaction,
+        compaction=compaction, lost=lost,
     )
 
 
@@ -454,12 +366,13 @@ def _stage_files(run, outcomes, windows: pd.DataFrame, rejects: pd.DataFrame, pr
         old = previous.get(resolved)
         for partition in sorted(set(old.parts) - set(parts)) if old is not None else ():
             run.retire_source(partition, old.key)
-        records.append(FileRecord(resolved, o.key, o.size, o.mtime_ns, o.sha256, "processed", o.error, tuple(o.lost),
+        status = "unusable" if o.error else "processed"
+        records.append(FileRecord(resolved, o.key, o.size, o.mtime_ns, o.sha256, status, o.error, tuple(o.lost),
                                   tuple(sorted(parts)), counts["windows"], counts["rejects"]))
     return records
 
 
-def _stage_belts(run, belts: dict, detections, descriptions: dict, baselines: dict, texts: dict) -> list[dict]:
+def _stage_belts(run, belts: dict, detections, descriptions: dict, baselines: dict, learned: JobBaselines) -> list[dict]:
     """Stage the new state of every belt with new data, its bins and alerts; return the alerts never seen before."""
     detected = {d.belt_id: d for d in detections}
     new = []
@@ -469,10 +382,11 @@ def _stage_belts(run, belts: dict, detections, descriptions: dict, baselines: di
         if belt_id in descriptions:
             entry["description"] = descriptions[belt_id]
         entry["baseline"] = "learned" if belt_id in baselines else "paper"
-        if belt_id in texts:
-            digest = hashlib.sha256(texts[belt_id].encode()).hexdigest()
+        text = learned.text(belt_id) if belt_id in baselines else None
+        if text is not None:
+            digest = hashlib.sha256(text.encode()).hexdigest()
             if entry.get("baseline_sha256") != digest:
-                run.write_side_file(f"baselines/{belt_id}.json", texts[belt_id])
+                run.write_side_file(f"baselines/{belt_id}.json", text)
                 entry["baseline_sha256"] = digest
         d = detected.get(belt_id)
         if d is not None:
@@ -487,6 +401,8 @@ def _stage_belts(run, belts: dict, detections, descriptions: dict, baselines: di
                 run.append_alerts(belt_id, records)
             if len(d.bins):
                 run.append_log("bins", belt_id, d.bins)
+            if len(d.drift):
+                run.append_log("drift", belt_id, d.drift)
         run.put_json(f"_belts/{belt_id}.json", entry)
     return new
 
@@ -494,6 +410,7 @@ def _stage_belts(run, belts: dict, detections, descriptions: dict, baselines: di
 def _update_entry(entry: dict, d: "BeltDetection") -> None:
     """A belt's entry after its detection: state, last data, level and cause, latest risk, counts, notes."""
     entry["state"] = d.state if d.state is not None else entry.get("state")
+    entry["drift"] = d.drift_state if d.drift_state is not None else entry.get("drift")
     w = d.windows
     if len(w):
         last = iso_utc(w["t_end"].max())
@@ -528,14 +445,15 @@ def _compact(store: ResultsStore, spec: JobSpec, partitions) -> str | None:
 
 
 def _send_pending(store: ResultsStore, spec: JobSpec, stream) -> None:
-    """Notify the committed pending alerts; commit those sent as no longer pending."""
+    """Notify the committed pending alerts, each marked sent by a commit of its own once delivered."""
     pending = store.outbox()
-    sent = notify(spec, pending, stream) if pending else []
-    if sent:
-        done = {alert_key(a) for a in sent}
-        run = store.begin()
-        run.put_json("_outbox.json", {"pending": [a for a in pending if alert_key(a) not in done]})
-        run.commit(count_as_run=False)
+
+    def sent(record: dict) -> None:
+        pending[:] = [a for a in pending if alert_key(a) != alert_key(record)]
+        store.mark_notified(pending)
+
+    if pending:
+        notify(spec, list(pending), stream, on_sent=sent)
 
 
 def _progress(total: int, show: bool | None):

@@ -42,6 +42,7 @@ from pathlib import Path
 from monitor.errors import ConfigError
 from monitor.iotools.config import read_toml
 from monitor.physics.description import BELT_KEYS, BeltDescription
+from monitor.store.layout import belt_id_problem
 from pipelines.engines import ENGINES
 
 __all__ = ["JobSpec", "BeltJobConfig", "load_job_spec", "COMPACT_PARTS"]
@@ -135,6 +136,13 @@ def load_job_spec(path: str | Path) -> JobSpec:
     for key in ("name", "inputs", "store"):
         if key not in job:
             raise ConfigError(f"{path} [job]: '{key}' is required")
+    for key in ("name", "store", "scheduler"):
+        if key in job and not (isinstance(job[key], str) and (job[key] or key == "scheduler")):
+            raise ConfigError(f"{path} [job]: '{key}' must be a non-empty string, got {job[key]!r}"[:300])
+    store = _resolve(base, job["store"])
+    if store.exists() and not store.is_dir():
+        raise ConfigError(f"{path} [job]: store {store} exists and is not a directory; give a directory for the "
+                          "results store")
     inputs = job["inputs"]
     if isinstance(inputs, str):
         inputs = [inputs]
@@ -150,17 +158,30 @@ def load_job_spec(path: str | Path) -> JobSpec:
         raise ConfigError(f"{path} [job]: workers must be an integer >= 1")
 
     belts = {}
+    if not isinstance(data.get("belts", {}), dict):
+        raise ConfigError(f"{path}: [belts.<id>] tables are expected under 'belts'")
     for belt_id, values in data.get("belts", {}).items():
+        if belt_id_problem(belt_id) is not None:
+            raise ConfigError(f"{path} [belts]: {belt_id_problem(belt_id)}")
         if not isinstance(values, dict):
             raise ConfigError(f"{path}: [belts.{belt_id}] must be a table")
         values = dict(values)
         baseline = values.pop("baseline", None)
+        if baseline is not None and not (isinstance(baseline, str) and baseline):
+            raise ConfigError(f"{path} [belts.{belt_id}]: baseline must be a path (a string), got {baseline!r}"[:300])
         _no_unknown(values, set(BELT_KEYS) - {"belt_id"}, f"{path} [belts.{belt_id}]")
         BeltDescription.from_mapping(values, error=ConfigError)  # validate now, apply per recording
         belts[str(belt_id)] = BeltJobConfig(_resolve(base, baseline) if baseline else None, values)
 
     alerts = data.get("alerts", {})
+    if not isinstance(alerts, dict):
+        raise ConfigError(f"{path}: [alerts] must be a table")
     _no_unknown(alerts, _ALERT_KEYS, f"{path} [alerts]")
+    command = alerts.get("command")
+    if command is not None and not (isinstance(command, str) and command.strip()):
+        raise ConfigError(f"{path} [alerts]: command must be a non-empty string (a shell command), got {command!r}"[:300])
+    if "file" in alerts and not (isinstance(alerts["file"], str) and alerts["file"]):
+        raise ConfigError(f"{path} [alerts]: file must be a path (a string), got {alerts['file']!r}"[:300])
     compaction = data.get("compaction", {})
     if not isinstance(compaction, dict):
         raise ConfigError(f"{path}: [compaction] must be a table")
@@ -173,14 +194,14 @@ def load_job_spec(path: str | Path) -> JobSpec:
     return JobSpec(
         name=str(job["name"]),
         inputs=tuple(str(_resolve(base, i)) for i in inputs),
-        store=_resolve(base, job["store"]),
+        store=store,
         settle_s=float(settle),
         engine=engine,
         scheduler=str(job.get("scheduler", "")),
         workers=workers,
         belts=belts,
         alerts_file=_resolve(base, alerts["file"]) if "file" in alerts else None,
-        alert_command=alerts.get("command"),
+        alert_command=command,
         source=path,
         compact_parts=parts,
         compact_max_file_mb=float(max_mb),

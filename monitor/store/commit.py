@@ -17,6 +17,7 @@ The steps call a checkpoint hook (:data:`CHECKPOINTS`); the kill tests stop the 
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import os
@@ -28,29 +29,35 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from monitor.errors import InputDataError, JobLockedError
+from monitor.errors import InputDataError, JobLockedError, MonitorError
 from monitor.iotools.files import PARTIAL_MARK, atomic_output, atomic_write_text, fsync_path
 from monitor.store.layout import (
     COMPACT,
     DATA_KINDS,
+    FILE_LIST,
     HEAD,
     LEDGER_DIR,
+    LOG_KINDS,
+    MONTHLY_LOGS,
     PART,
     STAGING,
     Head,
     data_partition,
     head_text,
     is_compacted,
+    is_data_file,
     log_partition,
     month_of,
 )
 
-__all__ = ["CHECKPOINTS", "StagedRun", "hold_lock", "recover", "publish", "TOMBSTONE_SCHEMA", "ROW_GROUP_ROWS"]
+__all__ = ["CHECKPOINTS", "StagedRun", "hold_lock", "recover", "publish", "TOMBSTONE_SCHEMA", "ROW_GROUP_ROWS",
+           "StoreWriteError", "writing"]
 
 #: The steps of the commit protocol at which the store's checkpoint hook is called: ``staged``
 #: (files written, not complete), ``complete`` (marker written), ``published-part`` (after each
-#: file moved into place), ``published-manifest`` (head replaced, staging not yet removed).
-CHECKPOINTS = ("staged", "complete", "published-part", "published-manifest")
+#: file moved into place), ``published-manifest`` (head replaced, staging not yet removed); and
+#: ``notified`` (an alert delivered, the commit that marks it sent not yet begun).
+CHECKPOINTS = ("staged", "complete", "published-part", "published-manifest", "notified")
 
 #: A run's own files in its staging directory (not published as they are).
 _BOOKKEEPING = ("_commit.json", "_COMPLETE", HEAD)
@@ -59,6 +66,45 @@ ROW_GROUP_ROWS = 16_384
 #: Schema of a tombstone: a part with no rows, that hides the compacted rows of its source.
 TOMBSTONE_SCHEMA = pa.schema([("t_start", pa.timestamp("ns", tz="UTC")), ("t_end", pa.timestamp("ns", tz="UTC")),
                               ("source_key", pa.string())])
+
+
+class StoreWriteError(MonitorError, OSError):
+    """The store cannot be written: its disk is full, or it is read-only or not the user's to write.
+
+    What was not committed is done again by the next run once the cause is removed (a decided
+    commit is completed by it). ``reason`` is ``full`` or ``read-only``.
+    """
+
+    def __init__(self, message: str, reason: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+#: errno values that mean the store cannot be written, and what to tell.
+_UNWRITABLE = {
+    errno.ENOSPC: ("full", "no space left on the device: free space and run again"),
+    errno.EDQUOT: ("full", "the disk quota is exhausted: free space and run again"),
+    errno.EROFS: ("read-only", "the file system is read-only: mount it read-write, or give the job another store"),
+    errno.EACCES: ("read-only", "permission denied: the store must be writable by this user"),
+    errno.EPERM: ("read-only", "operation not permitted: the store must be writable by this user"),
+}
+
+
+@contextlib.contextmanager
+def writing(root: Path):
+    """Turn the errors of a full or read-only store into one :class:`StoreWriteError` naming the store."""
+    try:
+        yield
+    except StoreWriteError:
+        raise
+    except OSError as exc:
+        if exc.errno not in _UNWRITABLE or (exc.filename and not os.path.abspath(exc.filename).startswith(
+                os.path.abspath(root))):
+            raise  # another error, or another file's
+        reason, hint = _UNWRITABLE[exc.errno]
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise StoreWriteError(f"cannot write the results store {root}{where}: {hint}; nothing more was committed, "
+                              "the next run completes or redoes this one", reason) from None
 
 
 @contextlib.contextmanager
@@ -70,8 +116,11 @@ def hold_lock(root: Path, holder: str):
     JobLockedError
         Another process holds it.
     """
-    root.mkdir(parents=True, exist_ok=True)
-    fd = os.open(root / "_lock", os.O_RDWR | os.O_CREAT, 0o644)
+    if root.exists() and not root.is_dir():
+        raise InputDataError(f"{root}: the results store is a file, not a directory")
+    with writing(root):
+        root.mkdir(parents=True, exist_ok=True)
+        fd = os.open(root / "_lock", os.O_RDWR | os.O_CREAT, 0o644)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -141,16 +190,16 @@ class StagedRun:
             self.retire([rel])
 
     def append_log(self, kind: str, belt_id: str, frame: pd.DataFrame) -> list[str]:
-        """Stage records of one belt (``bins`` split by month of ``bin_start``, or ``alerts``), with ``commit``."""
+        """Stage records of one belt (``bins``, ``drift`` split by month, or ``alerts``), with ``commit``."""
         if frame.empty:
             return []
         frame = frame.drop(columns=["belt_id"], errors="ignore").assign(commit=self.number)
-        if kind == "bins":
-            groups = frame.groupby(frame["bin_start"].map(month_of), sort=True)
+        if kind in MONTHLY_LOGS:
+            groups = frame.groupby(frame[MONTHLY_LOGS[kind]].map(month_of), sort=True)
         elif kind == "alerts":
             groups = [(None, frame)]
         else:
-            raise ValueError("kind must be bins or alerts")
+            raise ValueError(f"kind must be one of {', '.join(LOG_KINDS)}")
         written = []
         for month, part in groups:
             partition = log_partition(kind, belt_id, month)
@@ -190,7 +239,7 @@ class StagedRun:
     def write_side_file(self, relative_path: str, text: str) -> None:
         """Stage a small text file (e.g. a copy of a baseline) to publish at ``relative_path``."""
         rel = Path(relative_path)
-        if rel.is_absolute() or ".." in rel.parts or rel.parts[0] in DATA_KINDS + ("bins", "alerts") or \
+        if rel.is_absolute() or ".." in rel.parts or rel.parts[0] in DATA_KINDS + LOG_KINDS or \
                 rel.name.startswith("_") or rel.parts[0].startswith("_"):
             raise ValueError(f"not a side-file path: {relative_path}")
         self._write_text(relative_path, text)
@@ -205,6 +254,7 @@ class StagedRun:
 
         ``count_as_run`` False for a bookkeeping commit (notifications sent, compaction).
         """
+        self._list_partitions()
         clash = self.retired & self._staged
         if clash:
             raise ValueError(f"a commit cannot both write and retire {sorted(clash)[0]}")
@@ -228,6 +278,29 @@ class StagedRun:
             self.directory.parent.rmdir()
 
     # -- internals -------------------------------------------------------------------------
+    def _list_partitions(self) -> None:
+        """Stage the file list (:data:`FILE_LIST`) of every partition this commit writes to or retires from."""
+        retired: dict[str, set] = {}
+        for rel in self.retired:
+            parent, _, name = rel.rpartition("/")
+            if is_data_file(name):
+                retired.setdefault(parent, set()).add(name)
+        for partition in sorted(self.partitions | set(retired)):
+            if partition.split("/", 1)[0] not in DATA_KINDS + LOG_KINDS:
+                continue
+            files = {}
+            for directory in (self.root / partition, self.directory / partition):
+                with contextlib.suppress(FileNotFoundError, NotADirectoryError), os.scandir(directory) as entries:
+                    files.update((e.name, e.stat().st_size) for e in entries
+                                 if e.is_file() and is_data_file(e.name) and PARTIAL_MARK not in e.name)
+            for name in retired.get(partition, ()):
+                files.pop(name, None)
+            rel = f"{partition}/{FILE_LIST}"
+            if files:
+                self._write_text(rel, json.dumps({"files": dict(sorted(files.items()))}, separators=(",", ":")))
+            elif (self.root / rel).exists():
+                self.retired.add(rel)
+
     def _write_table(self, rel: str, table: pa.Table, partition: bool = True) -> None:
         target = self.directory / rel
         target.parent.mkdir(parents=True, exist_ok=True)

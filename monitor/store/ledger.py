@@ -24,25 +24,24 @@ file appear at that path again with another modification time, it is processed a
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import asdict, dataclass, replace
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from monitor.errors import InputDataError
+from monitor.store.bookkeeping import LEDGER_SCHEMA, damaged, read_json, read_ledger_table, summary_problem
 from monitor.store.layout import LEDGER_DIR, SUMMARY, day_of_ns
 
-__all__ = ["InputFile", "FileRecord", "LedgerPlan", "LEDGER_SCHEMA", "plan", "stage", "read_records", "read_summary"]
+__all__ = ["InputFile", "FileRecord", "LedgerPlan", "LEDGER_SCHEMA", "plan", "stage", "read_records", "read_summary",
+           "read_day", "stage_lost"]
 
-LEDGER_SCHEMA = pa.schema([
-    ("path", pa.string()), ("key", pa.string()), ("size", pa.int64()), ("mtime_ns", pa.int64()),
-    ("sha256", pa.string()), ("status", pa.string()), ("error", pa.string()), ("lost", pa.list_(pa.string())),
-    ("parts", pa.list_(pa.string())), ("windows", pa.int64()), ("rejects", pa.int64()), ("commit", pa.int64()),
-])
-#: ``processed``: identified (``error`` says why it could not be used, if so); ``touched``: its
-#: modification time changed, not its content; ``moved``: its record is now in another day.
-STATUSES = ("processed", "touched", "moved")
+#: ``processed``: identified; ``unusable``: it could not be used at all (``error`` says why; it is
+#: not tried again until it changes); ``touched``: its modification time changed, not its content;
+#: ``moved``: its record is now in another day; ``lost``: its rows were lost from the store
+#: (``belt-monitor store verify --repair``), so it is processed again.
+STATUSES = ("processed", "unusable", "touched", "moved", "lost")
+#: Records that do not stand for the file: it is looked up elsewhere, or processed as new.
+_VOID = ("moved", "lost")
 
 
 @dataclass(frozen=True)
@@ -85,7 +84,7 @@ class FileRecord:
 
     def matches(self, f: InputFile) -> bool:
         """The record is of this file as it is now."""
-        return self.status != "moved" and self.size == f.size and self.mtime_ns == f.mtime_ns
+        return self.status not in _VOID and self.size == f.size and self.mtime_ns == f.mtime_ns
 
     def row(self) -> dict:
         out = asdict(self)
@@ -112,11 +111,7 @@ def read_summary(snap) -> dict:
     path = snap.path(SUMMARY)
     if path is None:
         return {}
-    try:
-        data = json.loads(path.read_text())
-    except ValueError as exc:
-        raise InputDataError(f"{path}: damaged ledger summary ({exc})") from None
-    return dict(data.get("days", {}))
+    return dict(read_json(path, "ledger summary", summary_problem).get("days", {}))
 
 
 def read_day(snap, day: str) -> list[FileRecord]:
@@ -124,7 +119,13 @@ def read_day(snap, day: str) -> list[FileRecord]:
     path = snap.path(f"{LEDGER_DIR}/{day}.parquet")
     if path is None:
         return []
-    return [FileRecord.from_row(r) for r in pq.read_table(path).to_pylist()]
+    try:
+        return [FileRecord.from_row({f.name: r.get(f.name) for f in LEDGER_SCHEMA})
+                for r in read_ledger_table(path).to_pylist()]
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InputDataError):
+            raise
+        raise damaged(path, "ledger day", exc) from None
 
 
 def read_records(snap) -> dict[str, FileRecord]:
@@ -133,7 +134,7 @@ def read_records(snap) -> dict[str, FileRecord]:
     for name in snap.files(LEDGER_DIR):
         if name.endswith(".parquet"):
             rows += read_day(snap, name[:-len(".parquet")])
-    return {p: r for p, r in _latest(rows).items() if r.status != "moved"}
+    return {p: r for p, r in _latest(rows).items() if r.status not in _VOID}
 
 
 def _fold(files) -> tuple[int, int]:
@@ -170,7 +171,7 @@ class LedgerPlan:
     def previous(self, path: str) -> FileRecord | None:
         """The latest record of ``path`` among the days read (None if none)."""
         r = _latest(r for rows in self.day_rows.values() for r in rows if r.path == path).get(path)
-        return None if r is None or r.status == "moved" else r
+        return None if r is None or r.status in _VOID else r
 
 
 def plan(snap, listing) -> LedgerPlan:
@@ -199,7 +200,7 @@ def plan(snap, listing) -> LedgerPlan:
             known.append(f.path)
             continue
         r = latest.get(f.path)
-        if r is None or r.status == "moved":
+        if r is None or r.status in _VOID:
             new.append(f)
         elif r.matches(f):
             known.append(f.path)
@@ -237,9 +238,7 @@ def stage(run, snap, the_plan: LedgerPlan, records) -> dict:
         if day not in rows:
             rows[day] = read_day(snap, day)
         rows[day] = rows[day] + new_rows
-        table = pa.Table.from_pylist([r.row() for r in sorted(rows[day], key=lambda r: (r.path, r.commit))],
-                                     schema=LEDGER_SCHEMA)
-        run.write_ledger_day(day, table)
+        _write_day(run, day, rows[day])
     listing = {f.path: f for f in the_plan.listing}
     settled = set(the_plan.known) | {r.path for r in records}
     summary = dict(the_plan.summary)
@@ -260,4 +259,25 @@ def stage(run, snap, the_plan: LedgerPlan, records) -> dict:
         else:
             summary.pop(day, None)
     run.put_json(SUMMARY, {"days": dict(sorted(summary.items()))}, compact=True)
+    return summary
+
+
+def _write_day(run, day: str, rows) -> None:
+    table = pa.Table.from_pylist([r.row() for r in sorted(rows, key=lambda r: (r.path, r.commit))], schema=LEDGER_SCHEMA)
+    run.write_ledger_day(day, table)
+
+
+def stage_lost(run, snap, records, summary: dict) -> dict:
+    """Stage ``lost`` records of these files (their rows are gone: processed again by the next run).
+
+    Each one's day is marked dirty in ``summary`` (so the next run reads it); returns the summary,
+    which the caller stages.
+    """
+    by_day: dict[str, list] = {}
+    for r in records:
+        by_day.setdefault(r.day, []).append(replace(r, status="lost", commit=run.number))
+    summary = dict(summary)
+    for day, lost in sorted(by_day.items()):
+        _write_day(run, day, read_day(snap, day) + lost)
+        summary[day] = {"dirty": True}
     return summary

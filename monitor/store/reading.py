@@ -22,12 +22,16 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from monitor.store.layout import is_compacted, month_of, part_key
+from monitor.store.layout import MONTHLY_LOGS, is_compacted, month_of, part_key
 
 __all__ = ["read_partition", "read_data", "read_log", "read_log_partition", "LOG_KEYS", "belts_of", "months_of"]
 
 #: The columns that identify a record of each appended kind (within its belt).
-LOG_KEYS = {"bins": ("bin_start",), "alerts": ("level", "cause", "t_first")}
+LOG_KEYS = {"bins": ("bin_start",), "alerts": ("level", "cause", "t_first"), "drift": ("period_start",)}
+#: The column a ``since`` applies to, and the order of the rows, of each appended kind.
+_LOG_SINCE = {"bins": "bin_start", "alerts": "t_last", "drift": "period_end"}
+_LOG_ORDER = {"bins": ["belt_id", "bin_start"], "alerts": ["belt_id", "t_first", "t_raised"],
+              "drift": ["belt_id", "period_start"]}
 _SLACK = timedelta(microseconds=1)
 _NS_UTC = pa.timestamp("ns", tz="UTC")  # statistics of ns timestamps may come back truncated to us
 
@@ -162,12 +166,14 @@ def read_log_partition(snap, partition: str, kind: str) -> pa.Table | None:
 
 
 def read_log(snap, kind: str, belt_ids=None, start=None) -> pd.DataFrame:
-    """Latest records of bins (``bin_start >= start``) or alerts (``t_last >= start``), with ``belt_id``."""
+    """Latest records of bins (``bin_start >= start``), alerts (``t_last >= start``) or drift
+    (``period_end >= start``), with ``belt_id``."""
     belt_ids = belts_of(snap, kind) if belt_ids is None else list(belt_ids)
     frames = []
     for belt_id in sorted(belt_ids):
-        if kind == "bins":
-            partitions = [f"bins/belt_id={belt_id}/month={m}" for m in _months(snap, kind, belt_id, start, timedelta(0))]
+        if kind in MONTHLY_LOGS:
+            margin = timedelta(0) if kind == "bins" else timedelta(days=1)  # a period ends after it starts
+            partitions = [f"{kind}/belt_id={belt_id}/month={m}" for m in _months(snap, kind, belt_id, start, margin)]
         else:
             partitions = [f"alerts/belt_id={belt_id}"]
         for partition in partitions:
@@ -178,7 +184,5 @@ def read_log(snap, kind: str, belt_ids=None, start=None) -> pd.DataFrame:
         return pd.DataFrame()
     frame = pd.concat(frames, ignore_index=True)
     if start is not None:
-        column = "bin_start" if kind == "bins" else "t_last"
-        frame = frame[pd.to_datetime(frame[column], utc=True) >= _utc(start)]
-    order = ["belt_id", "bin_start"] if kind == "bins" else ["belt_id", "t_first", "t_raised"]
-    return frame.sort_values(order, kind="stable").reset_index(drop=True)
+        frame = frame[pd.to_datetime(frame[_LOG_SINCE[kind]], utc=True) >= _utc(start)]
+    return frame.sort_values(_LOG_ORDER[kind], kind="stable").reset_index(drop=True)

@@ -14,8 +14,9 @@ What a run reads and writes does not grow with the store's history:
 * each **belt's current state** (detector state, last data, level and cause, latest risk,
   baseline, description, open alerts, counts) is a small JSON file, ``_belts/<id>.json``,
   rewritten only by a commit that has data of that belt;
-* **alerts** and the hourly **evidence bins** are records appended as parts (the latest record
-  of each episode or bin wins); alerts waiting to be notified are in ``_outbox.json``;
+* **alerts**, the hourly **evidence bins** and the rubber's daily **drift** ratios are records
+  appended as parts (the latest record of each episode, bin or period wins); alerts waiting to
+  be notified are in ``_outbox.json``;
 * rows of windows and rejects go to ``part-<key>.parquet`` per input file, belt and month; part
   names derive from the input's path, so processing a file again replaces its parts.
 
@@ -32,7 +33,8 @@ from pathlib import Path
 import pandas as pd
 
 from monitor.errors import InputDataError
-from monitor.store.commit import StagedRun, hold_lock, recover
+from monitor.store.bookkeeping import belt_state_problem, outbox_problem, read_json
+from monitor.store.commit import StagedRun, hold_lock, recover, writing
 from monitor.store.compaction import DEFAULT_MAX_FILE_BYTES, CompactionReport, compact_partitions, partitions_to_compact
 from monitor.store.layout import BELTS_DIR, HEAD, KINDS, OUTBOX, STAGING, Head, check_belt_id, read_head
 from monitor.store.ledger import FileRecord, LedgerPlan, plan, read_records, stage
@@ -88,11 +90,44 @@ class ResultsStore:
         self.head()
         return self
 
+    def check(self) -> "ResultsStore":
+        """This store, if its bookkeeping files are sound (the cheap part of :meth:`verify`).
+
+        Raises
+        ------
+        InputDataError
+            One is damaged: the line names it and the command that repairs it.
+        """
+        from monitor.store.verify import require_sound_bookkeeping
+
+        require_sound_bookkeeping(self.root)
+        return self
+
+    def verify(self):
+        """Every check of ``belt-monitor store verify`` (:func:`monitor.store.verify.verify_store`)."""
+        from monitor.store.verify import verify_store
+
+        return verify_store(self.root)
+
+    def repair(self) -> list[str]:
+        """Repair what :meth:`verify` finds (:func:`monitor.store.verify.repair_store`); hold the lock."""
+        from monitor.store.verify import repair_store
+
+        return repair_store(self)
+
     # -- writing -----------------------------------------------------------------------------
     @contextlib.contextmanager
     def lock(self, holder: str = "job"):
-        """Hold the store's lock for a run or a compaction (:class:`monitor.errors.JobLockedError` if taken)."""
-        with hold_lock(self.root, holder):
+        """Hold the store's lock for a run or a compaction.
+
+        Raises
+        ------
+        JobLockedError
+            Another process holds it.
+        StoreWriteError
+            The store cannot be written (disk full, read-only), when taking the lock or while holding it.
+        """
+        with hold_lock(self.root, holder), writing(self.root):
             yield self
 
     def recover(self) -> list[str]:
@@ -116,6 +151,17 @@ class ResultsStore:
         directory = self.root / STAGING / name
         directory.mkdir(parents=True)
         return StagedRun(self.root, directory, head, self._hook)
+
+    def mark_notified(self, pending: list[dict]) -> None:
+        """Commit the outbox as ``pending``: what is left after an alert was delivered; hold the lock.
+
+        Called right after each delivery: the ``notified`` checkpoint, then a bookkeeping
+        commit of its own, so a kill re-sends at most the alert just delivered.
+        """
+        self.checkpoint("notified")
+        run = self.begin()
+        run.put_json(OUTBOX, {"pending": list(pending)})
+        run.commit(count_as_run=False)
 
     def ledger_plan(self, listing) -> LedgerPlan:
         """What the ledger says of a listing of the inputs (:func:`monitor.store.ledger.plan`)."""
@@ -148,6 +194,10 @@ class ResultsStore:
     def bins(self, belt_id: str | None = None, since=None) -> pd.DataFrame:
         """:meth:`StoreView.bins` of the latest commit."""
         return self.consistent(lambda v: v.bins(belt_id, since))
+
+    def drift(self, belt_id: str | None = None, since=None) -> pd.DataFrame:
+        """:meth:`StoreView.drift` of the latest commit."""
+        return self.consistent(lambda v: v.drift(belt_id, since))
 
     def alerts(self, belt_id: str | None = None, since=None) -> list[dict]:
         """:meth:`StoreView.alerts` of the latest commit."""
@@ -203,6 +253,15 @@ class StoreView:
         frame = read_log(self.snap, "bins", None if belt_id is None else [belt_id], since)
         return frame.drop(columns=["commit"], errors="ignore")
 
+    def drift(self, belt_id: str | None = None, since=None) -> pd.DataFrame:
+        """The rubber's ratios to the laws per belt and day (``drift.parquet`` columns,
+        :data:`monitor.detection.rubber_drift.DRIFT_COLUMNS`; the latest record of each period,
+        ``period_end >= since``), sorted by belt and ``period_start``."""
+        frame = read_log(self.snap, "drift", None if belt_id is None else [belt_id], since)
+        if not len(frame):
+            return frame
+        return frame[["belt_id", *(c for c in frame.columns if c not in ("belt_id", "commit"))]]
+
     def alerts(self, belt_id: str | None = None, since=None) -> list[dict]:
         """The latest record of every alert episode (``t_last >= since``), by belt and ``t_first``."""
         frame = read_log(self.snap, "alerts", None if belt_id is None else [belt_id], since)
@@ -210,22 +269,17 @@ class StoreView:
 
     def belts(self) -> dict[str, dict]:
         """``{belt_id: current state}`` of every belt (reads ``_belts/`` only)."""
-        return {name[:-len(".json")]: _json(path) for name, path in self.snap.files(BELTS_DIR).items()
-                if name.endswith(".json")}
+        return {name[:-len(".json")]: read_json(path, "belt state", belt_state_problem)
+                for name, path in self.snap.files(BELTS_DIR).items() if name.endswith(".json")}
 
     def belt(self, belt_id: str) -> dict | None:
         """One belt's current state (None if the store has no such belt)."""
         path = self.snap.path(f"{BELTS_DIR}/{check_belt_id(belt_id)}.json")
-        return None if path is None else _json(path)
+        return None if path is None else read_json(path, "belt state", belt_state_problem)
 
     def outbox(self) -> list[dict]:
         """Alert records committed and not yet notified."""
         path = self.snap.path(OUTBOX)
-        return [] if path is None else list(_json(path)["pending"])
+        return [] if path is None else list(read_json(path, "outbox", outbox_problem)["pending"])
 
 
-def _json(path: Path):
-    try:
-        return json.loads(path.read_text())
-    except ValueError as exc:
-        raise InputDataError(f"{path}: damaged store file ({exc})") from None

@@ -19,7 +19,8 @@ def register(subparsers) -> None:
         help="process the files that are new since the last run (exactly once)",
         description="Find new or changed recordings, identify them (locally or on a dask cluster), detect, and "
         "commit windows, rejects, alerts and detector state to the results store in one atomic step. A second "
-        "run started while one holds the job exits at once with a message.",
+        "run started while one holds the job exits at once with a message (status 1); a store that cannot be "
+        "written (disk full, read-only) is status 4; a damaged store status 3 (see belt-monitor store verify).",
     )
     run.add_argument("spec", metavar="JOB.toml")
     run.add_argument("--engine", choices=("local", "dask"), help="override the spec's engine")
@@ -32,6 +33,8 @@ def register(subparsers) -> None:
 def _run(args) -> int:
     from dataclasses import replace
 
+    from monitor.store import StoreWriteError
+    from pipelines.commands.store import unwritable
     from pipelines.job import run_job
     from pipelines.jobspec import load_job_spec
 
@@ -41,7 +44,10 @@ def _run(args) -> int:
     if args.scheduler and not args.engine:
         changes["engine"] = "dask"
     spec = replace(spec, **changes)
-    report = run_job(spec)
+    try:
+        report = run_job(spec)
+    except StoreWriteError as exc:
+        return unwritable(exc)
     if not args.quiet:
         print("\n".join(report.lines()), file=sys.stderr)
     return 0

@@ -72,7 +72,7 @@ def snapshot(store_root: Path) -> dict:
     windows = store.read("windows").sort_values(["belt_id", "t_start"], kind="stable").reset_index(drop=True)
     rejects = store.read("rejects").sort_values(["belt_id", "t_start", "reason"], kind="stable").reset_index(drop=True)
     bins = store.bins()
-    return {"windows": windows, "rejects": rejects, "alerts": store.alerts(),
+    return {"windows": windows, "rejects": rejects, "alerts": store.alerts(), "drift": store.drift(),
             "bins": bins[bins["complete"].astype(bool)].reset_index(drop=True),
             "state": fleet_detector_state(store), "files": sorted(Path(f).name for f in store.processed_files()),
             "belts": {b: {k: e.get(k) for k in ("last_data", "level", "cause", "risk", "counts", "open_alerts")}
@@ -84,7 +84,29 @@ def assert_same(a: dict, b: dict) -> None:
     pd.testing.assert_frame_equal(a["windows"], b["windows"])
     pd.testing.assert_frame_equal(a["rejects"], b["rejects"])
     pd.testing.assert_frame_equal(a["bins"], b["bins"])
+    pd.testing.assert_frame_equal(a["drift"], b["drift"])
     assert a["alerts"] == b["alerts"]
     assert a["state"] == b["state"]
     assert a["files"] == b["files"]
     assert a["belts"] == b["belts"]
+
+
+def rename_belt(source: Path, out: Path, old: str, new: str) -> Path:
+    """A copy of a recording whose belt ``old`` is called ``new`` (topics ``/belt/<id>/...`` and the belt metadata)."""
+    with open(source, "rb") as fh, open(out, "wb") as handle:
+        reader = make_reader(fh)
+        writer = Writer(handle, compression=CompressionType.ZSTD, chunk_size=1 << 16)
+        writer.start()
+        for m in reader.iter_metadata():
+            writer.add_metadata(m.name, {k: (new if v == old else v) for k, v in m.metadata.items()})
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                topic = channel.topic.replace(f"/belt/{old}/", f"/belt/{new}/")
+                channels[channel.id] = writer.register_channel(topic, channel.message_encoding, schemas[schema.id],
+                                                               dict(channel.metadata))
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+    return out

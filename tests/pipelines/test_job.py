@@ -70,6 +70,10 @@ def test_one_run_processes_the_week_and_raises_degumming(one_run):
     sent = [json.loads(l) for l in (root / "sent.jsonl").read_text().splitlines()]
     commands = [json.loads(l) for l in (root / "commands.log").read_text().splitlines()]  # the JSON on stdin
     assert len(sent) == len(report.new_alerts) == len(commands) and commands[0]["belt_id"] == "b1"
+    drift = ResultsStore(root / "store").drift()  # the rubber's daily ratios, as a replay's drift.parquet
+    b1, b2 = (drift[drift["belt_id"] == b].set_index("period_start")["E_m1_ratio"] for b in ("b1", "b2"))
+    assert len(b1) == len(b2) == 7 and b1.iloc[-1] < 0.95 < 0.998 < b2.min()  # b1 degums from day 3, b2 does not
+    assert (b2 - 1).abs().max() < 0.002 and (b1.iloc[:3] - 1).abs().max() < 0.002  # standard errors ~0.0002
 
 
 def test_rerun_adds_nothing(one_run):
@@ -93,7 +97,11 @@ def test_seven_daily_runs_equal_one_run(days, one_run, tmp_path):
         assert len(report.processed) == 1 and report.late_windows == 0
         alerts += len(report.new_alerts)
         compacted += report.compaction is not None
-    assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))
+    daily = snapshot(tmp_path / "store")
+    assert_same(snapshot(one_run[0] / "store"), daily)
+    drift = daily["drift"]  # the rubber's ratios: each belt's seven days, six complete, the same as in one run
+    assert drift.groupby("belt_id")["complete"].agg(["size", "sum"]).values.tolist() == [[7, 6], [7, 6]]
+    assert drift["E_m1_ratio"].notna().sum() >= 12
     assert alerts == len(one_run[1].new_alerts)
     assert compacted >= 3  # windows after the 3rd, 5th and 7th day (a compacted file and 2 new parts make 3)
     months = list((tmp_path / "store" / "windows").glob("belt_id=*/month=*"))
@@ -138,6 +146,27 @@ def test_killed_run_is_completed_by_the_next_with_nothing_lost_or_doubled(days, 
     # each alert went out once (a kill before the commit sent nothing; after it, the rerun sent the pending)
     sent = (tmp_path / "sent.jsonl").read_text().splitlines()
     assert len(sent) == len(set(sent)) == len(one_run[1].new_alerts)
+
+
+def test_a_kill_while_notifying_resends_only_the_alert_in_flight(days, one_run, tmp_path):
+    """Killed right after an alert was delivered, before it was marked sent: the next run sends that
+    one again, and the alerts file holds it once (several alerts: tests/pipelines/test_job_hostile.py)."""
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    for p in days:
+        shutil.copy2(p, inputs / p.name)
+    make_job(tmp_path, inputs)
+    n = len(one_run[1].new_alerts)
+    killed = _cli_run(tmp_path, kill_at="notified")
+    assert killed.returncode == -signal.SIGKILL
+    commands = tmp_path / "commands.log"
+    assert len(commands.read_text().splitlines()) == 1 and len(ResultsStore(tmp_path / "store").outbox()) == n
+    rerun = _cli_run(tmp_path)
+    assert rerun.returncode == 0, rerun.stderr
+    assert len(commands.read_text().splitlines()) == n + 1
+    sent = (tmp_path / "sent.jsonl").read_text().splitlines()
+    assert len(sent) == len(set(sent)) == n and ResultsStore(tmp_path / "store").outbox() == []
+    assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))
 
 
 def test_kill_at_random_instants(days, one_run, tmp_path):
