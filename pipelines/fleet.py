@@ -4,7 +4,7 @@ Every reader reads only what it shows: :func:`latest_states` the belts' state fi
 (``_belts/<id>.json``, no windows at all); :func:`fleet_status` adds each belt's baseline and
 its windows and rejects of the 24 h before now (only the month partitions, and inside them the
 row groups, that can hold them: none for a belt whose last data is older); :func:`belt_report`
-one belt's evidence bins, alerts and reject reasons from ``--since`` on; :func:`fleet_report`
+one belt's evidence bins, alerts, reject reasons and the rubber's daily ratios from ``--since`` on; :func:`fleet_report`
 the same for every belt, from ``--since`` or over the last :data:`FLEET_SPAN` of each belt's
 data. None of them grows with the years a store holds.
 
@@ -237,6 +237,7 @@ class _BeltData:
     alerts: list
     reasons: dict
     baseline: object
+    drift: pd.DataFrame
 
 
 def _read_belt(view, belt_id: str, entry: dict, start) -> _BeltData:
@@ -250,7 +251,8 @@ def _read_belt(view, belt_id: str, entry: dict, start) -> _BeltData:
     rejects = view.read("rejects", belt_id, since=start, columns=["reason"])
     reasons = {str(k): int(n) for k, n in rejects["reason"].value_counts().items()} if len(rejects) else {}
     alerts = [Alert.from_record(a) for a in view.alerts(belt_id, since=start)]
-    return _BeltData(belt_id, entry, bins, alerts, reasons, _baseline(view, belt_id, entry))
+    return _BeltData(belt_id, entry, bins, alerts, reasons, _baseline(view, belt_id, entry),
+                     view.drift(belt_id, since=start))
 
 
 def _provenance(root, now: pd.Timestamp, options: dict) -> dict:
@@ -278,7 +280,7 @@ def _write_belt_page(data: _BeltData, out: Path, t_range, provenance: dict) -> d
         notes.append(f"{late} window(s) arrived after detection had passed their time: stored, not in this evidence")
     write_maintenance_report(out, data.bins, data.alerts, {data.belt_id: described}, tuple(notes),
                              title=f"Belt {data.belt_id}: condition report", verdicts={data.belt_id: verdict},
-                             provenance=provenance, t_range=t_range, drift=None)
+                             provenance=provenance, t_range=t_range, drift=data.drift if len(data.drift) else None)
     return verdict
 
 
@@ -289,7 +291,8 @@ def belt_report(root, belt_id: str, since: str | None = None, out: str | Path = 
     bins and alerts its detection produced, and notified), from ``since`` on (the figures'
     time axis starts there): only the belt's partitions of those months are read. Its verdict
     comes first (:func:`monitor.detection.belt_verdict`), its provenance (store, version,
-    generated ``now``) last. Late data (stored without detection) is counted in a note.
+    generated ``now``) last; the rubber's daily ratios to the laws are plotted when the store
+    holds them. Late data (stored without detection) is counted in a note.
 
     Raises
     ------

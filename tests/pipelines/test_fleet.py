@@ -110,6 +110,9 @@ def test_belt_pages_carry_verdict_range_and_provenance(store, tmp_path):
     rejects = ResultsStore(store).read("rejects", "b1", since=pd.Timestamp("2024-03-01", tz="UTC"))
     assert f"{int(bins['n_windows'].sum())} windows accepted, {len(rejects)} rejected" in page
     assert "Evidence: sufficient" in page and "Judged against its commissioning" in page
+    drift = ResultsStore(store).drift("b1", since=pd.Timestamp("2024-03-01", tz="UTC"))
+    assert len(drift) and "<h3>The rubber's parameters</h3>" in page  # the store's daily ratios, plotted
+    assert drift["period_end"].min() >= pd.Timestamp("2024-03-01", tz="UTC")
     prov = page[page.index("id='provenance'"):]
     assert "<td>2024-03-10 12:00</td>" in prov and f"<td>{store.resolve()}</td>" in prov
     from monitor import __version__
@@ -130,11 +133,12 @@ def test_since_reads_only_the_months_it_shows(store, tmp_path, monkeypatch):
     assert main(["report", str(store), "--belt", "b1", "--out", str(tmp_path / "all.html")]) == 0
     assert any("month=2024-02" in p for p in read)  # the spy sees what a report without --since reads
     read.clear()
-    assert main(["report", str(store), "--belt", "b1", "--since", "2024-03-01", "--out", str(tmp_path / "b1.html")]) == 0
+    # a day after the month's start: not even a record of a day that began in February can be shown
+    assert main(["report", str(store), "--belt", "b1", "--since", "2024-03-02", "--out", str(tmp_path / "b1.html")]) == 0
     assert read and not any("month=2024-02" in p for p in read)
     assert all("belt_id=b1/" in p or p == "alerts/belt_id=b1" for p in read)
     read.clear()
-    assert main(["report", str(store), "--since", "2024-03-01", "--out", str(tmp_path / "fleet")]) == 0
+    assert main(["report", str(store), "--since", "2024-03-02", "--out", str(tmp_path / "fleet")]) == 0
     assert any("month=2024-03" in p for p in read) and not any("month=2024-02" in p for p in read)
     assert not any(p.startswith("windows/") for p in read)  # the pages need no window rows
 
