@@ -27,7 +27,6 @@ import numpy as np
 import pandas as pd
 
 from monitor.iotools.files import atomic_write_text
-from monitor.reports.condition import LEVEL_COLOURS, Z95
 from monitor.reports.html import Markup, html_page, html_table
 
 __all__ = ["FleetRow", "render_fleet_page", "write_fleet_page", "belt_file_name", "stale_for", "age_text",
@@ -234,6 +233,9 @@ def _when(value) -> str:
 
 
 def _row(r: FleetRow, now, stale_after) -> list:
+    # imported here: status, which needs only stale_for and age_text, does not import detection
+    from monitor.reports.condition import LEVEL_COLOURS, Z95
+
     name = _esc(r.belt_id)
     belt = Markup(f"<a href='{html.escape(quote(r.page), quote=True)}'>{name}</a>" if r.page else name)
     colour = LEVEL_COLOURS.get(r.level, "#1a7f37" if r.level == "ok" else "#444")
