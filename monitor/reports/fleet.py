@@ -306,8 +306,9 @@ def render_fleet_page(rows, now, stale_after: timedelta = timedelta(hours=24), p
                                 stack=True))
         notes = [f"Stale: no data for more than {age_text(stale_after)} before {_when(now)} UTC."]
         if period:
-            notes.append(f"Trends: {period}; the stiffness change is against each belt's baseline, a dot marks the "
-                         "last hour with one, the dotted line is no change.")
+            notes.append(f"Trends: {period}; the stiffness change against each belt's baseline, each on its own "
+                         "scale (its range is in the tooltip): a dot marks the last hour with one, the dotted line "
+                         "is no change.")
         parts.append("".join(f"<p class='note'>{_esc(n)}</p>" for n in notes))
     parts.append(_provenance(provenance, now))
     return html_page(title, "\n".join(parts))
