@@ -18,8 +18,10 @@
     ``status`` and ``report --since`` (the last 30 days).
 (d) **Fleet throughput**: 20 belts x 1 day (10 Hz continuous) in one job run, on the local
     engine and on local dask clusters of 1 and 2 workers (as ``bench_jobs``).
+(e) **Belts without data** (``--empty-belts N [N ...]``, alone): a run of one new file of one belt
+    with N more belts in the spec, each with a learned baseline in one fleet file and no data.
 
-Run: ``python -m benchmarks.bench_store [--quick]`` (``--quick``: N up to 10,000, a belt-month,
+Run: ``python -m benchmarks.bench_store [--quick]`` (or ``--empty-belts 0 100`` for (e) alone) (``--quick``: N up to 10,000, a belt-month,
 20 belt-months, 4 belts x 2 h). Temporary stores go to ``--tmp`` (default the system's).
 """
 from __future__ import annotations
@@ -341,11 +343,41 @@ def bench_fleet(tmp: Path, n_belts: int, duration: str) -> list[tuple]:
     return rows
 
 
+def bench_empty_belts(tmp: Path, n_belts: int) -> float:
+    """(e): one job run of one new file (one belt, 20 minutes) with ``n_belts`` more belts in the spec, all
+    with learned baselines in one fleet baseline file and none with data; wall seconds."""
+    import json
+
+    from tests.helpers import BASELINE_B1, scenario
+
+    root = tmp / f"empty-{n_belts}"
+    (root / "in").mkdir(parents=True)
+    write_scenario(scenario(), root / "in" / "a.mcap")
+    doc = json.loads(BASELINE_B1.read_text())
+    ids = ["b1"] + [f"e{i:03d}" for i in range(n_belts)]
+    doc["belts"] = {b: doc["belts"]["b1"] for b in ids}
+    (root / "fleet.json").write_text(json.dumps(doc))
+    spec = root / "job.toml"
+    spec.write_text(f'[job]\nname = "e"\ninputs = ["{root / "in"}"]\nstore = "store"\n'
+                    + "".join(f'[belts.{b}]\nbaseline = "fleet.json"\n' for b in ids))
+    t = time.perf_counter()
+    job_module.run_job(load_job_spec(spec), progress=False)
+    return time.perf_counter() - t
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--tmp", type=Path, default=None, help="where the temporary stores go")
+    ap.add_argument("--empty-belts", type=int, nargs="+", metavar="N",
+                    help="only (e): a job run with N belts in the spec that have no data (one run per N)")
     args = ap.parse_args(argv)
+    if args.empty_belts:
+        with tempfile.TemporaryDirectory(prefix="bench-store-", dir=args.tmp) as tmp:
+            print("(e) belts in the spec without data: one run of one new file (one belt, 20 min)")
+            for n in args.empty_belts:
+                print(f"{n:>5} belts without data: {bench_empty_belts(Path(tmp), n):6.2f} s")
+        return
     sizes = (10, 1_000, 10_000) if args.quick else (10, 1_000, 100_000)
     days, fleet = (31, (4, "2h")) if args.quick else (365, (BELTS, "1d"))
     now = pd.Timestamp.now(tz="UTC").floor("1h")

@@ -144,6 +144,8 @@ def process_file(path: str, belt_overrides: dict | None = None) -> FileOutcome:
         frames = identify_frames(reader)
     except InputDataError as exc:
         return unusable(" ".join(str(exc).split()))
+    except MemoryError:  # the machine's state, not the file's: the run fails and the file is tried again
+        raise
     except Exception as exc:  # noqa: BLE001 - one file's failure is that file's, not the job's
         return unusable(f"could not be read ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})")
     report = reader.report

@@ -16,14 +16,14 @@ import pytest
 
 import monitor.store.commit as commit_module
 import pipelines.job_detection as detection_module
-from monitor.datasets import write_scenario
+from monitor.datasets import Scenario, write_scenario
 from monitor.detection import DETECTION_COLUMNS
 from monitor.store import ResultsStore
 from pipelines.cli import main
 from pipelines.engines import LocalEngine
 from pipelines.job import run_job
 from pipelines.jobspec import load_job_spec
-from tests.helpers import BASELINE_B1, REPO, scenario
+from tests.helpers import BASE_SCENARIO, BASELINE_B1, REPO, scenario
 from tests.pipelines.jobdata import rename_belt
 
 LONG_ID = "x" * 300
@@ -77,6 +77,22 @@ def test_a_poisoned_file_does_not_block_the_job(belts, tmp_path, capsys):
     again = run_job(load_job_spec(spec), progress=False)
     assert [Path(p).name for p in again.processed] == ["long.mcap"] and not again.unusable
     assert store.processed_files()[str((tmp_path / "in" / "long.mcap").resolve())].status == "processed"
+
+
+def test_a_poisoned_belt_beside_a_good_one_in_the_same_file(tmp_path, capsys):
+    """The good belt's rows are stored; the other's are dropped, said in the summary and the ledger."""
+    other = {"belt_id": "b2", "schedule": {"amplitude_mm": 1.0, "frequency_Hz": 0.08, "offset_mm": 1.9,
+                                           "temperature_C": 20.0}}
+    two = write_scenario(Scenario.from_mapping(dict(BASE_SCENARIO, belts=[*BASE_SCENARIO["belts"], other])),
+                         tmp_path / "two.mcap")[0]
+    spec = job(tmp_path, {"mixed.mcap": rename_belt(two, tmp_path / "mixed.mcap", "b2", LONG_ID)})
+    assert main(["job", "run", str(spec)]) == 0
+    err = capsys.readouterr().err
+    assert "lost: mixed.mcap: belt id 'xxx" in err and "were not stored" in err and "unusable" not in err
+    store = ResultsStore(tmp_path / "store")
+    assert sorted(store.belts()) == ["b1"] and set(store.read("windows")["belt_id"]) == {"b1"}
+    (record,) = store.processed_files().values()
+    assert record.status == "processed" and record.windows == 30 and any("longer than 200 bytes" in x for x in record.lost)
 
 
 def test_a_belt_id_that_cannot_name_a_partition_in_the_spec_is_a_usage_error(tmp_path, capsys):
