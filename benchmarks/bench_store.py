@@ -369,6 +369,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--tmp", type=Path, default=None, help="where the temporary stores go")
+    ap.add_argument("--history-only", action="store_true", help="only (a)")
     ap.add_argument("--empty-belts", type=int, nargs="+", metavar="N",
                     help="only (e): a job run with N belts in the spec that have no data (one run per N)")
     args = ap.parse_args(argv)
@@ -396,6 +397,8 @@ def main(argv=None) -> None:
         print(f"from {a['n']:,} to {b['n']:,} files: commit time x{b['commit_s'] / a['commit_s']:.2f} "
               f"(CPU x{b['commit_cpu_s'] / a['commit_cpu_s']:.2f}), bytes read x{b['bytes'] / a['bytes']:.2f} "
               "(target within 20 %)")
+        if args.history_only:
+            return
         template = Template(ResultsStore(tmp / "template" / "store"))
         print(f"\n(b, c) readers and compaction: {days} days per belt")
         print(f"{'store':<26}{'what':<22}{'figure':>10}  detail")

@@ -53,6 +53,7 @@ from monitor.store.layout import belt_id_problem
 from monitor.times import iso_utc
 from pipelines.engines import make_engine
 from pipelines.job_detection import (
+    DRIFT_OPEN,
     BeltDetection,
     JobBaselines,
     belt_ids,
@@ -405,6 +406,8 @@ def _stage_belts(run, belts: dict, detections, descriptions: dict, baselines: di
                 run.append_log("bins", belt_id, d.bins)
             if len(d.drift):
                 run.append_log("drift", belt_id, d.drift)
+            if d.drift_open is not None:
+                run.put_belt_table(belt_id, DRIFT_OPEN, d.drift_open)
         run.put_json(f"_belts/{belt_id}.json", entry)
     return new
 

@@ -24,7 +24,10 @@ from monitor.store import ResultsStore
 from monitor.times import iso_utc, times_ns
 from pipelines.jobspec import JobSpec
 
-__all__ = ["BeltDetection", "detect_belt", "JobBaselines", "detection_tasks", "carried_windows", "belts_with_data",
+#: The belt's file (``_belts/<id>.<DRIFT_OPEN>.parquet``) of the windows of its open drift period.
+DRIFT_OPEN = "drift-open"
+
+__all__ = ["DRIFT_OPEN", "BeltDetection", "detect_belt", "JobBaselines", "detection_tasks", "carried_windows", "belts_with_data",
            "fleet_detector_state", "concat", "belt_ids"]
 
 
@@ -121,6 +124,8 @@ class BeltDetection:
         fall in (the last one open: ``complete`` false).
     drift_state : dict or None
         ``{"open": ISO start of the open period}`` afterwards (None: unchanged, no new windows).
+    drift_open : DataFrame or None
+        The windows of the open period (the columns the drift reads), which the next run's join.
     """
 
     belt_id: str
@@ -133,6 +138,7 @@ class BeltDetection:
     late: int
     drift: pd.DataFrame = field(default_factory=pd.DataFrame)
     drift_state: dict | None = None
+    drift_open: pd.DataFrame | None = None
 
 
 def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, baseline, state: dict | None,
@@ -142,9 +148,9 @@ def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, base
     Belts are independent, so each is one task of the engine. Rows keep their ``_source``
     column (the key of the file they came from). The rubber's drift
     (:class:`monitor.detection.rubber_drift.RubberDriftTracker`) resumes likewise: ``carried``
-    holds the stored windows of the belt's open period (:func:`carried_windows`), which the
-    new windows join, so that runs split at any instant give the rows of one run. Late
-    windows take no part in it, as in detection.
+    holds the windows of the belt's open period as the last run left them (:func:`carried_windows`,
+    only the columns the drift reads), which the new windows join, so that runs split at any
+    instant give the rows of one run. Late windows take no part in it, as in detection.
     """
     parameters = DetectionParameters()
     resumed = DetectorState({belt_id: BeltState.from_dict(state)} if state else {}, parameters.to_dict())
@@ -169,11 +175,11 @@ def detect_belt(belt_id: str, windows: pd.DataFrame, rejects: pd.DataFrame, base
         sources = windows[["belt_id", "t_start", "t_end", "_source"]].drop_duplicates(["belt_id", "t_start", "t_end"])
         rejects = concat([rejects, result.rejects.merge(sources, on=["belt_id", "t_start", "t_end"], how="left")])
     belt_state = result.state.belts.get(belt_id)
-    drift, drift_state = _rubber_drift(belt_id, detected, carried, baseline)
+    drift, drift_state, drift_open = _rubber_drift(belt_id, detected, carried, baseline)
     return BeltDetection(belt_id, concat([detected, late]), rejects,
                          None if belt_state is None else belt_state.to_dict(),
                          tuple(a.to_record() for a in result.alerts), result.bins, tuple(result.notes), len(late),
-                         drift, drift_state)
+                         drift, drift_state, drift_open)
 
 
 #: The window columns the rubber's drift reads (the same types whether read from the store or just detected).
@@ -183,29 +189,36 @@ _DRIFT_INPUT = ("belt_id", "t_start", "t_end", "amplitude_mm", "frequency_Hz", "
 
 
 def _rubber_drift(belt_id: str, detected: pd.DataFrame, carried: pd.DataFrame | None, baseline):
-    """The drift rows of the periods of the new windows, and the tracker's state after them."""
+    """The drift rows of the periods of the new windows, the tracker's state after them, and the
+    windows of its open period."""
     if not len(detected):
-        return pd.DataFrame(), None
+        return pd.DataFrame(), None, None
     reference = getattr(baseline, "rubber_reference", None)
     tracker = RubberDriftTracker(references={belt_id: reference} if reference is not None else None)
-    for frame in (carried, detected):
-        if frame is not None and len(frame):
-            frame = frame[[c for c in _DRIFT_INPUT if c in frame]].sort_values("t_start", kind="stable")
-            tracker.add(frame.astype({"belt_id": object, **{c: float for c in _DRIFT_INPUT[3:] if c in frame}}))
+    frames = [_drift_input(f) for f in (carried, detected) if f is not None and len(f)]
+    for frame in frames:
+        tracker.add(frame)
     rows = tracker.finish()
-    return rows, {"open": iso_utc(rows["period_start"].iloc[-1])}
+    opened = rows["period_start"].iloc[-1]
+    kept = concat(frames)
+    return rows, {"open": iso_utc(opened)}, kept[kept["t_start"] >= opened].reset_index(drop=True)
+
+
+def _drift_input(frame: pd.DataFrame) -> pd.DataFrame:
+    """The columns the drift reads, of the same types whether just detected or carried from the last run."""
+    frame = frame[[c for c in _DRIFT_INPUT if c in frame]].sort_values("t_start", kind="stable")
+    return frame.astype({"belt_id": object, **{c: float for c in _DRIFT_INPUT[3:] if c in frame}})
 
 
 def carried_windows(store: ResultsStore, belts: dict, belt_ids) -> dict:
-    """``{belt_id: stored live windows of its open drift period}`` of the belts about to be detected."""
+    """``{belt_id: windows of its open drift period}`` of the belts about to be detected, as the last run left them."""
     out = {}
     for belt_id in belt_ids:
-        opened = ((belts.get(belt_id) or {}).get("drift") or {}).get("open")
-        if opened:
-            w = store.read("windows", belt_id, since=pd.Timestamp(opened))
-            out[belt_id] = w[~w["late_data"].astype(bool)] if len(w) and "late_data" in w else w
+        if ((belts.get(belt_id) or {}).get("drift") or {}).get("open"):
+            frame = store.belt_table(belt_id, DRIFT_OPEN)
+            if frame is not None:
+                out[belt_id] = frame
     return out
-
 
 
 def belts_with_data(outcomes) -> set:

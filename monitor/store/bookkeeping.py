@@ -16,7 +16,7 @@ import pyarrow.parquet as pq
 from monitor.errors import InputDataError
 
 __all__ = ["damaged", "read_json", "belt_state_problem", "outbox_problem", "summary_problem", "read_ledger_table",
-           "LEDGER_SCHEMA"]
+           "read_parquet_file", "LEDGER_SCHEMA"]
 
 LEDGER_SCHEMA = pa.schema([
     ("path", pa.string()), ("key", pa.string()), ("size", pa.int64()), ("mtime_ns", pa.int64()),
@@ -127,3 +127,19 @@ def read_ledger_table(path: Path, metadata_only: bool = False) -> pa.Table | Non
         if isinstance(exc, FileNotFoundError):
             raise
         raise damaged(path, "ledger day", f"{type(exc).__name__}: {exc}") from None
+
+
+def read_parquet_file(path: Path, what: str) -> pa.Table:
+    """A small bookkeeping table (e.g. a belt's open drift windows).
+
+    Raises
+    ------
+    InputDataError
+        Not readable as Parquet (:func:`damaged`).
+    """
+    try:
+        return pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise damaged(path, what, f"{type(exc).__name__}: {exc}") from None

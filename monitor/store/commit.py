@@ -32,6 +32,7 @@ import pyarrow.parquet as pq
 from monitor.errors import InputDataError, JobLockedError, MonitorError
 from monitor.iotools.files import PARTIAL_MARK, atomic_output, atomic_write_text, fsync_path
 from monitor.store.layout import (
+    BELTS_DIR,
     COMPACT,
     DATA_KINDS,
     FILE_LIST,
@@ -42,6 +43,7 @@ from monitor.store.layout import (
     PART,
     STAGING,
     Head,
+    check_belt_id,
     data_partition,
     head_text,
     is_compacted,
@@ -235,6 +237,11 @@ class StagedRun:
         text = json.dumps(value, sort_keys=True, separators=(",", ":")) if compact else \
             json.dumps(value, sort_keys=True, indent=1)
         self._write_text(relative_path, text)
+
+    def put_belt_table(self, belt_id: str, name: str, frame: pd.DataFrame) -> None:
+        """Stage a belt's small table ``_belts/<belt_id>.<name>.parquet`` (e.g. what its drift tracker holds open)."""
+        self._write_table(f"{BELTS_DIR}/{check_belt_id(belt_id)}.{name}.parquet",
+                          pa.Table.from_pandas(frame, preserve_index=False), partition=False)
 
     def write_side_file(self, relative_path: str, text: str) -> None:
         """Stage a small text file (e.g. a copy of a baseline) to publish at ``relative_path``."""

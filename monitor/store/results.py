@@ -33,7 +33,7 @@ from pathlib import Path
 import pandas as pd
 
 from monitor.errors import InputDataError
-from monitor.store.bookkeeping import belt_state_problem, outbox_problem, read_json
+from monitor.store.bookkeeping import belt_state_problem, outbox_problem, read_json, read_parquet_file
 from monitor.store.commit import StagedRun, hold_lock, recover, writing
 from monitor.store.compaction import DEFAULT_MAX_FILE_BYTES, CompactionReport, compact_partitions, partitions_to_compact
 from monitor.store.layout import BELTS_DIR, HEAD, KINDS, OUTBOX, STAGING, Head, check_belt_id, read_head
@@ -215,6 +215,10 @@ class ResultsStore:
         """Alert records committed and not yet notified."""
         return self.consistent(lambda v: v.outbox())
 
+    def belt_table(self, belt_id: str, name: str) -> pd.DataFrame | None:
+        """:meth:`StoreView.belt_table` of the latest commit."""
+        return self.consistent(lambda v: v.belt_table(belt_id, name))
+
     def processed_files(self) -> dict[str, FileRecord]:
         """The latest ledger record of every processed file (reads the whole ledger)."""
         return read_consistent(self.root, read_records)
@@ -276,6 +280,11 @@ class StoreView:
         """One belt's current state (None if the store has no such belt)."""
         path = self.snap.path(f"{BELTS_DIR}/{check_belt_id(belt_id)}.json")
         return None if path is None else read_json(path, "belt state", belt_state_problem)
+
+    def belt_table(self, belt_id: str, name: str) -> pd.DataFrame | None:
+        """A belt's small table ``_belts/<belt_id>.<name>.parquet`` (:meth:`StagedRun.put_belt_table`), or None."""
+        path = self.snap.path(f"{BELTS_DIR}/{check_belt_id(belt_id)}.{name}.parquet")
+        return None if path is None else read_parquet_file(path, "belt table").to_pandas()
 
     def outbox(self) -> list[dict]:
         """Alert records committed and not yet notified."""

@@ -21,6 +21,8 @@ then, in staged commits (a kill leaves the store as it was or repaired):
 * a damaged outbox is emptied (alerts committed but not yet notified are not sent; they are
   in the store's alerts);
 * a damaged head is rebuilt from the highest commit number the store's files show;
+* a belt's damaged table of its open drift day is removed (that day's ratios are fitted from
+  the windows that follow only);
 * the state of a belt whose state file is damaged, or whose rows were lost, is rebuilt from
   its parts: counts, last data, level and cause (its latest bin), risk, open alerts; a damaged
   one loses the detector's state (detection of its next data starts afresh).
@@ -235,6 +237,9 @@ def verify_store(root) -> VerifyReport:
             read_ledger_table(path, metadata_only=True)
         except InputDataError as exc:
             found.append(Finding(f"{LEDGER_DIR}/{path.name}", _error_text(exc)))
+    for path in sorted((root / BELTS_DIR).glob("*.parquet")) if (root / BELTS_DIR).is_dir() else ():
+        if PARTIAL_MARK not in path.name and (why := _footer_problem(path)) is not None:
+            found.append(Finding(f"{BELTS_DIR}/{path.name}", why))
     all_partitions, files = partitions(root), 0
     for partition in all_partitions:
         f, n, count = _check_partition(root, partition)
@@ -324,12 +329,18 @@ def repair_store(store) -> list[str]:
                      + ", ".join(sorted(Path(r.path).name for r in lost))[:200])
     if lost or SUMMARY in bad or any(f.path.startswith(f"{LEDGER_DIR}/") for f in report.problems):
         run.put_json(SUMMARY, {"days": dict(sorted(summary.items()))}, compact=True)
+    for finding in report.problems:
+        if finding.path.startswith(f"{BELTS_DIR}/") and finding.path.endswith(".parquet"):
+            run.retire([finding.path])
+            lines.append(f"{finding.path}: removed; the belt's open day of rubber drift is fitted from the windows "
+                         "that follow only")
     if OUTBOX in bad:
         run.put_json(OUTBOX, {"pending": []})
         lines.append(f"{OUTBOX}: emptied; alerts committed but not yet notified will not be sent (they are in the "
                      "store's alerts)")
     run.commit(count_as_run=False)
-    damaged_belts = {Path(f.path).stem for f in report.problems if f.path.startswith(f"{BELTS_DIR}/")}
+    damaged_belts = {Path(f.path).stem for f in report.problems
+                     if f.path.startswith(f"{BELTS_DIR}/") and f.path.endswith(".json")}
     if damaged_belts or touched_belts:
         lines += _rebuild_belts(store, damaged_belts, touched_belts - damaged_belts)
     return lines
