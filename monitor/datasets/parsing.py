@@ -72,11 +72,11 @@ def parse_time(value, start_ns: int, name: str) -> float:
     if isinstance(value, str) and ("T" in value or value.count("-") >= 2):
         try:
             stamp = pd.Timestamp(value)
-        except ValueError:
+            if stamp.tzinfo is None:
+                stamp = stamp.tz_localize("UTC")
+        except (ValueError, OverflowError):
             raise ConfigError(f"{name}: cannot read time {value!r}") from None
-        if stamp.tzinfo is None:
-            stamp = stamp.tz_localize("UTC")
-        return (stamp.value - start_ns) / NS
+        return stamp.timestamp() - start_ns / NS
     return parse_duration(value, name)
 
 

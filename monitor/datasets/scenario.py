@@ -58,6 +58,19 @@ Fault kinds (``gain``, ``noise``, ``dropout``, ``clip``, ``stuck``, ``spikes``, 
 ``jitter``), their parameters and channels: :mod:`monitor.datasets.faults`. Schedules and the
 random streams keyed by ``seed``: :mod:`monitor.datasets.schedule`.
 
+Bounds, checked when the scenario is read, before anything is simulated or allocated:
+
+* ``start`` and the end (``start + duration``) lie in the recording format's time range,
+  1970-01-01 to 2100-01-01 UTC (:data:`monitor.iotools.recording.limits.MAX_TIME_NS`: message
+  times are ns since the Unix epoch, and a reader refuses later ones);
+* at most :data:`MAX_SAMPLES` samples (10^9: sample times of every belt's tension and
+  displacement over the logged time; a year of continuous 20 Hz logging of one belt is
+  6.3 x 10^8, some 5 GB of float32 channels before compression and an hour or more of
+  simulation) and :data:`MAX_TRUTH_ROWS` rows of truth (2 x 10^6, about four years of
+  continuous logging of one belt at one row a minute: the truth is held in memory, about 1 kB
+  a row, until it is written). ``duration = 1e300`` or a century of continuous logging is
+  refused with the estimate, in one line.
+
 A discovered model (``model.json`` of ``discover``, :class:`monitor.discovery.model.DiscoveredModel`)
 replaces every belt's rubber with :meth:`Scenario.with_model` (``belt-monitor simulate --model``):
 each burst is then one run of the model (its base and its effects, at the burst's operating
@@ -68,6 +81,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -76,15 +90,26 @@ import pandas as pd
 
 from monitor.datasets.degumming import Degumming
 from monitor.datasets.faults import Fault
-from monitor.datasets.parsing import deep_merge, parse_duration, read_number, read_table
+from monitor.datasets.parsing import DAY_S, NS, deep_merge, parse_duration, read_number, read_table
 from monitor.datasets.schedule import SCHEDULE_DEFAULTS, SCHEDULE_KEYS, Schedule
 from monitor.discovery.model import DiscoveredModel
 from monitor.errors import ConfigError
 from monitor.iotools.config import read_toml
+from monitor.iotools.recording.limits import MAX_TIME_NS, MIN_TIME_NS
 from monitor.physics.description import BELT_KEYS, BeltDescription
 from monitor.physics.model import StandardLinearSolid
 
-__all__ = ["Scenario", "RecordingFormat", "Logging", "BeltScenario", "Noise"]
+__all__ = ["Scenario", "RecordingFormat", "Logging", "BeltScenario", "Noise", "MAX_SAMPLES", "MAX_TRUTH_ROWS",
+           "logged_seconds"]
+
+#: Most samples a scenario may simulate: sample times of every belt over the logged time (module notes).
+MAX_SAMPLES = 1_000_000_000
+#: Most rows of truth a scenario may produce (module notes).
+MAX_TRUTH_ROWS = 2_000_000
+#: Bytes of tension and displacement per sample time before compression, by message shape
+#: (packed: base64 of the dtype; block: JSON numbers; scalar: a message per value).
+_BYTES_PER_SAMPLE = {"packed": {"float32": 2 * 4 * 4 / 3, "float64": 2 * 8 * 4 / 3}, "block": 2 * 20, "scalar": 2 * 70}
+_TIME_RANGE = "1970-01-01 to 2100-01-01 UTC, the recording format's time range"
 
 _TOP_KEYS = {"name", "start", "duration", "seed", "recording", "logging", "belts", "truth_step_s"}
 
@@ -227,10 +252,12 @@ class Scenario:
         source = copy.deepcopy(data)
         try:
             start = pd.Timestamp(data.get("start", "2024-01-01T00:00:00Z"))
-        except ValueError:
+        except (ValueError, OverflowError):
             raise ConfigError(f"start: cannot read time {data.get('start')!r}") from None
         if start.tzinfo is None:
             start = start.tz_localize("UTC")
+        if not MIN_TIME_NS / NS <= start.timestamp() < MAX_TIME_NS / NS:
+            raise ConfigError(f"start {data.get('start')!r} is outside {_TIME_RANGE}")
         start_ns = int(start.value)
         duration = parse_duration(data.get("duration", "1h"), "duration")
         if duration <= 0:
@@ -253,6 +280,9 @@ class Scenario:
         if belt_topics & set(recording.extra_topics):
             raise ConfigError("recording.extra_topics must not repeat a belt's own topics")
         step = read_number(data.get("truth_step_s", 60.0), "truth_step_s", positive=True)
+        _preflight(duration, recording, logging, len(belts), step)
+        if start_ns + duration * NS > MAX_TIME_NS:
+            raise ConfigError(f"start + duration ends after 2100-01-01: outside {_TIME_RANGE}")
         return cls(str(data.get("name", "scenario")), start_ns, duration, seed, recording, logging, belts, step, source)
 
     def with_overrides(self, overrides: Mapping) -> "Scenario":
@@ -300,6 +330,37 @@ class Scenario:
             out.append((k, t0, min(t0 + self.logging.burst_s, self.duration_s)))
             k += 1
         return out
+
+
+def logged_seconds(duration_s: float, logging: Logging) -> tuple[float, float]:
+    """``(logged seconds, logged intervals)`` of a scenario, counted without listing them."""
+    if logging.mode == "continuous":
+        return duration_s, 1.0
+    if duration_s <= logging.offset_s:
+        return 0.0, 0.0
+    bursts = math.ceil((duration_s - logging.offset_s) / logging.every_s)
+    last = min(logging.burst_s, duration_s - logging.offset_s - (bursts - 1) * logging.every_s)
+    return (bursts - 1) * logging.burst_s + last, float(bursts)
+
+
+def _preflight(duration_s: float, recording: RecordingFormat, logging: Logging, belts: int, step_s: float) -> None:
+    """Refuse a scenario beyond :data:`MAX_SAMPLES` or :data:`MAX_TRUTH_ROWS`, from an estimate
+    made before anything is simulated."""
+    logged, intervals = logged_seconds(duration_s, logging)
+    samples = logged * recording.sample_rate_Hz * belts
+    per_sample = _BYTES_PER_SAMPLE[recording.message]
+    per_sample = per_sample[recording.dtype] if isinstance(per_sample, dict) else per_sample
+    if samples > MAX_SAMPLES:
+        raise ConfigError(
+            f"the scenario logs {logged / DAY_S:.3g} days at {recording.sample_rate_Hz:g} Hz for {belts} belt(s): "
+            f"{samples:.3g} samples (about {samples * per_sample / 1e9:.3g} GB of tension and displacement before "
+            f"compression), more than the {MAX_SAMPLES:.0e} a scenario may simulate; shorten the duration, log in "
+            "bursts or lower the sample rate")
+    rows = (logged / step_s + intervals) * belts
+    if rows > MAX_TRUTH_ROWS:
+        raise ConfigError(
+            f"the scenario's truth would have {rows:.3g} rows (one per {step_s:g} s of logged time and belt), more "
+            f"than the {MAX_TRUTH_ROWS:.0e} held in memory; shorten the duration or raise truth_step_s")
 
 
 def _recording(d: dict) -> RecordingFormat:

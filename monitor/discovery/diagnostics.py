@@ -160,7 +160,7 @@ def time_signature(problem, fit, effect, residuals: dict, noise: dict) -> float:
     best = 0.0
     for start in _grid_points(new_params):
         theta = dict(fit.theta, **start)
-        columns, targets = [], []
+        triangles, total = [], 0.0
         for i, r in residuals.items():
             run = problem.runs[i]
             d = extended.design(problem, run, theta)
@@ -174,13 +174,19 @@ def time_signature(problem, fit, effect, residuals: dict, noise: dict) -> float:
                 d2 = extended.design(problem, run, dict(theta, **{p.name: theta[p.name] + h}))
                 moved = d2.known + d2.columns[:, old] @ beta
                 cols.append(((moved - base_prediction) / h)[:, None])
-            columns.append(np.hstack(cols) / noise[i])
-            targets.append(r / noise[i])
-        # every run has the same columns, in the same order (a column may be zero in some runs)
-        X = np.vstack(columns)
-        y = np.concatenate(targets)
+            both = np.hstack(cols + [r[:, None]]) / noise[i]
+            triangles.append(np.linalg.qr(both, mode="r"))
+            total += float(both[:, -1] @ both[:, -1])
+        # every run has the same columns, in the same order (a column may be zero in some runs);
+        # the runs' stacked triangles hold the least-squares problem of all their samples
+        # (|X b - y|^2 = |R [b; -1]|^2), so no matrix of all the samples is formed
+        R = np.vstack(triangles)
+        X, y = R[:, :-1], R[:, -1]
         keep = np.linalg.norm(X, axis=0) > 0
-        best = max(best, _score(y, X[:, keep], 1.0, None))
+        if keep.any():
+            coef, *_ = np.linalg.lstsq(X[:, keep], y, rcond=None)
+            explained = total - float(np.sum((y - X[:, keep] @ coef) ** 2))
+            best = max(best, explained / int(keep.sum()))
     return float(best)
 
 

@@ -45,7 +45,7 @@ from monitor.discovery.timedomain import (
 from monitor.errors import InputDataError
 from monitor.physics.laws import CombinedLaw
 
-__all__ = ["TimeDomain", "SweepDomain", "InSample", "NOISE_FLOOR"]
+__all__ = ["TimeDomain", "SweepDomain", "InSample", "NOISE_FLOOR", "SHARED_BYTES"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +58,8 @@ class InSample(GapEstimate):
 #: Smallest noise level assumed, relative to the force's standard deviation in a run (about the
 #: resolution of a 16-bit channel): noise-free data would make every improvement "significant".
 NOISE_FLOOR = 1e-4
+#: Memory for the run blocks the held-out refits of a recording share (:meth:`TimeDomain.heldout`).
+SHARED_BYTES = 32 * 2**20
 #: Evaluations allowed to re-fit the nonlinear parameters in a cross-validation fold: from the
 #: fit to all data, about one Gauss-Newton step (the linear coefficients are refitted exactly).
 _FOLD_BUDGET = 3
@@ -103,15 +105,20 @@ class TimeDomain:
 
     def heldout(self, model, full: TimeFit) -> dict:
         """Each fold refitted from the fit to all runs; the blocks of every run at the refits'
-        common start (and its first Jacobian) computed once for all folds (held while the folds
-        are refitted: some 80 MB for a day of 24 ten-minute bursts at 20 Hz)."""
+        common start (and its first Jacobian) computed once for all folds, as many as
+        :data:`SHARED_BYTES` hold while the folds are refitted (the folds compute the others
+        themselves; a day of 24 ten-minute bursts at 20 Hz and a model of three nonlinear
+        parameters would need some 55 MB)."""
         problem = self.problem
         params = model.parameters(problem)
-        shared = {}
+        shared, size = {}, 0
         for theta in polish_points(params, full.theta):
             key = theta_key(params, theta)
             for run in problem.runs:
-                shared[run.index, key] = run_block(problem, model, run, theta)
+                if size + run.n_samples * 8 * (len(full.coefficients) + 1) > SHARED_BYTES:
+                    break
+                block = shared[run.index, key] = run_block(problem, model, run, theta)
+                size += block.columns.nbytes + block.target.nbytes
         out = {}
         for fold in problem.folds:
             train = [i for i in self.all if i not in fold]

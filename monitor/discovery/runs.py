@@ -24,11 +24,15 @@ from monitor.errors import InputDataError
 from monitor.physics.fourier import estimate_frequency, fit_harmonic
 from monitor.physics.inversion import SIGNIFICANCE
 
-__all__ = ["RunData", "TimeProblem", "Drive", "cycle_threshold", "REFERENCE_KEYS"]
+__all__ = ["RunData", "TimeProblem", "Drive", "ArrayMemo", "cycle_threshold", "REFERENCE_KEYS", "MEMO_BYTES"]
 
 #: Reference values of a recording that effects' parameters are relative to.
 REFERENCE_KEYS = ("reference_temperature_C", "reference_amplitude_mm", "time_span_s")
 
+#: Memory for the columns a problem memoises (:class:`ArrayMemo`): 64 MiB, some 8 million
+#: values; a day of 24 ten-minute bursts at 20 Hz (288,000 samples) keeps about 30 columns of
+#: every run, a million samples about 8 (docs/benchmarks.md, "Discovery": memory and speed).
+MEMO_BYTES = 64 * 2**20
 #: A recording of a single run is cut into up to this many time blocks of whole cycles ...
 _BLOCKS_OF_A_SINGLE_RUN = 4
 #: ... of at least this many cycles each.
@@ -250,30 +254,24 @@ class TimeProblem:
         continues from the one before. Any other initial state differs from this by
         ``c exp(-(t - t_first)/tau)``, the initial-state column of the terms that have one.
         """
-        key = (run.run_start_s, float(tau_s), float(skew_s))
-        cache = self._maxwell_cache
-        if key not in cache:
-            if len(cache) > 64 * len(self._blocks):
-                cache.pop(next(iter(cache)))
+        def make():
             blocks = self._blocks[run.run_start_s]
             stress = self._branch_drive(run.run_start_s, float(skew_s)).stress(tau_s)
             edges = np.cumsum([0] + [b.n_samples for b in blocks])
-            cache[key] = {b.index: stress[lo:hi] for b, lo, hi in zip(blocks, edges[:-1], edges[1:])}
-        return cache[key][run.index]
+            return {b.index: stress[lo:hi] for b, lo, hi in zip(blocks, edges[:-1], edges[1:])}
+
+        return self._memo.get(("maxwell", run.run_start_s, float(tau_s), float(skew_s)), make)[run.index]
 
     def _branch_drive(self, run_start_s: float, skew_s: float) -> BranchDrive:
         """The motion of a run (its blocks together) as the branch integration uses it (memoised)."""
-        key = (run_start_s, skew_s)
-        cache = self._branch_drive_cache
-        if key not in cache:
-            if len(cache) > 4 * len(self._blocks):
-                cache.pop(next(iter(cache)))
+        def make():
             blocks = self._blocks[run_start_s]
             x = np.concatenate([self.kinematics(b, skew_s)[0] for b in blocks])
             v = np.concatenate([self.kinematics(b, skew_s)[1] for b in blocks])
             t = np.concatenate([b.t_s for b in blocks])
-            cache[key] = BranchDrive.of(t, x, v, self.geometry)
-        return cache[key]
+            return BranchDrive.of(t, x, v, self.geometry)
+
+        return self._memo.get(("branch drive", run_start_s, skew_s), make)
 
     @cached_property
     def _blocks(self) -> dict[float, tuple[RunData, ...]]:
@@ -286,11 +284,7 @@ class TimeProblem:
     def drive(self, run: RunData, skew_s: float) -> "Drive":
         """What the model needs of a run's delayed displacement (memoised): strain, strain rate,
         the cords' known force (docs/physics.md §1) and the rubber's relaxed column ``S_m eps``."""
-        key = (run.index, float(skew_s))
-        cache = self._drive_cache
-        if key not in cache:
-            if len(cache) > 8 * len(self.runs):
-                cache.pop(next(iter(cache)))
+        def make():
             x, v = self.kinematics(run, skew_s)
             g, cords = self.geometry, self.cords
             strain, rate = x / g.gauge_length_mm, v / g.gauge_length_mm
@@ -298,52 +292,72 @@ class TimeProblem:
             arrays = (strain, rate, known, g.matrix_area_mm2 * strain)
             for a in arrays:
                 a.setflags(write=False)
-            cache[key] = Drive(*arrays)
-        return cache[key]
+            return Drive(*arrays)
+
+        return self._memo.get(("drive", run.index, float(skew_s)), make)
 
     def kinematics(self, run: RunData, skew_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Displacement and velocity of a run at ``t - skew`` (memoised)."""
-        key = (run.index, float(skew_s))
-        cache = self._kinematics_cache
-        if key not in cache:
-            if len(cache) > 8 * len(self.runs):
-                cache.pop(next(iter(cache)))
-            cache[key] = run.kinematics(skew_s)
-        return cache[key]
+        return self._memo.get(("kinematics", run.index, float(skew_s)), lambda: run.kinematics(skew_s))
 
     def initial_state_basis(self, run: RunData, taus: tuple[float, ...]) -> np.ndarray:
         """Orthonormal basis of ``exp(-(t - t_first)/tau_k)`` over the run (memoised)."""
-        key = (run.index, taus)
-        cache = self._basis_cache
-        if key not in cache:
-            if len(cache) > 16 * len(self.runs):
-                cache.pop(next(iter(cache)))
-            if taus:
-                start = run.t_s - run.t_s[0]
-                cache[key] = np.linalg.qr(np.column_stack([np.exp(-start / tau) for tau in taus]))[0]
-            else:
-                cache[key] = np.zeros((run.n_samples, 0))
-        return cache[key]
+        def make():
+            if not taus:
+                return np.zeros((run.n_samples, 0))
+            start = run.t_s - run.t_s[0]
+            return np.linalg.qr(np.column_stack([np.exp(-start / tau) for tau in taus]))[0]
+
+        return self._memo.get(("basis", run.index, taus), make)
 
     @cached_property
-    def _basis_cache(self) -> dict:
-        return {}
+    def _memo(self) -> "ArrayMemo":
+        return ArrayMemo(MEMO_BYTES)
 
-    @cached_property
-    def _maxwell_cache(self) -> dict:
-        return {}
 
-    @cached_property
-    def _kinematics_cache(self) -> dict:
-        return {}
+def _nbytes(value) -> int:
+    """Bytes of the arrays in ``value`` (an array, a mapping or sequence of them, a dataclass)."""
+    if isinstance(value, np.ndarray):
+        return value.nbytes
+    if isinstance(value, dict):
+        return sum(_nbytes(v) for v in value.values())
+    if isinstance(value, (tuple, list)):
+        return sum(_nbytes(v) for v in value)
+    if hasattr(value, "__dataclass_fields__"):
+        return sum(_nbytes(getattr(value, name)) for name in value.__dataclass_fields__)
+    return 0
 
-    @cached_property
-    def _drive_cache(self) -> dict:
-        return {}
 
-    @cached_property
-    def _branch_drive_cache(self) -> dict:
-        return {}
+class ArrayMemo:
+    """Memoised arrays of a problem up to ``max_bytes`` together: the least recently used go first.
+
+    The workflow evaluates the same columns many times (every candidate, every fold, every
+    Jacobian step); they are kept while they fit the budget, so that memory does not grow with
+    the recording (a million samples hold 8 MB per column).
+    """
+
+    def __init__(self, max_bytes: int):
+        self.max_bytes = int(max_bytes)
+        self._items: dict = {}
+        self._sizes: dict = {}
+        self.nbytes = 0
+
+    def get(self, key, make):
+        """The value memoised under ``key``, made by ``make()`` when absent."""
+        if key in self._items:
+            value = self._items.pop(key)  # the most recently used go last
+            self._items[key] = value
+            return value
+        value = make()
+        size = _nbytes(value)
+        while self._items and self.nbytes + size > self.max_bytes:
+            oldest = next(iter(self._items))
+            del self._items[oldest]
+            self.nbytes -= self._sizes.pop(oldest)
+        if size <= self.max_bytes:
+            self._items[key], self._sizes[key] = value, size
+            self.nbytes += size
+        return value
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ from monitor.discovery.model import MODEL_KIND, DiscoveredModel
 from monitor.errors import ConfigError, InputDataError
 from monitor.iotools.files import atomic_write_text
 from monitor.iotools.lab_csv import REQUIRED, numeric_column, read_csv_strings, require_columns, split_units_row
+from monitor.iotools.recording.limits import MAX_TIME_NS, SAMPLE_RANGES, Range
 from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
 
@@ -61,6 +62,7 @@ __all__ = [
     "parse_column_mapping",
     "KNOWN_EXPORTS",
     "SWEEP_COLUMNS",
+    "VALUE_RANGES",
 ]
 
 SWEEP_COLUMNS = ("frequency_Hz", "temperature_C", "storage_MPa", "loss_MPa")
@@ -92,6 +94,93 @@ _BELT_ORIGINS = {
     "default": "the ST1600 specimen (default)",
     "recording+config": "the recording's belt metadata with the belt file's overrides",
 }
+
+
+#: Ranges of the values read from a CSV, by the contract's column (after unit conversion): the
+#: recording decoder's sample ranges (:mod:`monitor.iotools.recording.limits`) for the channels
+#: it shares, and wide physical bounds for a sweep's columns. A value outside is refused with
+#: the count of such values and the first line, as a non-finite one is.
+VALUE_RANGES: dict[str, Range] = {
+    "time_s": Range(-MAX_TIME_NS / 1e9, MAX_TIME_NS / 1e9, "s",
+                    "times up to 2100-01-01 as Unix time, the recording format's range (either sign: times "
+                    "from a start)"),
+    "displacement_mm": SAMPLE_RANGES["displacement"],
+    "tension_N": SAMPLE_RANGES["tension"],
+    "temperature_C": SAMPLE_RANGES["temperature"],
+    "amplitude_mm": SAMPLE_RANGES["displacement"],
+    "frequency_Hz": Range(0.0, 1.0e8, "Hz", "100 MHz: above the 1-10 MHz of ultrasonic modulus tests, far above the "
+                                            "kHz reach of dynamic mechanical analysers"),
+    "storage_MPa": Range(-1.0e7, 1.0e7, "MPa", "10 TPa, eight times diamond's Young's modulus (1.2 TPa)"),
+    "loss_MPa": Range(-1.0e7, 1.0e7, "MPa", "10 TPa, eight times diamond's Young's modulus (1.2 TPa)"),
+}
+#: Rows read as text to learn a CSV's columns, its units row and how its times are printed;
+#: the values themselves are read as float64 (a million rows of five columns: 40 MB).
+_PROBE_ROWS = 10_000
+
+
+def _probe(path: Path) -> pd.DataFrame:
+    """The first :data:`_PROBE_ROWS` rows as strings, header names stripped (as :func:`read_csv_strings`)."""
+    try:
+        frame = pd.read_csv(path, dtype=str, nrows=_PROBE_ROWS, skipinitialspace=True, encoding="utf-8-sig")
+    except (OSError, ValueError, pd.errors.ParserError, pd.errors.EmptyDataError):
+        read_csv_strings(path)  # raises the reader's one-line error: missing, a directory, empty, unreadable
+        raise InputDataError(f"{path}: not a readable CSV") from None
+    frame.columns = [str(c).strip().lstrip("\ufeff") for c in frame.columns]
+    return frame
+
+
+def _read_values(path: Path, columns: list[str], header_rows: int, text: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """``columns`` of the file as float64 (``text`` ones as categories): never a column of Python strings.
+
+    A value that is not a number is reported by :func:`numeric_column` (its line), from that
+    column read again as text; every value must be finite.
+    """
+    dtype = {**{c: "float64" for c in columns}, **{c: "category" for c in text}}
+    skip = list(range(1, header_rows))
+    try:
+        frame = pd.read_csv(path, usecols=list(dtype), dtype=dtype, skiprows=skip, skipinitialspace=True,
+                            encoding="utf-8-sig")
+    except ValueError:
+        for name in columns:
+            strings = pd.read_csv(path, usecols=[name], dtype=str, skiprows=skip, skipinitialspace=True,
+                                  encoding="utf-8-sig")[name]
+            numeric_column(strings, name, path, header_rows)
+        raise InputDataError(f"{path}: a value of {', '.join(columns)} is not a number") from None
+    values = {name: frame[name].to_numpy(dtype=np.float64) for name in columns}
+    for name, arr in values.items():
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            raise InputDataError(f"{path}: {int(bad.sum())} empty or non-finite value(s) in {name}, first at line "
+                                 f"{int(np.argmax(bad)) + 1 + header_rows}")
+    values.update({name: frame[name] for name in text})
+    return values
+
+
+def _run_rows(run: pd.Series | None, n_rows: int) -> dict[str, np.ndarray]:
+    """``{run id: rows}`` in order of first appearance (ids stripped; an empty cell is the id
+    ``""``); one run ``"run"`` without a run column. ``run`` is a categorical column."""
+    if run is None:
+        return {"run": np.arange(n_rows)}
+    codes = run.cat.codes.to_numpy()
+    labels = np.append(run.cat.categories.astype(str).str.strip().to_numpy(), "")  # code -1 (empty) -> ""
+    _, first = np.unique(codes, return_index=True)
+    by_label: dict[str, list[int]] = {}
+    for code in codes[np.sort(first)]:
+        by_label.setdefault(str(labels[code]), []).append(int(code))
+    return {label: np.flatnonzero(np.isin(codes, group)) for label, group in by_label.items()}
+
+
+def _check_ranges(values: dict[str, np.ndarray], path: Path, header_rows: int, names: Mapping[str, str]) -> None:
+    """Refuse values outside :data:`VALUE_RANGES` (``names``: contract column -> column in the file)."""
+    for name, source in names.items():
+        limits = VALUE_RANGES.get(name)
+        if limits is None or name not in values:
+            continue
+        bad = (values[name] < limits.low) | (values[name] > limits.high)
+        if bad.any():
+            raise InputDataError(
+                f"{path}: {int(bad.sum())} value(s) of {source} outside {limits.text()} ({limits.reason}), first at "
+                f"line {int(np.argmax(bad)) + 1 + header_rows}")
 
 
 def _convert(values: np.ndarray, name: str, unit: str, path: Path, source: str) -> np.ndarray:
@@ -159,24 +248,26 @@ def load_sweep_csv(path: str | Path, mapping: Mapping[str, str] | None = None) -
         Missing file or columns, non-numeric values, unknown units, unusable moduli.
     """
     path = Path(path)
-    return _sweep_record(read_csv_strings(path), path, mapping)
+    return _sweep_record(_probe(path), path, mapping)
 
 
-def _sweep_record(frame: pd.DataFrame, path: Path, mapping: Mapping[str, str] | None) -> SweepRecord:
-    columns, how = _sweep_mapping(frame.columns, mapping)
-    missing = [c for c in SWEEP_COLUMNS if c not in columns or columns[c] not in frame.columns]
+def _sweep_record(probe: pd.DataFrame, path: Path, mapping: Mapping[str, str] | None) -> SweepRecord:
+    columns, how = _sweep_mapping(probe.columns, mapping)
+    missing = [c for c in SWEEP_COLUMNS if c not in columns or columns[c] not in probe.columns]
     if missing:
         raise InputDataError(
-            f"{path}: missing sweep column(s) {', '.join(missing)} (found {', '.join(frame.columns)}); "
+            f"{path}: missing sweep column(s) {', '.join(missing)} (found {', '.join(probe.columns)}); "
             "give a column mapping, e.g. --columns frequency_Hz=f,storage_MPa=E_stor,loss_MPa=E_loss,temperature_C=T"
         )
-    frame, units = split_units_row(frame, [columns[c] for c in SWEEP_COLUMNS])
+    probe, units = split_units_row(probe, [columns[c] for c in SWEEP_COLUMNS])
+    if probe.empty:
+        raise InputDataError(f"{path}: no data rows below the header")
     header_rows = 1 if units is None else 2
-    values = {}
-    for name, source in columns.items():
-        raw = numeric_column(frame[source], source, path, header_rows)
-        values[name] = _convert(raw, name, units.get(source, "") if units else "", path, source)
-    ignored = [c for c in frame.columns if c not in columns.values()]
+    raw = _read_values(path, list(dict.fromkeys(columns.values())), header_rows)
+    values = {name: _convert(raw[source], name, units.get(source, "") if units else "", path, source)
+              for name, source in columns.items()}
+    _check_ranges(values, path, header_rows, columns)
+    ignored = [c for c in probe.columns if c not in columns.values()]
     note = f"{path.name} ({how}" + (f"; ignored {', '.join(ignored)})" if ignored else ")")
     try:
         return SweepRecord(values["frequency_Hz"], values["temperature_C"], values["storage_MPa"], values["loss_MPa"],
@@ -194,21 +285,23 @@ def load_lab_csv(path: str | Path, belt: BeltDescription | None = None) -> TimeS
         Missing file or columns, non-numeric values, runs that are too short or not uniform.
     """
     path = Path(path)
-    return _lab_record(read_csv_strings(path), path, belt)
+    return _lab_record(_probe(path), path, belt)
 
 
-def _lab_record(frame: pd.DataFrame, path: Path, belt: BeltDescription | None) -> TimeSeriesRecord:
-    require_columns(frame, path)
-    frame, units = split_units_row(frame)
+def _lab_record(probe: pd.DataFrame, path: Path, belt: BeltDescription | None) -> TimeSeriesRecord:
+    require_columns(probe, path)
+    probe, units = split_units_row(probe)
+    if probe.empty:
+        raise InputDataError(f"{path}: no data rows below the header")
     header_rows = 1 if units is None else 2
-    names = list(REQUIRED) + (["temperature_C"] if "temperature_C" in frame.columns else [])
-    values = {n: _convert(numeric_column(frame[n], n, path, header_rows), n, units.get(n, "") if units else "", path, n)
-              for n in names}
-    resolution = _printed_resolution(frame["time_s"])  # in s, the only time unit read
-    run_ids = frame["run"].fillna("").astype(str).str.strip().to_numpy() if "run" in frame.columns else np.full(len(frame), "run")
+    names = list(REQUIRED) + (["temperature_C"] if "temperature_C" in probe.columns else [])
+    text = ("run",) if "run" in probe.columns else ()
+    raw = _read_values(path, names, header_rows, text)
+    values = {n: _convert(raw[n], n, units.get(n, "") if units else "", path, n) for n in names}
+    _check_ranges(values, path, header_rows, {n: n for n in names})
+    resolution = _printed_resolution(probe["time_s"].dropna())  # in s, the only time unit read
     runs = []
-    for run_id in dict.fromkeys(run_ids):
-        rows = np.flatnonzero(run_ids == run_id)
+    for run_id, rows in _run_rows(raw.get("run"), values["time_s"].size).items():
         rows = rows[np.argsort(values["time_s"][rows], kind="stable")]
         t = values["time_s"][rows]
         if t.size < 2 or np.any(np.diff(t) <= 0):
@@ -289,10 +382,10 @@ def load_input(path: str | Path, mapping: Mapping[str, str] | None = None, belt:
     path = Path(path)
     if path.suffix.lower() == ".mcap":
         return load_mcap(path, belt_id, (belt, dict(belt_overrides or {})))
-    frame = read_csv_strings(path)
-    if "time_s" in frame.columns and mapping is None:
-        return _lab_record(frame, path, belt)
-    return _sweep_record(frame, path, mapping)
+    probe = _probe(path)
+    if "time_s" in probe.columns and mapping is None:
+        return _lab_record(probe, path, belt)
+    return _sweep_record(probe, path, mapping)
 
 
 def _read_json(path: Path):

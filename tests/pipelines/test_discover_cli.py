@@ -193,3 +193,53 @@ def test_a_model_file_that_cannot_be_used_is_exit_3_with_one_line(tmp_path, caps
     assert message in err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert not (tmp_path / "out" / "discovery.json").exists()
+
+
+LAB_HEADER = "time_s,displacement_mm,tension_N,temperature_C\n"
+
+
+def _lab_rows(n=400, bad=None):
+    """A lab CSV's rows at 10 Hz, 0.1 Hz cycling; ``bad = (row, column, text)`` replaces one value."""
+    t = np.arange(n) / 10.0
+    rows = [[f"{a:.2f}", f"{1.9 + 1.25 * np.sin(0.2 * np.pi * a):.5f}", f"{3000 + 1500 * np.sin(0.2 * np.pi * a):.3f}",
+             "20.0"] for a in t]
+    if bad is not None:
+        rows[bad[0]][bad[1]] = bad[2]
+    return "".join(",".join(r) + "\n" for r in rows)
+
+
+@pytest.mark.parametrize("content, message", [
+    (LAB_HEADER, "no data rows below the header"),
+    (LAB_HEADER + "s,mm,N,degC\n", "no data rows below the header"),
+    ("frequency_Hz,temperature_C,storage_MPa,loss_MPa\n", "no data rows below the header"),
+    (LAB_HEADER + _lab_rows(bad=(99, 1, "1e308")), "1 value(s) of displacement_mm outside [-1e+08, 1e+08] mm"),
+    (LAB_HEADER + _lab_rows(bad=(199, 2, "inf")), "1 empty or non-finite value(s) in tension_N, first at line 201"),
+    (LAB_HEADER + _lab_rows(bad=(5, 2, "-1e300")), "outside [-1e+09, 1e+09] N"),
+    (LAB_HEADER + _lab_rows(bad=(7, 3, "1e308")), "value(s) of temperature_C outside [-100, 400] degC"),
+    (LAB_HEADER + _lab_rows(bad=(9, 0, "1e308")), "value(s) of time_s outside"),
+    (LAB_HEADER + _lab_rows(bad=(300, 2, "abc")), "non-numeric value 'abc' in tension_N at line 302"),
+    ("frequency_Hz,temperature_C,storage_MPa,loss_MPa\n" + "".join(f"{f},20,1e308,1\n" for f in range(1, 8)),
+     "7 value(s) of storage_MPa outside"),
+    ("frequency_Hz,temperature_C,storage_MPa,loss_MPa\n" + "".join(f"{f},20,100,-inf\n" for f in range(1, 8)),
+     "7 empty or non-finite value(s) in loss_MPa"),
+])
+def test_hostile_csv_is_one_line_and_exit_3(tmp_path, capsys, content, message):
+    path = tmp_path / "hostile.csv"
+    path.write_text(content)
+    assert main(["discover", str(path), "--out", str(tmp_path / "out")]) == 3
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err and "unexpected error" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_values_are_read_as_float64_columns(tmp_path):
+    """The lab reader keeps no column of Python strings: the values are float64, the run ids categories."""
+    from monitor.iotools.discovery import _read_values
+
+    path = tmp_path / "lab.csv"
+    path.write_text("time_s,displacement_mm,tension_N,run\n" + "".join(f"{k / 10},{k % 7},{k % 5},r{k // 50}\n"
+                                                                   for k in range(200)))
+    values = _read_values(path, ["time_s", "displacement_mm", "tension_N"], 1, ("run",))
+    assert all(values[c].dtype == np.float64 for c in ("time_s", "displacement_mm", "tension_N"))
+    assert str(values["run"].dtype) == "category" and list(values["run"].cat.categories) == ["r0", "r1", "r2", "r3"]

@@ -189,3 +189,67 @@ def test_simulate_refuses_a_model_it_cannot_simulate(tmp_path, capsys):
     assert main(["simulate", str(toml), "--out", str(tmp_path / "c.mcap"), "--model", str(recording)]) == 3
     assert "schema version 7" in capsys.readouterr().err
     assert not any((tmp_path / name).exists() for name in ("a.mcap", "b.mcap", "c.mcap"))
+
+
+HOSTILE = """name = "hostile"
+start = "{start}"
+duration = {duration}
+[logging]
+mode = "{mode}"
+[[belts]]
+belt_id = "b1"
+{belt}
+"""
+
+
+@pytest.mark.parametrize("start, duration, mode, belt, message", [
+    ("1900-01-01T00:00:00Z", '"1h"', "bursts", "", "start '1900-01-01T00:00:00Z' is outside 1970-01-01 to 2100-01-01"),
+    ("3000-01-01T00:00:00Z", '"1h"', "bursts", "", "start '3000-01-01T00:00:00Z' is outside 1970-01-01 to 2100-01-01"),
+    ("2024-01-01T00:00:00Z", "1e300", "bursts", "", "samples (about"),
+    # a century from 1971 stays inside the time range: the estimate refuses it
+    ("1971-01-01T00:00:00Z", '"36500d"', "continuous", "", "6.31e+10 samples"),
+    ("2090-01-01T00:00:00Z", '"4000d"', "bursts", "", "ends after 2100-01-01"),
+    ("2024-01-01T00:00:00Z", '"1h"', "bursts", "description = { cord_diameter_mm = 1e200 }",
+     "cord_diameter_mm = 1e+200 is outside"),
+])
+def test_hostile_scenarios_are_one_line_and_exit_2(tmp_path, capsys, start, duration, mode, belt, message):
+    path = tmp_path / "hostile.toml"
+    path.write_text(HOSTILE.format(start=start, duration=duration, mode=mode, belt=belt))
+    out = tmp_path / "out.mcap"
+    assert main(["simulate", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_the_preflight_estimate_counts_bursts_without_listing_them():
+    """The logged time of bursts, counted arithmetically, is what listing the bursts gives."""
+    from monitor.datasets.scenario import logged_seconds
+    from tests.helpers import scenario
+
+    for overrides in ({}, {"duration": "95min", "logging": {"every": "10min", "burst": "3min", "offset": "2min"}},
+                      {"duration": "1h", "logging": {"mode": "continuous"}}):
+        sc = scenario(overrides)
+        logged, intervals = logged_seconds(sc.duration_s, sc.logging)
+        listed = sc.intervals()
+        assert logged == pytest.approx(sum(b - a for _, a, b in listed)) and intervals == len(listed)
+
+
+def test_a_duration_override_beyond_the_bound_is_refused(tmp_path, capsys):
+    assert main(["simulate", str(FIXTURES / "scenarios" / "healthy.toml"), "--out", str(tmp_path / "x.mcap"),
+                 "--duration", "100000d"]) == 2
+    err = capsys.readouterr().err
+    assert "more than the 1e+09 a scenario may simulate" in err and err.count("\n") == 1
+
+
+def test_a_fault_dated_after_the_range_is_read_and_one_beyond_any_calendar_refused():
+    from monitor.errors import ConfigError
+    from tests.helpers import scenario
+
+    far = scenario({"belts": [{"belt_id": "b1", "faults": [{"kind": "gain", "start": "3000-01-01T00:00:00Z",
+                                                             "gain": 0.03}]}]})
+    assert far.belts[0].faults[0].start_s > far.duration_s  # never reached
+    with pytest.raises(ConfigError, match="cannot read time"):
+        scenario({"belts": [{"belt_id": "b1", "faults": [{"kind": "gain", "start": "30000-01-01T00:00:00Z",
+                                                          "gain": 0.03}]}]})
