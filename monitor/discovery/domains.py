@@ -19,7 +19,15 @@ from monitor.discovery.capture import sweep_model_of, time_model_of
 from monitor.discovery.data import SweepRecord, TimeSeriesRecord
 from monitor.discovery.diagnostics import sweep_diagnostics, sweep_signature, time_diagnostics, time_signature
 from monitor.discovery.effects import Effect
-from monitor.discovery.evidence import Comparison, GapEstimate, compare, noise_level, sweep_gap, time_gap
+from monitor.discovery.evidence import (
+    Comparison,
+    GapEstimate,
+    compare,
+    gap_difference,
+    noise_level,
+    sweep_gap,
+    time_gap,
+)
 from monitor.discovery.fitting import ParameterEstimates, polish_points
 from monitor.discovery.model import DiscoveredModel
 from monitor.discovery.runs import TimeProblem
@@ -152,6 +160,18 @@ class TimeDomain:
     def compare(self, before, after, gap_before, gap_after, extended: TimeFit) -> Comparison:
         return compare(before, after, self.noise, gap_before, gap_after)
 
+    def difference(self, rival, effect, gap_rival, gap_effect, extended: TimeFit) -> dict:
+        """An effect against its rival fitted in its place (:func:`monitor.discovery.evidence.gap_difference`)."""
+        return gap_difference(rival, effect, self.noise, gap_rival, gap_effect)
+
+    #: The phase error a delay ``tau`` of the force channel leaves in a model without it:
+    #: ``-2 pi f tau`` in the diagnostics' quadrature over in-phase residual of a run.
+    skew_phase_sign = -1.0
+
+    def phase_rows(self, diagnostics: dict) -> list[tuple[float, float]]:
+        """``(frequency, phase error)`` of the runs' held-out residuals (:mod:`monitor.discovery.diagnostics`)."""
+        return [(r["frequency_Hz"], r["phase_error_rad"]) for r in diagnostics["runs"] if r["phase_error_rad"] is not None]
+
     def noise_rms(self) -> float:
         """The noise RMS the significance test compares with (:func:`monitor.discovery.evidence.compare`)."""
         runs = self.problem.runs
@@ -237,6 +257,19 @@ class SweepDomain:
     def compare(self, before, after, gap_before, gap_after, extended: SweepFit) -> Comparison:
         level = self._residual_level(extended)
         return compare(before, after, {g: level for g in before}, gap_before, gap_after)
+
+    def difference(self, rival, effect, gap_rival, gap_effect, extended: SweepFit) -> dict:
+        """An effect against its rival fitted in its place, the noise the effect's fit leaves."""
+        level = self._residual_level(extended)
+        return gap_difference(rival, effect, {g: level for g in effect}, gap_rival, gap_effect)
+
+    #: The loss-angle error a delay ``tau`` of the force channel leaves in a model without it:
+    #: ``E* exp(-i w tau)`` measured, so ``+2 pi f tau`` predicted minus measured.
+    skew_phase_sign = 1.0
+
+    def phase_rows(self, diagnostics: dict) -> list[tuple[float, float]]:
+        """``(frequency, mean loss-angle error)`` of the held-out residuals (:mod:`monitor.discovery.diagnostics`)."""
+        return [(r["frequency_Hz"], r["phase_error_rad"]) for r in diagnostics["frequencies"]]
 
     def noise_rms(self) -> None:
         """``None``: a sweep's test takes its noise from each extended fit, so no bound applies

@@ -60,6 +60,9 @@ class Effect:
     name: ClassVar[str] = ""
     meaning: ClassVar[str] = ""
     signature: ClassVar[str] = ""
+    #: The effect whose signature is nearest to this one's, which the evidence must tell it from
+    #: (``""``: whichever other candidate does best, :mod:`monitor.discovery.workflow`).
+    rival: ClassVar[str] = ""
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
@@ -251,6 +254,7 @@ class AmplitudeDependence(Effect):
     name = "amplitude_dependence"
     meaning = "parameters change with load amplitude"
     signature = "residual in phase with the displacement whose size grows with the run amplitude"
+    rival = "stiffening_nonlinearity"
 
     def time_applicable(self, problem) -> str | None:
         amps = [r.amplitude_mm for r in problem.runs]
@@ -297,6 +301,7 @@ class FrequencyDependence(Effect):
     name = "frequency_dependence"
     meaning = "the response across frequency needs more than one relaxation time"
     signature = "storage and loss residuals that change sign across frequency (a relaxation the model lacks)"
+    rival = "channel_time_skew"
 
     def time_applicable(self, problem) -> str | None:
         f = problem.frequencies_Hz
@@ -335,6 +340,7 @@ class StiffeningNonlinearity(Effect):
     name = "stiffening_nonlinearity"
     meaning = "elastic force grows faster than linearly with strain"
     signature = "2nd and 3rd harmonics in phase with the displacement, growing with amplitude"
+    rival = "amplitude_dependence"
 
     def additive_columns(self, problem, run, strain, strain_rate, theta):
         area = problem.geometry.matrix_area_mm2
@@ -361,6 +367,7 @@ class ChannelTimeSkew(Effect):
     name = "channel_time_skew"
     meaning = "force and displacement channels offset in time"
     signature = "a phase error growing in proportion to frequency"
+    rival = "frequency_dependence"
 
     def _limit(self, frequency_Hz) -> float:
         return 0.25 / float(np.max(frequency_Hz))

@@ -63,6 +63,7 @@ __all__ = [
     "noise_level",
     "time_gap",
     "compare",
+    "gap_difference",
     "sweep_gap",
     "time_gap_metric",
     "sweep_gap_metric",
@@ -245,6 +246,23 @@ def compare(
     explained = np.sqrt(max(max(gap_before.mean_square, 0.0) - max(gap_after.mean_square, 0.0), 0.0) / (noise_power / n))
     significant = z > Z_CRITICAL and reduction >= MIN_RELATIVE_REDUCTION and explained >= MIN_EXPLAINED_TO_NOISE
     return Comparison(float(z), p, reduction, float(explained), bool(significant), "held-out z, leave-one-group-out minimum")
+
+
+def gap_difference(rival: Mapping[int, np.ndarray], effect: Mapping[int, np.ndarray], noise: Mapping[int, float],
+                   gap_rival: GapEstimate, gap_effect: GapEstimate) -> dict:
+    """How much better an effect does than its rival fitted in its place, on the same held-out data.
+
+    ``difference`` is ``gap_rival^2 - gap_effect^2`` (the mean squares); its standard error is
+    that of the held-out sum of squares' difference when the two fit alike, ``2 sqrt(sum s^2
+    |r_rival - r_effect|^2) / n`` (the variance of the z test of the module notes), and ``z``
+    their ratio. Positive: the effect explains more than its rival.
+    """
+    spread = sum(noise[i] ** 2 * float((rival[i] - effect[i]) @ (rival[i] - effect[i])) for i in effect)
+    n = sum(r.size for r in effect.values())
+    difference = gap_rival.mean_square - gap_effect.mean_square
+    se = 2.0 * np.sqrt(spread) / n
+    return {"gap_effect": float(gap_effect.gap), "gap_rival": float(gap_rival.gap), "difference": float(difference),
+            "standard_error": float(se), "z": _finite(difference / se) if se > 0 else None}
 
 
 def sweep_gap(relative_residuals: Mapping[int, np.ndarray]) -> GapEstimate:

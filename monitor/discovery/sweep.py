@@ -233,6 +233,10 @@ class SweepModel:
     def with_effect(self, effect) -> "SweepModel":
         return SweepModel(self.base, self.effects + (effect,))
 
+    def without(self, effect) -> "SweepModel":
+        """This model less ``effect``."""
+        return SweepModel(self.base, tuple(e for e in self.effects if e is not effect))
+
     def parameters(self, problem: SweepProblem) -> tuple[Nonlinear, ...]:
         params = [] if self._has_spectrum() else list(self.base.parameters(problem))
         for effect in self.effects:

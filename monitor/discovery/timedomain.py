@@ -171,6 +171,10 @@ class TimeModel:
     def with_effect(self, effect) -> "TimeModel":
         return TimeModel(self.base, self.effects + (effect,), self.initial_states)
 
+    def without(self, effect) -> "TimeModel":
+        """This model less ``effect`` (its initial states to be settled again)."""
+        return TimeModel(self.base, tuple(e for e in self.effects if e is not effect))
+
     def with_initial_states(self, problem: TimeProblem, theta: Mapping[str, float]) -> "TimeModel":
         """This model with the initial-state columns it has at ``theta`` settled for every run."""
         settled = frozenset(

@@ -18,7 +18,17 @@ data on held-out runs or temperatures, and then repeatedly
    reduction). Parsimony breaks near ties: a significant candidate with fewer parameters is
    preferred when the best one does not beat it on held-out data (``z <`` :data:`Z_TIE`, the
    same z test with the simpler candidate as the reference);
-4. refits and repeats, until no candidate is significant or the library is exhausted.
+4. tells the effect added from its nearest rival (:attr:`Effect.rival <monitor.discovery.effects.Effect.rival>`,
+   else the best other candidate), fitted in its place: both held-out gaps and the difference of
+   their squares with its standard error (:func:`monitor.discovery.evidence.gap_difference`); the
+   rival already in the model is the model before the step. For a channel skew, also the
+   residual's phase against frequency before it is added, against the phase the fitted skew
+   gives (``2 pi f tau``, linear in ``f``) and the one the rival leaves;
+5. re-tests the effects added before: one whose removal, given the others, no longer increases
+   the held-out gap significantly (adding it back would not pass the test of step 3) is
+   removed (the least significant first, one at a time) and not offered again; the path of
+   additions and removals is the result's ``steps``;
+6. refits and repeats, until no candidate is significant or the library is exhausted.
 
 The result is a small immutable :class:`DiscoveryResult`; :mod:`monitor.reports.discovery`
 formats it.
@@ -28,6 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Sequence
 
+import numpy as np
 from threadpoolctl import threadpool_limits
 
 from monitor.discovery.data import SweepRecord, TimeSeriesRecord
@@ -83,19 +94,32 @@ class CandidateScore:
 
 @dataclass(frozen=True)
 class Step:
-    """One effect added: the evidence and the refitted parameters.
+    """One effect added or removed: the evidence and the refitted parameters.
 
     Attributes
     ----------
     effect : str
     gap_before, gap_after : float
-        Held-out gap of the model without and with it.
+        Held-out gap of the model before and after the step.
     comparison : Comparison
-        The significance test that admitted it.
+        Added: the significance test that admitted it. Removed: the same test of adding it back
+        to the model without it, which it no longer passes.
     candidates : tuple of CandidateScore
-        Every candidate tried at this step, best first.
+        Every candidate tried at this step, best first (none for a removal).
     parameters : tuple of dict
-        ``{"name", "value", "standard_error"}`` of the extended model, refitted on all data.
+        ``{"name", "value", "standard_error"}`` of the model after the step, refitted on all data.
+    action : str
+        ``"added"`` or ``"removed"``.
+    rival : dict, optional
+        Added: the nearest rival fitted in its place (module notes): ``effect``, ``fitted`` (how),
+        ``gap_effect``, ``gap_rival``, ``difference`` (of their squares), ``standard_error``,
+        ``z``; ``effect`` ``None`` with ``why`` when no rival applies.
+    phase : dict, optional
+        A channel skew's phase evidence: ``frequency_Hz``, ``before_rad`` (the residual's phase
+        error before it is added), ``skew_rad`` (what the fitted skew gives), ``after_rad`` and
+        ``rival_rad`` (what the model with it, and with its rival in its place, leave),
+        ``skew_s``, ``skew_from_phase_s`` (the delay of the line through ``before_rad``) and
+        RMS values (``rms_before_about_line_rad``: about that line).
     """
 
     effect: str
@@ -104,15 +128,24 @@ class Step:
     comparison: Comparison
     candidates: tuple[CandidateScore, ...]
     parameters: tuple[dict, ...]
+    action: str = "added"
+    rival: dict | None = None
+    phase: dict | None = None
 
     def as_dict(self) -> dict:
-        return {
+        out = {
             "effect": self.effect,
+            "action": self.action,
             "gap_before": float(self.gap_before),
             "gap_after": float(self.gap_after),
             "evidence": {**self.comparison.as_dict(), "candidates": [c.as_dict() for c in self.candidates]},
             "parameters": [dict(p) for p in self.parameters],
         }
+        if self.rival is not None:
+            out["evidence"]["rival"] = dict(self.rival)
+        if self.phase is not None:
+            out["evidence"]["phase_against_frequency"] = dict(self.phase)
+        return out
 
 
 @dataclass(frozen=True)
@@ -124,7 +157,7 @@ class DiscoveryResult:
     domain : str
         ``"time"`` (a recording) or ``"sweep"``.
     effects : tuple of str
-        Effects added, in order; empty when the base model explains the data.
+        Effects added and kept, in the order added; empty when the base model explains the data.
     gap_before, gap_after : float
         Held-out gap of the base and of the final model.
     mean_square_before, mean_square_after : float
@@ -133,6 +166,7 @@ class DiscoveryResult:
     gap_metric : dict
         Name, unit and definition of the gap, with the groups held out.
     steps : tuple of Step
+        The path: every effect added and every one removed, in order.
     rejected : tuple of CandidateScore
         Candidates of the last round, none significant.
     not_applicable : dict
@@ -200,6 +234,7 @@ class DiscoveryResult:
             "gap_after": float(self.gap_after),
             "gap_metric": dict(self.gap_metric),
             "steps": [s.as_dict() for s in self.steps],
+            "removed": [s.effect for s in self.steps if s.action == "removed"],
             "domain": self.domain,
             "source": self.source,
             "base_model": self.base,
@@ -328,6 +363,51 @@ class Discovery:
             trials.append(Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap))
         return trials, screened, set_aside
 
+    @staticmethod
+    def _rival(domain, model, full, residuals, gap, best: Trial, trials: list[Trial], candidates) -> tuple[dict, dict]:
+        """The evidence that tells ``best`` from its nearest rival fitted in its place, and the
+        rival's held-out residuals (module notes, step 4)."""
+        in_model = {e.name for e in model.effects}
+        others = [t for t in trials if t is not best]
+        name = best.effect.rival
+        if name in in_model:
+            how, rival_residuals, rival_gap = "already in the model: the model before this step", residuals, gap
+        else:
+            trial = next((t for t in others if t.effect.name == name), None)
+            effect = next((c for c in candidates if c.name == name and c is not best.effect), None)
+            if trial is None and effect is None and others:
+                trial = others[0]
+            if trial is None and effect is None:
+                effect = next((c for c in candidates if c is not best.effect), None)
+            if trial is None and effect is None:
+                return {"effect": None, "why": "no other candidate applies to this data"}, residuals
+            if trial is None:
+                extended = model.with_effect(effect)
+                ext_full = domain.fit(extended, start=full.theta)
+                rival_residuals = domain.heldout(extended, ext_full)
+                rival_gap, name = domain.gap(rival_residuals), effect.name
+            else:
+                rival_residuals, rival_gap, name = trial.residuals, trial.gap, trial.effect.name
+            how = f"in place of {best.effect.name}, from the model before this step"
+        evidence = domain.difference(rival_residuals, best.residuals, rival_gap, best.gap, best.fit)
+        return {"effect": name, "fitted": how, **evidence}, rival_residuals
+
+    @staticmethod
+    def _weakest(domain, model, full, residuals, gap, earlier: list[Effect]):
+        """The earlier effect whose removal, given the others, costs least and not significantly:
+        ``(effect, reduced model, its fit, held-out residuals, gap, comparison of adding it back)``,
+        or ``None`` when every one still earns its place."""
+        weakest = None
+        for effect in earlier:
+            reduced = model.without(effect)
+            reduced_fit = domain.fit(reduced, start=full.theta)
+            reduced_residuals = domain.heldout(reduced_fit.model, reduced_fit)
+            reduced_gap = domain.gap(reduced_residuals)
+            comparison = domain.compare(reduced_residuals, residuals, reduced_gap, gap, full)
+            if not comparison.significant and (weakest is None or comparison.statistic < weakest[-1].statistic):
+                weakest = (effect, reduced_fit.model, reduced_fit, reduced_residuals, reduced_gap, comparison)
+        return weakest
+
     def fit(self, data: TimeSeriesRecord | SweepRecord) -> DiscoveryResult:
         """Run the workflow on a recording or a sweep.
 
@@ -379,8 +459,9 @@ class Discovery:
                 not_applicable[effect.name] = reason
         steps: list[Step] = []
         rejected: tuple[CandidateScore, ...] = ()
+        added: list[Effect] = []
         limit = len(candidates) if self.max_effects is None else min(self.max_effects, len(candidates))
-        while candidates and len(steps) < limit:
+        while candidates and sum(s.action == "added" for s in steps) < limit:
             trials, screened, set_aside = self._try(domain, model, full, residuals, gap, candidates)
             trials.sort(key=lambda t: t.mean_square)
             scores = tuple(t.score for t in trials) + tuple(set_aside) + tuple(screened)
@@ -388,13 +469,24 @@ class Discovery:
             if best is None:
                 rejected = scores
                 break
+            rival, rival_residuals = self._rival(domain, model, full, residuals, gap, best, trials, candidates)
+            phase = None
+            if best.effect.name == "channel_time_skew":
+                phase = _phase_evidence(domain, residuals, best.residuals, rival_residuals, best.fit.theta["skew_s"])
             steps.append(Step(best.effect.name, gap.gap, best.gap.gap, best.score.comparison, scores,
-                              estimated(best.fit).rows))
+                              estimated(best.fit).rows, rival=rival, phase=phase))
             model, full, residuals, gap = best.model, best.fit, best.residuals, best.gap
             candidates = [c for c in candidates if c is not best.effect]
+            added.append(best.effect)
+            while (weakest := self._weakest(domain, model, full, residuals, gap, added[:-1])) is not None:
+                effect, reduced, reduced_fit, reduced_residuals, reduced_gap, comparison = weakest
+                steps.append(Step(effect.name, gap.gap, reduced_gap.gap, comparison, (), estimated(reduced_fit).rows,
+                                  action="removed"))
+                model, full, residuals, gap = reduced, reduced_fit, reduced_residuals, reduced_gap
+                added.remove(effect)
         return DiscoveryResult(
             domain=domain.kind,
-            effects=tuple(s.effect for s in steps),
+            effects=tuple(e.name for e in added),
             gap_before=base_gap.gap,
             gap_after=gap.gap,
             mean_square_before=base_gap.mean_square,
@@ -417,3 +509,36 @@ class Discovery:
             model=domain.discovered(full, estimated(full), gap, getattr(data, "source", "")),
             started_from=start,
         )
+
+
+def _phase_evidence(domain, before: dict, after: dict, rival: dict, skew_s: float) -> dict:
+    """A channel skew against its rival in the residual's phase: per frequency, the phase error
+    before the skew is added, the phase the fitted skew gives (``2 pi f tau``, in the domain's
+    sign), and the phase error left with the skew and with the rival in its place; the delay of
+    the line through the phase before. The other parameters of a model without the skew take up
+    part of its phase (a dashpot's is linear in f too), so the phase before is less than the
+    skew's own."""
+    def by_frequency(residuals) -> dict[float, float]:
+        groups: dict[float, list[float]] = {}
+        for f, phase in domain.phase_rows(domain.diagnostics(residuals)):
+            groups.setdefault(float(f"{f:.3g}"), []).append(phase)  # runs' estimated frequencies differ slightly
+        return {f: float(np.mean(v)) for f, v in sorted(groups.items())}
+
+    was, kept, left = by_frequency(before), by_frequency(after), by_frequency(rival)
+    f = np.array(list(was))
+    phase = np.array([was[k] for k in f])
+    unit = domain.skew_phase_sign * 2 * np.pi * f  # phase per second of delay
+    from_phase = float(phase @ unit / (unit @ unit))
+    after_phase = np.array([kept.get(k, np.nan) for k in f])
+    rival_phase = np.array([left.get(k, np.nan) for k in f])
+
+    def rms(values) -> float:
+        return float(np.sqrt(np.nanmean(np.asarray(values) ** 2)))
+
+    return {
+        "frequency_Hz": f.tolist(), "before_rad": phase.tolist(), "skew_rad": (unit * skew_s).tolist(),
+        "after_rad": after_phase.tolist(), "rival_rad": rival_phase.tolist(), "skew_s": float(skew_s),
+        "skew_from_phase_s": from_phase, "rms_before_rad": rms(phase),
+        "rms_before_about_line_rad": rms(phase - unit * from_phase), "rms_after_rad": rms(after_phase),
+        "rms_rival_rad": rms(rival_phase),
+    }

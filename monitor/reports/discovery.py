@@ -19,7 +19,7 @@ from monitor.discovery.data import SweepRecord
 from monitor.discovery.effects import EFFECT_NAMES, effect_by_name
 from monitor.iotools.discovery import write_model
 from monitor.reports.html import figure_svg, html_page, html_table, new_figure
-from monitor.reports.svgchart import Panel, Points, XYChart
+from monitor.reports.svgchart import Line, Panel, Points, XYChart
 
 __all__ = ["write_discovery", "discovery_json", "report_html", "gap_text", "gap_unit"]
 
@@ -271,16 +271,34 @@ def _sweep_figures(result, data: SweepRecord) -> str:
 def _steps(result) -> str:
     if not result.steps:
         return "<h2>Steps</h2><p>No candidate reduced the held-out gap significantly.</p>"
-    parts = ["<h2>Steps</h2>"]
+    path = [(str(k), step.action, step.effect, f"{_gap_text(result, step.gap_before)} → {_gap_text(result, step.gap_after)}")
+            for k, step in enumerate(result.steps, 1)]
+    parts = ["<h2>Steps</h2><p class='note'>The path of the search: each effect added, and each one removed when, "
+             "given those added after it, it no longer reduced the held-out gap significantly.</p>",
+             html_table(["step", "action", "effect", "held-out gap"], path)]
     for k, step in enumerate(result.steps, 1):
         effect = effect_by_name(step.effect)
         c = step.comparison
+        if step.action == "removed":
+            parts.append(
+                f"<h3>{k}. {html.escape(step.effect)} removed</h3><p>Given the effects added after it, the model "
+                f"without it has a held-out gap of {_gap_text(result, step.gap_after)} against "
+                f"{_gap_text(result, step.gap_before)} with it: adding it back gives held-out z = {_fmt(c.statistic, 3)}, "
+                f"a reduction of the squared gap of {_fmt(100 * c.relative_reduction, 3)} %, not significant. It is "
+                "not offered again.</p>")
+            parts.append(html_table(["parameter (refitted on all data)", "value", "standard error"],
+                                    _parameter_rows(step.parameters)))
+            continue
         parts.append(
             f"<h3>{k}. {html.escape(step.effect)}</h3><p>{html.escape(effect.meaning)}. Signature: "
             f"{html.escape(effect.signature)}. Gap {_gap_text(result, step.gap_before)} &rarr; "
             f"{_gap_text(result, step.gap_after)}; held-out z = {_fmt(c.statistic, 3)} (p = {_fmt(c.p_value, 2)}), "
             f"reduction of the squared gap {100 * c.relative_reduction:.1f} %.</p>"
         )
+        if step.rival is not None:
+            parts.append(_rival_text(result, step))
+        if step.phase is not None:
+            parts.append(_phase_chart(step))
         branches = [p for p in step.parameters if _branch_time(p["name"]) is not None]
         if branches:
             active = [p for p in branches if p["value"] is not None and p["value"] > 0]
@@ -291,6 +309,51 @@ def _steps(result) -> str:
                                 _parameter_rows(step.parameters)))
         parts += [_skew_note(p) for p in step.parameters if p["name"] == "skew_s" and step.effect == "channel_time_skew"]
     return "".join(parts)
+
+
+def _squares_text(result, value: float) -> str:
+    """A difference of squared gaps in the gap's unit squared."""
+    if result.domain == "sweep":
+        return f"{1e4 * value:.3g} %²"
+    return f"{value:.3g} N²"
+
+
+def _rival_text(result, step) -> str:
+    """What tells the effect added from its nearest rival fitted in its place."""
+    r = step.rival
+    if r.get("effect") is None:
+        return f"<p class='note'>Nearest rival: none ({html.escape(r.get('why', ''))}).</p>"
+    se = r["standard_error"]
+    return (
+        f"<p><b>Against its nearest rival</b>, {html.escape(r['effect'])} ({html.escape(r['fitted'])}): held-out gap "
+        f"{_gap_text(result, r['gap_effect'])} with {html.escape(step.effect)}, {_gap_text(result, r['gap_rival'])} "
+        f"with {html.escape(r['effect'])}; their squares differ by {_squares_text(result, r['difference'])} ± "
+        f"{_squares_text(result, se)} (z = {_fmt(r['z'], 3)}).</p>")
+
+
+def _phase_chart(step) -> str:
+    """A channel skew's phase evidence: the residual's phase before it against frequency, the line
+    the fitted skew gives, and what its rival leaves."""
+    ph, rival = step.phase, (step.rival or {}).get("effect")
+    f = np.array(ph["frequency_Hz"])
+    layers = [Points(f, np.array(ph["before_rad"]), "before the skew (held-out residual)", "#c0504d", 3.0),
+              Line(f, np.array(ph["skew_rad"]), f"the fitted skew, 2πfτ with τ = {_seconds_text(ph['skew_s'])}",
+                   "#1f5fa0", 1.6)]
+    already = (step.rival or {}).get("fitted", "").startswith("already")
+    if rival and not already:
+        layers.append(Points(f, np.array(ph["rival_rad"]), f"{rival} in its place", "#2e8b57", 2.6))
+    rival_words = (f"{rival} is already in the model, so the phase before is what it leaves" if already
+                   else f"green: what {rival} leaves in its place")
+    layers.append(Points(f, np.array(ph["after_rad"]), "with the skew", "#555555", 2.0))
+    chart = XYChart((Panel(tuple(layers), "phase error [rad]"),), "Phase against frequency", "frequency f [Hz] (log scale)",
+                    xlog=True, caption=f"A delay gives a phase linear in f; {rival_words}. The line through the phase "
+                                       f"before gives τ = {_seconds_text(ph['skew_from_phase_s'])} (the model's other "
+                                       "parameters take up part of a delay's phase before it is added); RMS phase error "
+                                       f"{_fmt(ph['rms_before_rad'], 3)} rad before, "
+                                       f"{_fmt(ph['rms_before_about_line_rad'], 3)} rad about that line, "
+                                       f"{_fmt(ph['rms_after_rad'], 3)} rad with the skew"
+                                       + ("" if already else f", {_fmt(ph['rms_rival_rad'], 3)} rad with {rival}") + ".")
+    return chart.html()
 
 
 def _model(result, path: Path) -> str:

@@ -127,3 +127,15 @@ def test_the_legend_helper_does_not_overlap_the_axes():
     assert len(fig.legends[0].get_texts()) == 2  # each label once
     for ax in axes:
         assert not legend.overlaps(ax.get_window_extent())
+
+
+def test_each_step_says_what_tells_it_from_its_rival(sweep_page, recording_page):
+    result, page = sweep_page
+    text = _text(page)
+    for step in result.steps:
+        assert f"Against its nearest rival , {step.rival['effect']}" in text
+    assert "Phase against frequency" in page and "the fitted skew, 2πfτ" in page
+    steps = page[page.index("<h2>Steps</h2>"):page.index("</table>", page.index("<h2>Steps</h2>"))]
+    assert steps.count("<tr>") == len(result.steps) + 1  # the path: one row per step
+    rec_text = _text(recording_page[1])
+    assert "frequency_dependence in its place" in recording_page[1] and "Against its nearest rival" in rec_text
