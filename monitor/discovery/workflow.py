@@ -21,7 +21,9 @@ data on held-out runs or temperatures, and then repeatedly
 4. tells the effect added from its nearest rival (:attr:`Effect.rival <monitor.discovery.effects.Effect.rival>`,
    else the best other candidate), fitted in its place: both held-out gaps and the difference of
    their squares with its standard error (:func:`monitor.discovery.evidence.gap_difference`); the
-   rival already in the model is the model before the step. For a channel skew, also the
+   rival already in the model is the model before the step. A significant rival that does
+   better than the effect chosen (``z <`` ``-Z_TIE``) is added instead, told from the first
+   choice. For a channel skew, also the
    residual's phase against frequency before it is added, against the phase the fitted skew
    gives (``2 pi f tau``, linear in ``f``) and the one the rival leaves;
 5. re-tests the effects added before: one whose removal, given the others, no longer increases
@@ -364,12 +366,15 @@ class Discovery:
         return trials, screened, set_aside
 
     @staticmethod
-    def _rival(domain, model, full, residuals, gap, best: Trial, trials: list[Trial], candidates) -> tuple[dict, dict]:
-        """The evidence that tells ``best`` from its nearest rival fitted in its place, and the
-        rival's held-out residuals (module notes, step 4)."""
+    def _rival(domain, model, full, residuals, gap, best: Trial, trials: list[Trial], candidates,
+               scores) -> tuple[dict, dict, Trial | None]:
+        """The evidence that tells ``best`` from its nearest rival fitted in its place, the
+        rival's held-out residuals, and the rival as a trial when it is a candidate (module
+        notes, step 4)."""
         in_model = {e.name for e in model.effects}
         others = [t for t in trials if t is not best]
         name = best.effect.rival
+        trial = None
         if name in in_model:
             how, rival_residuals, rival_gap = "already in the model: the model before this step", residuals, gap
         else:
@@ -380,17 +385,20 @@ class Discovery:
             if trial is None and effect is None:
                 effect = next((c for c in candidates if c is not best.effect), None)
             if trial is None and effect is None:
-                return {"effect": None, "why": "no other candidate applies to this data"}, residuals
+                return {"effect": None, "why": "no other candidate applies to this data"}, residuals, None
             if trial is None:
                 extended = model.with_effect(effect)
                 ext_full = domain.fit(extended, start=full.theta)
-                rival_residuals = domain.heldout(extended, ext_full)
-                rival_gap, name = domain.gap(rival_residuals), effect.name
-            else:
-                rival_residuals, rival_gap, name = trial.residuals, trial.gap, trial.effect.name
+                ext_res = domain.heldout(extended, ext_full)
+                ext_gap = domain.gap(ext_res)
+                signature = next((c.signature for c in scores if c.name == effect.name), float("nan"))
+                score = CandidateScore(effect.name, signature, ext_gap.gap,
+                                       domain.compare(residuals, ext_res, gap, ext_gap, ext_full))
+                trial = Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap)
+            rival_residuals, rival_gap, name = trial.residuals, trial.gap, trial.effect.name
             how = f"in place of {best.effect.name}, from the model before this step"
         evidence = domain.difference(rival_residuals, best.residuals, rival_gap, best.gap, best.fit)
-        return {"effect": name, "fitted": how, **evidence}, rival_residuals
+        return {"effect": name, "fitted": how, **evidence}, rival_residuals, trial
 
     @staticmethod
     def _weakest(domain, model, full, residuals, gap, earlier: list[Effect]):
@@ -469,7 +477,16 @@ class Discovery:
             if best is None:
                 rejected = scores
                 break
-            rival, rival_residuals = self._rival(domain, model, full, residuals, gap, best, trials, candidates)
+            rival, rival_residuals, rival_trial = self._rival(domain, model, full, residuals, gap, best, trials,
+                                                              candidates, scores)
+            if (rival_trial is not None and rival_trial.score.significant and rival["z"] is not None
+                    and rival["z"] < -Z_TIE):
+                # fitted in its place, the rival does better: it is added instead, told from the first choice
+                first, best = best, rival_trial
+                rival = {"effect": first.effect.name, "fitted": f"first chosen; {best.effect.name} in its place does "
+                         "better", **domain.difference(first.residuals, best.residuals, first.gap, best.gap, best.fit)}
+                rival_residuals = first.residuals
+                scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
             phase = None
             if best.effect.name == "channel_time_skew":
                 phase = _phase_evidence(domain, residuals, best.residuals, rival_residuals, best.fit.theta["skew_s"])

@@ -323,12 +323,14 @@ def _rival_text(result, step) -> str:
     r = step.rival
     if r.get("effect") is None:
         return f"<p class='note'>Nearest rival: none ({html.escape(r.get('why', ''))}).</p>"
-    se = r["standard_error"]
+    se, z = r["standard_error"], r["z"]
+    verdict = ("" if z is None or z >= 2 else " The held-out data do not tell the two apart." if z > -2
+               else f" {html.escape(r['effect'])} does better here: the data favour it, not {html.escape(step.effect)}.")
     return (
         f"<p><b>Against its nearest rival</b>, {html.escape(r['effect'])} ({html.escape(r['fitted'])}): held-out gap "
         f"{_gap_text(result, r['gap_effect'])} with {html.escape(step.effect)}, {_gap_text(result, r['gap_rival'])} "
         f"with {html.escape(r['effect'])}; their squares differ by {_squares_text(result, r['difference'])} ± "
-        f"{_squares_text(result, se)} (z = {_fmt(r['z'], 3)}).</p>")
+        f"{_squares_text(result, se)} (z = {_fmt(z, 3)}).{verdict}</p>")
 
 
 def _phase_chart(step) -> str:

@@ -104,3 +104,21 @@ def test_removals_are_steps_of_the_path():
     data = result.as_dict()
     assert data["effects"] == ["b"] and data["removed"] == ["a"]
     assert [s["action"] for s in data["steps"]] == ["added", "added", "removed"]
+
+
+def test_a_rival_that_does_better_in_its_place_is_added_instead():
+    """On the healthy fixture (a rubber that follows the paper's laws in temperature, amplitude and
+    frequency), the strongest candidate fitted first is a cyclic softening; the temperature
+    dependence, fitted in its place, does better on the same held-out runs and is added instead.
+    No effect added is beaten by its rival."""
+    from monitor.iotools.discovery import load_mcap
+    from tests.helpers import RECORDINGS
+
+    result = Discovery().fit(load_mcap(RECORDINGS / "healthy.mcap"))
+    first = result.steps[0]
+    assert first.effect == "temperature_dependence" and first.rival["effect"] == "cyclic_softening"
+    assert first.rival["fitted"].startswith("first chosen") and first.rival["z"] > 2
+    assert first.comparison.significant
+    for step in result.steps:
+        if step.action == "added" and step.rival.get("z") is not None:
+            assert step.rival["z"] > -2
