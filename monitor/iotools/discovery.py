@@ -140,12 +140,17 @@ def _read_values(path: Path, columns: list[str], header_rows: int, text: tuple[s
     try:
         frame = pd.read_csv(path, usecols=list(dtype), dtype=dtype, skiprows=skip, skipinitialspace=True,
                             encoding="utf-8-sig")
-    except ValueError:
-        for name in columns:
-            strings = pd.read_csv(path, usecols=[name], dtype=str, skiprows=skip, skipinitialspace=True,
-                                  encoding="utf-8-sig")[name]
-            numeric_column(strings, name, path, header_rows)
-        raise InputDataError(f"{path}: a value of {', '.join(columns)} is not a number") from None
+    except (ValueError, OSError) as exc:  # also a file damaged past the rows probed (bytes, quoting)
+        try:
+            for name in columns:
+                strings = pd.read_csv(path, usecols=[name], dtype=str, skiprows=skip, skipinitialspace=True,
+                                      encoding="utf-8-sig")[name]
+                numeric_column(strings, name, path, header_rows)
+        except InputDataError:
+            raise
+        except (ValueError, OSError):
+            pass
+        raise InputDataError(f"{path}: not a readable CSV of numbers ({' '.join(str(exc).split())[:200]})") from None
     values = {name: frame[name].to_numpy(dtype=np.float64) for name in columns}
     for name, arr in values.items():
         bad = ~np.isfinite(arr)

@@ -243,3 +243,21 @@ def test_values_are_read_as_float64_columns(tmp_path):
     values = _read_values(path, ["time_s", "displacement_mm", "tension_N"], 1, ("run",))
     assert all(values[c].dtype == np.float64 for c in ("time_s", "displacement_mm", "tension_N"))
     assert str(values["run"].dtype) == "category" and list(values["run"].cat.categories) == ["r0", "r1", "r2", "r3"]
+
+
+@pytest.mark.parametrize("damage, message", [
+    (b"1.0,abc,3000\n", "non-numeric value 'abc' in displacement_mm at line 15002"),
+    (b"1.0,\xff\xfe,3000\n", "not a readable CSV of numbers"),
+])
+def test_damage_past_the_rows_probed_is_still_one_line_and_exit_3(tmp_path, capsys, damage, message):
+    """The columns and units are learned from the first 10,000 rows; what lies further is read as
+    float64 and still reported in one line."""
+    t = np.arange(20_000) / 10.0
+    rows = "".join(f"{a:.2f},{1.9 + 1.25 * np.sin(0.2 * np.pi * a):.5f},{3000.0:.1f}\n" for a in t).encode()
+    cut = sum(len(r) + 1 for r in rows.split(b"\n")[:15_000])  # after 15,000 data rows
+    path = tmp_path / "damaged.csv"
+    path.write_bytes(b"time_s,displacement_mm,tension_N\n" + rows[:cut] + damage + rows[cut:])
+    assert main(["discover", str(path), "--out", str(tmp_path / "out")]) == 3
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
