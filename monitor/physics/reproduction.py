@@ -180,7 +180,7 @@ def _identifiability(trials: int = 2000, seed: int = 17) -> dict:
     return {
         "rubber": {"E_m1_MPa": truth[0], "E_m2_MPa": truth[1], "eta_m_MPa_s": truth[2]},
         "noise_N": FORCE_NOISE_N,
-        "window": "3 periods at 20 Hz",
+        "window": "windows of 3 periods sampled at 20 Hz",
         "single_windows": rows,
         "joint_50_windows": {**joint.as_dict(), "relative_se": (joint.standard_errors / joint.values).tolist()},
     }
