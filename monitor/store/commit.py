@@ -100,10 +100,13 @@ def writing(root: Path):
     except StoreWriteError:
         raise
     except OSError as exc:
-        if exc.errno not in _UNWRITABLE or (exc.filename and not os.path.abspath(exc.filename).startswith(
-                os.path.abspath(root))):
+        code = exc.errno if exc.errno is not None else next(  # Arrow's errors may carry the text only
+            (c for c in _UNWRITABLE if os.strerror(c) in str(exc)), None)
+        inside = not exc.filename or os.path.commonpath(
+            [os.path.abspath(exc.filename), os.path.abspath(root)]) == os.path.abspath(root)
+        if code not in _UNWRITABLE or not inside:
             raise  # another error, or another file's
-        reason, hint = _UNWRITABLE[exc.errno]
+        reason, hint = _UNWRITABLE[code]
         where = f" ({exc.filename})" if exc.filename else ""
         raise StoreWriteError(f"cannot write the results store {root}{where}: {hint}; nothing more was committed, "
                               "the next run completes or redoes this one", reason) from None

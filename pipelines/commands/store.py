@@ -89,7 +89,7 @@ def _verify(args) -> int:
         raise InputDataError(f"{args.store}: a file, not a results store")
     report = store.verify()
     for line in report.lines():
-        print(line, file=sys.stderr if args.repair else sys.stdout)
+        print(line)
     if not args.repair:
         return 0 if report.sound else 3
     try:
