@@ -104,8 +104,8 @@ class Snapshot:
 def read_consistent(root: str | Path, read, attempts: int = 100):
     """``read(snapshot)``, repeated until it ran against a store that did not change meanwhile.
 
-    A file that vanishes under the read (moved into place, or retired, by the commit being
-    published) makes it start again too.
+    A file or staging directory that vanishes under the read (moved into place, retired or
+    removed by the commit being published) makes it start again too.
 
     Raises
     ------
@@ -114,8 +114,8 @@ def read_consistent(root: str | Path, read, attempts: int = 100):
     """
     failure = None
     for attempt in range(attempts):
-        snap = Snapshot(root)
         try:
+            snap = Snapshot(root)  # a staging directory may be removed while it is listed: published
             result = read(snap)
         except FileNotFoundError as exc:
             failure = exc

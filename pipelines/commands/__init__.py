@@ -43,8 +43,8 @@ COMMANDS: dict[str, Command] = {
         "pipelines.commands.status",
         "per belt: last data, risk, alert level, data quality (from a results store)",
     ),
-    "report": Command("pipelines.commands.report", "regenerate a belt's maintenance report from a results store"),
-    "store": Command("pipelines.commands.store", "look after a results store: compact its partitions"),
+    "report": Command("pipelines.commands.report", "the fleet page, or one belt's maintenance report, from a results store"),
+    "store": Command("pipelines.commands.store", "look after a results store: verify it, repair it, compact its partitions"),
 }
 
 

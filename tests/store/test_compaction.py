@@ -135,11 +135,15 @@ def test_readers_see_whole_commits_while_compaction_and_commits_run(tmp_path):
     fill(tmp_path / "store", range(0, 24 * 8, 24), belts=belts)
     store = ResultsStore(tmp_path / "store", checkpoint=lambda step: time.sleep(0.01 if step == "published-part" else 0))
     states = {len(store.read("windows")): store.read("windows")}
-    seen, stop = [], threading.Event()
+    seen, failures, stop = [], [], threading.Event()
 
     def reader():
         while not stop.is_set():
-            seen.append(ResultsStore(store.root).read("windows"))
+            try:
+                seen.append(ResultsStore(store.root).read("windows"))
+            except Exception as exc:  # noqa: BLE001 - a reader must never fail: recorded, asserted below
+                failures.append(exc)
+                return
 
     thread = threading.Thread(target=reader)
     thread.start()
@@ -156,6 +160,7 @@ def test_readers_see_whole_commits_while_compaction_and_commits_run(tmp_path):
     finally:
         stop.set()
         thread.join()
+    assert failures == []
     assert len(seen) >= 8 and len({len(f) for f in seen}) >= 3  # reads spread over several commits
     for frame in seen:
         assert len(frame) in states
