@@ -34,7 +34,7 @@ from monitor.identification.windower import SEGMENT_REASONS
 from monitor.physics.inversion import REASONS as INVERSION_REASONS
 from monitor.times import iso_utc, times_ns
 
-__all__ = ["VerdictPolicy", "Projection", "Verdict", "belt_verdict", "REJECT_MEANINGS", "BASELINE_SOURCES"]
+__all__ = ["VerdictPolicy", "Projection", "Verdict", "belt_verdict", "REJECT_MEANINGS", "BASELINE_SOURCES", "ACTIONS"]
 
 #: What each reject reason means: segmentation, quality gates, inversion, detection.
 REJECT_MEANINGS: dict[str, str] = {
@@ -286,7 +286,8 @@ def _statements(bins, alerts, source, commissioning, projection) -> list[str]:
     return out
 
 
-_ACTIONS = {
+#: What to do, by cause and level, in plain words (the verdict adds the timing of a degumming).
+ACTIONS = {
     "degumming": {
         "alarm": "Inspect the belt at the next stop: the rubber is losing stiffness and dissipating more energy, the "
                  "signature of rubber coming away from the steel cords (degumming).",
@@ -333,7 +334,7 @@ def _action(level, cause, source, sufficient, hours, policy, commissioning, proj
             return ("No action: the belt behaves as it did in its own first days, against which it is judged "
                     "(damage already present then cannot be seen).")
         return "No action: the belt behaves as it did at commissioning."
-    text = _ACTIONS.get(cause or "", {}).get(level) or "Have an engineer review the data."
+    text = ACTIONS.get(cause or "", {}).get(level) or "Have an engineer review the data."
     if cause == "degumming" and level in ("warning", "alarm"):
         if projection is None:
             text += " No trend can be measured yet: re-assess after the next day of data."

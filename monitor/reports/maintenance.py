@@ -25,6 +25,7 @@ from pathlib import Path
 import pandas as pd
 
 from monitor.detection import CAUSES
+from monitor.detection.verdict import ACTIONS
 from monitor.iotools.files import atomic_write_text
 from monitor.reports.condition import (
     LEVEL_COLOURS,
@@ -42,36 +43,6 @@ from monitor.reports.reasons import REJECT_REASONS, explain, reason_rows
 __all__ = ["render_maintenance_report", "write_maintenance_report", "recommendation", "fallback_verdict",
            "ci95_text"]
 
-_ACTIONS = {
-    "degumming": {
-        "alarm": "Plan an inspection of the belt soon: the rubber is losing stiffness and dissipating more energy, "
-                 "the signature of rubber coming away from the steel cords (degumming).",
-        "warning": "Schedule an inspection at the next planned stop: the belt shows the early signature of degumming.",
-        "watch": "No action yet; the belt is being watched for a possible early degumming.",
-    },
-    "calibration": {
-        "alarm": "Check the load cell before anything else: stiffness and damping changed by the same factor, which a "
-                 "gain error of the tension measurement causes; the belt itself shows no sign of degumming.",
-        "warning": "Check the load-cell calibration: the readings scale as a gain error would make them.",
-        "watch": "No action yet; the tension readings may be drifting in scale.",
-    },
-    "data_quality": {
-        "alarm": "Repair the instrumentation: the data is too poor to judge the belt.",
-        "warning": "Repair the instrumentation: many windows are rejected, noisy or missing, so the belt's condition "
-                   "cannot be judged reliably until the data is good again.",
-        "watch": "Check the sensors and the logger: the data quality has dropped.",
-    },
-    "out_of_domain": {
-        "watch": "No action on the belt: it runs outside the loads, speeds or temperatures it was commissioned at, "
-                 "where the baseline cannot say what is normal. Recommission if this is the new normal.",
-    },
-    "unexplained": {
-        "alarm": "Have an engineer review the data: the belt changed in a way that fits neither degumming nor a "
-                 "calibration error.",
-        "warning": "Have an engineer review the data: a significant change that fits no known signature.",
-        "watch": "No action yet; a change without a known signature is being watched.",
-    },
-}
 _LEVELS = ("ok", "watch", "warning", "alarm")
 
 
@@ -81,7 +52,7 @@ def recommendation(level: str, cause: str | None) -> str:
         return "No alert raised."
     if cause is None:
         return f"A {level} alert is raised without a known cause: have an engineer review the data."
-    actions = _ACTIONS.get(cause, {})
+    actions = ACTIONS.get(cause, {})
     return actions.get(level) or next(iter(actions.values()), "Review the data.")
 
 
