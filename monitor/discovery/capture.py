@@ -36,6 +36,13 @@ def _first_owner(label_sets: list[tuple[str, ...]], owners: list[str]) -> dict[s
     return out
 
 
+def _nonlinear(groups, theta: dict, estimates: ParameterEstimates) -> list[ModelParameter]:
+    """The nonlinear parameters of ``groups`` (``(owner, parameters)`` pairs) at the fit ``theta``."""
+    return [ModelParameter(p.name, float(theta[p.name]), _standard_error(estimates, p.name), name, "nonlinear",
+                           float(p.lower), float(p.upper), bool(p.log))
+            for name, nonlinear in groups for p in nonlinear]
+
+
 def _linear(name, value, se, owner, lower) -> ModelParameter:
     lower = None if lower is None or not np.isfinite(lower) else float(lower)
     return ModelParameter(name, float(value), se, owner, "linear", lower, None)
@@ -96,10 +103,7 @@ def time_model_of(problem: TimeProblem, fit: TimeFit, estimates: ParameterEstima
               for label, lower in zip(final.labels, final.lower)]
     groups = [("base", model.base.parameters(problem, model.initial_states))]
     groups += [(e.name, e.time_parameters(problem)) for e in effects]
-    for name, nonlinear in groups:
-        for p in nonlinear:
-            params.append(ModelParameter(p.name, float(fit.theta[p.name]), _standard_error(estimates, p.name), name,
-                                         "nonlinear", float(p.lower), float(p.upper), bool(p.log)))
+    params += _nonlinear(groups, fit.theta, estimates)
     names = [p.name for p in params]
     kind, law = _base_kind(model.base)
     runs = problem.runs
@@ -138,10 +142,7 @@ def sweep_model_of(problem: SweepProblem, fit: SweepFit, estimates: ParameterEst
               for label in label_sets[-1]]
     groups = [] if model._has_spectrum() else [("base", model.base.parameters(problem))]
     groups += [(e.name, e.sweep_parameters(problem)) for e in effects]
-    for name, nonlinear in groups:
-        for p in nonlinear:
-            params.append(ModelParameter(p.name, float(fit.theta[p.name]), _standard_error(estimates, p.name), name,
-                                         "nonlinear", float(p.lower), float(p.upper), bool(p.log)))
+    params += _nonlinear(groups, fit.theta, estimates)
     names = [p.name for p in params]
     kind, law = _base_kind(model.base)
     rec = problem.record
