@@ -6,7 +6,7 @@ of ``time_s, displacement_mm, tension_N, temperature_C, run``. The command runs 
 process; its peak resident set size (``getrusage`` of the children, as ``/usr/bin/time -v``
 reports it) and wall time are printed. Target: a peak of at most about 500 MB.
 
-Run: ``python -m benchmarks.bench_discovery_memory [--bursts N] [--keep DIR]``.
+Run: ``python -m benchmarks.bench_discovery_memory [--quick] [--bursts N] [--keep DIR]``.
 """
 from __future__ import annotations
 
@@ -38,7 +38,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bursts", type=int, default=84, help="bursts of 12,001 rows (default 84: a million rows)")
     parser.add_argument("--keep", type=Path, help="write the CSV and the output here (default: a temporary folder)")
+    parser.add_argument("--quick", action="store_true", help="a tenth of the rows (8 bursts)")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.bursts = 8
     with tempfile.TemporaryDirectory() as tmp:
         folder = args.keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)

@@ -5,7 +5,7 @@ of :mod:`benchmarks.bench_replay`) is replayed once with default options; its ho
 alerts, rubber drift, verdict and baseline are then rendered into the HTML report ``--repeat``
 times (figures, tables, the whole page), the fastest shown (target: at most 0.5 s).
 
-Run: ``python -m benchmarks.bench_report [--from DIR] [--repeat N]`` (``--from``: the output
+Run: ``python -m benchmarks.bench_report [--quick] [--from DIR] [--repeat N]`` (``--from``: the output
 directory of an earlier ``belt-monitor replay``, to skip the simulation and the replay).
 """
 from __future__ import annotations
@@ -20,12 +20,12 @@ from pathlib import Path
 import pandas as pd
 
 
-def _replay_month(directory: Path) -> Path:
-    """Simulate the bursty month and replay it into ``directory/out``; the output directory."""
+def _replay_month(directory: Path, quick: bool = False) -> Path:
+    """Simulate the bursty month (3 days if ``quick``) and replay it into ``directory/out``; the output directory."""
     from benchmarks.bench_replay import _cases, _generate
     from pipelines.cli import main as belt_monitor
 
-    mapping = next(m for name, m in _cases(quick=False) if name.startswith("bursty"))
+    mapping = next(m for name, m in _cases(quick=quick) if name.startswith("bursty"))
     recording = _generate(directory, mapping)
     out = directory / "out"
     start = time.perf_counter()
@@ -54,11 +54,12 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--from", dest="source", type=Path, metavar="DIR", help="outputs of an earlier replay")
     parser.add_argument("--repeat", type=int, default=5, help="renderings; the fastest is shown")
+    parser.add_argument("--quick", action="store_true", help="3 days instead of 30")
     args = parser.parse_args(argv)
     from monitor.reports.maintenance import render_maintenance_report
 
     with tempfile.TemporaryDirectory(prefix="bench-report-") as tmp:
-        out = args.source or _replay_month(Path(tmp))
+        out = args.source or _replay_month(Path(tmp), args.quick)
         data = _inputs(out)
         belts = sorted(set(data["bins"]["belt_id"]))
         times = []
