@@ -68,7 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     command = _command(argv)
     parser = build_parser(command)
-    args, unknown = parser.parse_known_args(argv)
+    try:
+        args, unknown = parser.parse_known_args(argv)
+    except Exception as exc:  # noqa: BLE001 - an option's converter failed other than argparse expects
+        print(f"belt-monitor: error: a value of the command line cannot be used: {type(exc).__name__}: "
+              f"{_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
     if unknown:  # reported by the subcommand's parser, which names its own usage
         owner = parser.subcommands.choices.get(args.command, parser)
         owner.error(f"unrecognized arguments: {' '.join(unknown)}")

@@ -115,3 +115,16 @@ def test_long_error_messages_are_cut_to_one_bounded_line():
 
     text = _one_line(ValueError("field " + "x" * 50_000 + "\nsecond line"))
     assert len(text) <= MAX_MESSAGE_CHARS and "\n" not in text and text.endswith("chars)")
+
+
+def test_an_option_converter_that_fails_unexpectedly_is_one_line_and_exit_2(monkeypatch, capsys, tmp_path):
+    """argparse turns only ValueError, TypeError and ArgumentTypeError into usage errors."""
+    import pipelines.commands.identify as identify
+
+    def overflowing(text):
+        raise OverflowError("result would overflow")
+
+    monkeypatch.setattr(identify, "_utc", overflowing)
+    assert main(["identify", str(tmp_path / "lab.csv"), "--start-time", "2024-01-01"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "OverflowError: result would overflow" in err and "Traceback" not in err
