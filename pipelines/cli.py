@@ -16,10 +16,13 @@ import importlib
 import sys
 import warnings
 
-from monitor.errors import ConfigError, InputDataError, MonitorError
+from monitor.errors import ConfigError, InputDataError, JobLockedError, MonitorError
 from pipelines.commands import COMMANDS
 
 EXIT_FAILURE, EXIT_USAGE, EXIT_BAD_INPUT = 1, 2, 3
+#: Another run holds the results store: try again later (``EX_TEMPFAIL`` of sysexits.h, which
+#: schedulers and mail systems read as "retry", not as a failure).
+EXIT_BUSY = 75
 
 
 class _Parser(argparse.ArgumentParser):
@@ -88,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"belt-monitor: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+    except JobLockedError as exc:
+        print(f"belt-monitor: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_BUSY
     except MonitorError as exc:
         print(f"belt-monitor: {_one_line(exc)}", file=sys.stderr)
         return EXIT_FAILURE

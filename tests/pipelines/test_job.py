@@ -198,7 +198,7 @@ def test_a_second_run_exits_with_a_clear_message(days, tmp_path, capsys):
     spec = make_job(tmp_path, inputs)
     with ResultsStore(tmp_path / "store").lock("job nightly"):
         proc = _cli_run(tmp_path)
-    assert proc.returncode == 1
+    assert proc.returncode == 75  # EX_TEMPFAIL: try again later
     assert "is in use by job nightly" in proc.stderr and proc.stderr.count("\n") == 1
     with ResultsStore(tmp_path / "store").lock("job nightly"):
         with pytest.raises(JobLockedError):

@@ -186,7 +186,7 @@ def test_compaction_waits_for_a_running_job_and_refuses_a_bad_option(filled, tmp
     root, _ = filled
     store = copy_store(root, tmp_path / "store")
     with store.lock("job nightly"):
-        assert main(["store", "compact", str(store.root)]) == 1
+        assert main(["store", "compact", str(store.root)]) == 75
     err = capsys.readouterr().err
     assert "in use by job nightly" in err and err.count("\n") == 1
     assert main(["store", "compact", str(store.root), "--min-files", "1"]) == 2
