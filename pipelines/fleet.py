@@ -263,7 +263,12 @@ def _provenance(root, now: pd.Timestamp, options: dict) -> dict:
             "options": {"store": str(Path(root).resolve()), **{k: v for k, v in options.items() if v is not None}}}
 
 
-def _write_belt_page(data: _BeltData, out: Path, t_range, provenance: dict) -> dict:
+#: The link atop each belt page of the fleet page, back to it.
+FLEET_LINK = ("index.html", "All belts (fleet page)")
+
+
+def _write_belt_page(data: _BeltData, out: Path, t_range, provenance: dict,
+                     back_link: tuple[str, str] | None = None) -> dict:
     """Write the belt's maintenance report (its verdict first); return the verdict (``Verdict.to_dict``)."""
     from monitor.detection import DetectionParameters, belt_verdict
     from monitor.reports.maintenance import write_maintenance_report
@@ -280,7 +285,8 @@ def _write_belt_page(data: _BeltData, out: Path, t_range, provenance: dict) -> d
         notes.append(f"{late} window(s) arrived after detection had passed their time: stored, not in this evidence")
     write_maintenance_report(out, data.bins, data.alerts, {data.belt_id: described}, tuple(notes),
                              title=f"Belt {data.belt_id}: condition report", verdicts={data.belt_id: verdict},
-                             provenance=provenance, t_range=t_range, drift=data.drift if len(data.drift) else None)
+                             provenance=provenance, t_range=t_range, drift=data.drift if len(data.drift) else None,
+                             back_link=back_link)
     return verdict
 
 
@@ -352,7 +358,8 @@ def fleet_report(root, out_dir: str | Path, since: str | None = None, stale_afte
     rows = []
     for data in belts:
         name = belt_file_name(data.belt_id)
-        verdict = _write_belt_page(data, out_dir / name, (start, None) if start is not None else None, provenance)
+        verdict = _write_belt_page(data, out_dir / name, (start, None) if start is not None else None, provenance,
+                                   FLEET_LINK)
         rows.append(_fleet_row(data, verdict, name))
     provenance["options"]["stale after"] = age_text(stale_after)
     return write_fleet_page(out_dir / INDEX, rows, now, stale_after, provenance, period=shown)

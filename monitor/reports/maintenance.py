@@ -421,7 +421,8 @@ def _glossary() -> str:
 
 def render_maintenance_report(bins: pd.DataFrame, alerts, baselines: dict | None = None, notes=(),
                               title: str = "Belt condition report", verdicts: dict | None = None,
-                              provenance: dict | None = None, t_range=None, drift: pd.DataFrame | None = None) -> str:
+                              provenance: dict | None = None, t_range=None, drift: pd.DataFrame | None = None,
+                              back_link: tuple[str, str] | None = None) -> str:
     """The report as one HTML document.
 
     Parameters
@@ -455,13 +456,15 @@ def render_maintenance_report(bins: pd.DataFrame, alerts, baselines: dict | None
     drift : DataFrame, optional
         ``drift.parquet`` (:mod:`monitor.detection.rubber_drift`): each belt's daily ratios of
         its rubber to the laws, plotted in its section.
+    back_link : (str, str), optional
+        ``(href, text)`` of a link shown first, e.g. back to the fleet page.
 
     Returns
     -------
     str
     """
     baselines, verdicts, provenance = baselines or {}, verdicts or {}, provenance or {}
-    parts = []
+    parts = [f"<p class='back'><a href='{_attr(back_link[0])}'>{_esc(back_link[1])}</a></p>"] if back_link else []
     empty = bins is None or bins.empty
     belts = [] if empty else [str(b) for b in sorted(bins["belt_id"].unique())]
     parts.append(_lead(provenance, {b: baselines.get(b) for b in belts} if belts else baselines, verdicts))
@@ -492,7 +495,8 @@ def render_maintenance_report(bins: pd.DataFrame, alerts, baselines: dict | None
 
 def write_maintenance_report(path, bins: pd.DataFrame, alerts, baselines: dict | None = None, notes=(),
                              title: str = "Belt condition report", verdicts: dict | None = None,
-                             provenance: dict | None = None, t_range=None, drift: pd.DataFrame | None = None) -> Path:
+                             provenance: dict | None = None, t_range=None, drift: pd.DataFrame | None = None,
+                             back_link: tuple[str, str] | None = None) -> Path:
     """Write :func:`render_maintenance_report` to ``path`` atomically (:func:`monitor.iotools.files.atomic_write_text`)."""
     return atomic_write_text(path, render_maintenance_report(bins, alerts, baselines, notes, title, verdicts,
-                                                             provenance, t_range, drift))
+                                                             provenance, t_range, drift, back_link))

@@ -74,6 +74,7 @@ def test_fleet_page_links_to_every_belt_page(store, tmp_path, capsys):
         target = out / unquote(link)  # what a browser opens: the link, decoded once
         assert target.is_file() and target.name == belt_file_name(belt_id)
         assert f"<h1>Belt {html.escape(belt_id)}: condition report</h1>" in target.read_text()
+        assert re.search(r"<p class='back'><a href='index\.html'>[^<]+</a></p>", target.read_text())
     assert belt_file_name(ODD) == "b%203%23x.html" and links[0] == "b%25203%2523x.html"
 
 

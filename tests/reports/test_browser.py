@@ -231,7 +231,9 @@ def test_fleet_page_links_open_each_belt_report(generated, browser):
             page.wait_for_load_state("load")
             assert page.locator("h1").inner_text() == f"Belt {belt}: condition report"
             assert page.locator(".verdict .headline").first.is_visible()
-            page.go_back()
+            page.locator("p.back a").click()  # the belt page leads back to the fleet page
+            page.wait_for_load_state("load")
+            assert page.locator("h1").inner_text() == "Fleet condition"
         assert not blocked and not errors, (blocked, errors)
     finally:
         page.context.close()
