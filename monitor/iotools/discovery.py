@@ -46,8 +46,16 @@ from monitor.discovery.data import Run, SweepRecord, TimeSeriesRecord
 from monitor.discovery.model import MODEL_KIND, DiscoveredModel
 from monitor.errors import ConfigError, InputDataError
 from monitor.iotools.files import atomic_write_text
-from monitor.iotools.lab_csv import REQUIRED, numeric_column, read_csv_strings, require_columns, split_units_row
-from monitor.iotools.recording.limits import MAX_TIME_NS, SAMPLE_RANGES, Range
+from monitor.iotools.lab_csv import (
+    LAB_RANGES,
+    REQUIRED,
+    check_ranges,
+    numeric_column,
+    read_csv_strings,
+    require_columns,
+    split_units_row,
+)
+from monitor.iotools.recording.limits import SAMPLE_RANGES, Range
 from monitor.physics.description import BeltDescription
 from monitor.physics.laws import CombinedLaw
 
@@ -96,17 +104,12 @@ _BELT_ORIGINS = {
 }
 
 
-#: Ranges of the values read from a CSV, by the contract's column (after unit conversion): the
-#: recording decoder's sample ranges (:mod:`monitor.iotools.recording.limits`) for the channels
-#: it shares, and wide physical bounds for a sweep's columns. A value outside is refused with
-#: the count of such values and the first line, as a non-finite one is.
+#: Ranges of the values read from a CSV, by the contract's column (after unit conversion): a lab
+#: CSV's (:data:`monitor.iotools.lab_csv.LAB_RANGES`: the recording decoder's sample ranges, and
+#: times up to 2100), and wide physical bounds for a sweep's columns. A value outside is refused
+#: with the count of such values and the first line, as a non-finite one is.
 VALUE_RANGES: dict[str, Range] = {
-    "time_s": Range(-MAX_TIME_NS / 1e9, MAX_TIME_NS / 1e9, "s",
-                    "times up to 2100-01-01 as Unix time, the recording format's range (either sign: times "
-                    "from a start)"),
-    "displacement_mm": SAMPLE_RANGES["displacement"],
-    "tension_N": SAMPLE_RANGES["tension"],
-    "temperature_C": SAMPLE_RANGES["temperature"],
+    **LAB_RANGES,
     "amplitude_mm": SAMPLE_RANGES["displacement"],
     "frequency_Hz": Range(0.0, 1.0e8, "Hz", "100 MHz: above the 1-10 MHz of ultrasonic modulus tests, far above the "
                                             "kHz reach of dynamic mechanical analysers"),
@@ -173,19 +176,6 @@ def _run_rows(run: pd.Series | None, n_rows: int) -> dict[str, np.ndarray]:
     for code in codes[np.sort(first)]:
         by_label.setdefault(str(labels[code]), []).append(int(code))
     return {label: np.flatnonzero(np.isin(codes, group)) for label, group in by_label.items()}
-
-
-def _check_ranges(values: dict[str, np.ndarray], path: Path, header_rows: int, names: Mapping[str, str]) -> None:
-    """Refuse values outside :data:`VALUE_RANGES` (``names``: contract column -> column in the file)."""
-    for name, source in names.items():
-        limits = VALUE_RANGES.get(name)
-        if limits is None or name not in values:
-            continue
-        bad = (values[name] < limits.low) | (values[name] > limits.high)
-        if bad.any():
-            raise InputDataError(
-                f"{path}: {int(bad.sum())} value(s) of {source} outside {limits.text()} ({limits.reason}), first at "
-                f"line {int(np.argmax(bad)) + 1 + header_rows}")
 
 
 def _convert(values: np.ndarray, name: str, unit: str, path: Path, source: str) -> np.ndarray:
@@ -271,7 +261,7 @@ def _sweep_record(probe: pd.DataFrame, path: Path, mapping: Mapping[str, str] | 
     raw = _read_values(path, list(dict.fromkeys(columns.values())), header_rows)
     values = {name: _convert(raw[source], name, units.get(source, "") if units else "", path, source)
               for name, source in columns.items()}
-    _check_ranges(values, path, header_rows, columns)
+    check_ranges(values, path, header_rows, columns, VALUE_RANGES)
     ignored = [c for c in probe.columns if c not in columns.values()]
     note = f"{path.name} ({how}" + (f"; ignored {', '.join(ignored)})" if ignored else ")")
     try:
@@ -303,7 +293,7 @@ def _lab_record(probe: pd.DataFrame, path: Path, belt: BeltDescription | None) -
     text = ("run",) if "run" in probe.columns else ()
     raw = _read_values(path, names, header_rows, text)
     values = {n: _convert(raw[n], n, units.get(n, "") if units else "", path, n) for n in names}
-    _check_ranges(values, path, header_rows, {n: n for n in names})
+    check_ranges(values, path, header_rows, {n: n for n in names}, VALUE_RANGES)
     resolution = _printed_resolution(probe["time_s"].dropna())  # in s, the only time unit read
     runs = []
     for run_id, rows in _run_rows(raw.get("run"), values["time_s"].size).items():

@@ -6,23 +6,33 @@ A second header row of units is tolerated. Every problem is one clear
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 import pandas as pd
 
 from monitor.errors import InputDataError
 from monitor.identification.lab import MIN_SAMPLES_PER_PERIOD, LabRecord
-from monitor.iotools.recording.limits import MAX_TIME_NS, MIN_TIME_NS
+from monitor.iotools.recording.limits import MAX_TIME_NS, SAMPLE_RANGES, Range
 
-__all__ = ["read_lab_csv", "is_mcap", "read_csv_strings", "require_columns", "split_units_row", "numeric_column", "REQUIRED",
-           "OPTIONAL"]
+__all__ = ["read_lab_csv", "is_mcap", "read_csv_strings", "require_columns", "split_units_row", "numeric_column",
+           "check_ranges", "REQUIRED", "OPTIONAL", "LAB_RANGES"]
 
 REQUIRED = ("time_s", "displacement_mm", "tension_N")
 OPTIONAL = ("temperature_C",)
 
-#: Longest span of ``time_s`` (s): a record placed on the timeline must fit in the time range a
-#: recording may hold (1970-2100, :mod:`monitor.iotools.recording.limits`), wherever it starts.
-MAX_SPAN_S = (MAX_TIME_NS - MIN_TIME_NS) / 1e9
+#: Ranges of a lab CSV's values: the recording decoder's sample ranges
+#: (:mod:`monitor.iotools.recording.limits`) for the channels it shares, and for times those a
+#: recording may hold. A value outside is refused with the count of such values and the first
+#: line (:func:`check_ranges`), as a non-finite one is.
+LAB_RANGES: dict[str, Range] = {
+    "time_s": Range(-MAX_TIME_NS / 1e9, MAX_TIME_NS / 1e9, "s",
+                    "times up to 2100-01-01 as Unix time, the recording format's range (either sign: times "
+                    "from a start)"),
+    "displacement_mm": SAMPLE_RANGES["displacement"],
+    "tension_N": SAMPLE_RANGES["tension"],
+    "temperature_C": SAMPLE_RANGES["temperature"],
+}
 
 
 def read_csv_strings(path: Path) -> pd.DataFrame:
@@ -102,19 +112,37 @@ def read_lab_csv(path: str | Path) -> LabRecord:
         values[col] = numeric_column(frame[col], col, path, header_rows)
     if values["time_s"].size < 2 * MIN_SAMPLES_PER_PERIOD:
         raise InputDataError(f"{path}: too short ({values['time_s'].size} rows) to identify anything")
-    _check_span(values["time_s"], path, header_rows)
+    check_ranges(values, path, header_rows, {name: name for name in values})
     return LabRecord(
         values["time_s"], values["displacement_mm"], values["tension_N"], values.get("temperature_C"), str(path)
     )
 
 
-def _check_span(time_s: np.ndarray, path: Path, header_rows: int) -> None:
-    """Refuse times farther from the first than a record can span (:data:`MAX_SPAN_S`)."""
-    far = np.abs(time_s - time_s[0]) > MAX_SPAN_S
-    if far.any():
-        i = int(np.flatnonzero(far)[0])
-        raise InputDataError(f"{path}: time_s {time_s[i]:.6g} s at line {i + 1 + header_rows} lies more than "
-                             f"{MAX_SPAN_S:.4g} s (130 years) from the first, more than a record can span")
+def check_ranges(values: Mapping[str, np.ndarray], path: Path, header_rows: int, names: Mapping[str, str],
+                 ranges: Mapping[str, Range] = LAB_RANGES) -> None:
+    """Refuse values outside ``ranges`` in one line: their count, the range and its reason, the first line.
+
+    Parameters
+    ----------
+    values : mapping
+        ``{contract column: values}``.
+    path : Path
+    header_rows : int
+        Rows above the data, to count lines from 1.
+    names : mapping
+        ``{contract column: its name in the file}`` of the columns to check.
+    ranges : mapping
+        ``{contract column: Range}``; a column without one is not checked.
+    """
+    for name, source in names.items():
+        limits = ranges.get(name)
+        if limits is None or name not in values:
+            continue
+        bad = (values[name] < limits.low) | (values[name] > limits.high)
+        if bad.any():
+            raise InputDataError(
+                f"{path}: {int(bad.sum())} value(s) of {source} outside {limits.text()} ({limits.reason}), first at "
+                f"line {int(np.argmax(bad)) + 1 + header_rows}")
 
 
 def numeric_column(column: pd.Series, name: str, path: Path, header_rows: int) -> np.ndarray:

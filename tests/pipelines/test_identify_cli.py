@@ -86,11 +86,13 @@ def test_identify_cord_specimen_uses_eq_4_5(tmp_path, capsys):
         ("time_s,displacement_mm,tension_N\n" + "".join(f"{i / 20},1.9,3000\n" for i in range(400)), "no oscillation"),
         ("time_s,displacement_mm,tension_N\n" + "".join(f"{(i % 7) / 20},1.9,3000\n" for i in range(40)), "time_s must increase"),
         ("time_s,displacement_mm,tension_N\n" + "".join(f"{i * 5e298},1.9,3000\n" for i in range(40)),
-         "time_s 5e+298 s at line 3 lies more than 4.102e+09 s (130 years) from the first"),
+         "39 value(s) of time_s outside [-4.10244e+09, 4.10244e+09] s"),
         ("time_s,displacement_mm,tension_N\n" + "".join(f"{i / 20},{'' if i == 5 else 1.9},3000\n" for i in range(40)), "non-finite value(s) in displacement_mm, first at line 7"),
+        ("time_s,displacement_mm,tension_N\n" + "".join(f"{i / 20},1.9,{1e308 if i == 7 else 3000}\n" for i in range(40)),
+         "1 value(s) of tension_N outside"),
         ("", "empty"),
     ],
-    ids=["missing-column", "too-short", "non-numeric", "no-oscillation", "time-not-increasing", "time-beyond-any-record", "empty-cell", "empty-file"],
+    ids=["missing-column", "too-short", "non-numeric", "no-oscillation", "time-not-increasing", "time-beyond-any-record", "empty-cell", "tension-beyond-any-sensor", "empty-file"],
 )
 def test_bad_input_is_one_line_and_exit_3(tmp_path, capsys, content, message):
     path = tmp_path / "bad.csv"
