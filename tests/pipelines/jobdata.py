@@ -2,6 +2,8 @@
 store holds that must not depend on how the inputs were cut into runs or which engine ran them."""
 from __future__ import annotations
 
+import shutil
+import textwrap
 from pathlib import Path
 
 import pandas as pd
@@ -11,6 +13,7 @@ from mcap.writer import CompressionType, Writer
 from monitor.datasets import Scenario, write_scenario
 from monitor.store import ResultsStore
 from pipelines.job import fleet_detector_state
+from tests.helpers import BASELINE_B1
 
 DAY_NS = 86_400 * 10**9
 
@@ -110,3 +113,30 @@ def rename_belt(source: Path, out: Path, old: str, new: str) -> Path:
             writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
         writer.finish()
     return out
+
+
+def make_job(root: Path, inputs: Path, extra: str = "") -> Path:
+    """``root/job.toml``: the nightly job of ``inputs`` into ``root/store``, belt b1 with its own baseline,
+    alerts to ``sent.jsonl`` and to a command appending to ``commands.log``; ``extra`` TOML appended."""
+    spec = root / "job.toml"
+    spec.write_text(textwrap.dedent(f"""
+        [job]
+        name = "nightly"
+        inputs = ["{inputs}"]
+        store = "store"
+        [belts.b1]
+        baseline = "{BASELINE_B1}"
+        [alerts]
+        file = "sent.jsonl"
+        command = "cat >> commands.log && echo >> commands.log"
+    """) + extra)
+    return spec
+
+
+def job_with_files(root: Path, files, extra: str = "") -> Path:
+    """:func:`make_job` with ``files`` copied into ``root/in`` (its inputs); the spec's path."""
+    inputs = root / "in"
+    inputs.mkdir()
+    for p in files:
+        shutil.copy2(p, inputs / p.name)
+    return make_job(root, inputs, extra)

@@ -23,8 +23,7 @@ from pipelines import fleet
 from pipelines.cli import main
 from pipelines.job import run_job
 from pipelines.jobspec import load_job_spec
-from tests.pipelines.jobdata import WEEK, split_by_day
-from tests.pipelines.test_job import make_job
+from tests.pipelines.jobdata import WEEK, make_job, split_by_day
 
 ODD = "b 3#x"
 

@@ -6,7 +6,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import textwrap
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,10 +21,9 @@ from pipelines.engines import DaskEngine
 from pipelines.fleet import latest_states
 from pipelines.job import run_job
 from pipelines.jobspec import load_job_spec
-from tests.helpers import BASELINE_B1, FIXTURES, REPO
-from tests.pipelines.jobdata import assert_same, snapshot, week_of_daily_files
+from tests.helpers import FIXTURES, REPO
+from tests.pipelines.jobdata import assert_same, job_with_files, make_job, snapshot, week_of_daily_files
 
-BASELINE = BASELINE_B1
 FOREIGN = FIXTURES / "data" / "mcap-foreign" / "talker.mcap"
 
 
@@ -34,30 +32,10 @@ def days(tmp_path_factory):
     return week_of_daily_files(tmp_path_factory.mktemp("week"))
 
 
-def make_job(root: Path, inputs: Path, extra: str = "") -> Path:
-    spec = root / "job.toml"
-    spec.write_text(textwrap.dedent(f"""
-        [job]
-        name = "nightly"
-        inputs = ["{inputs}"]
-        store = "store"
-        [belts.b1]
-        baseline = "{BASELINE}"
-        [alerts]
-        file = "sent.jsonl"
-        command = "cat >> commands.log && echo >> commands.log"
-    """) + extra)
-    return spec
-
-
 @pytest.fixture(scope="module")
 def one_run(days, tmp_path_factory):
     root = tmp_path_factory.mktemp("one")
-    inputs = root / "in"
-    inputs.mkdir()
-    for p in days:
-        shutil.copy2(p, inputs / p.name)
-    report = run_job(load_job_spec(make_job(root, inputs)), progress=False)
+    report = run_job(load_job_spec(job_with_files(root, days)), progress=False)
     return root, report
 
 
@@ -109,13 +87,9 @@ def test_seven_daily_runs_equal_one_run(days, one_run, tmp_path):
 
 
 def test_dask_engine_gives_the_local_results(days, one_run, tmp_path):
-    inputs = tmp_path / "in"
-    inputs.mkdir()
-    for p in days:
-        shutil.copy2(p, inputs / p.name)
     engine = DaskEngine(workers=2)
     try:
-        run_job(load_job_spec(make_job(tmp_path, inputs)), engine=engine, progress=False)
+        run_job(load_job_spec(job_with_files(tmp_path, days)), engine=engine, progress=False)
     finally:
         engine.close()
     assert_same(snapshot(one_run[0] / "store"), snapshot(tmp_path / "store"))

@@ -1,7 +1,6 @@
 """A job on a real dask cluster: ``dask scheduler`` and two ``dask worker`` processes on the loopback
 interface; the store equals the local engine's, and a worker killed mid-run loses nothing."""
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -16,8 +15,7 @@ from pipelines.engines import DaskEngine, EngineError
 from pipelines.job import run_job
 from pipelines.jobspec import load_job_spec
 from tests.helpers import REPO
-from tests.pipelines.jobdata import assert_same, snapshot, week_of_daily_files
-from tests.pipelines.test_job import make_job
+from tests.pipelines.jobdata import assert_same, job_with_files, snapshot, week_of_daily_files
 
 DASK = Path(sys.executable).parent / "dask"
 
@@ -81,11 +79,7 @@ def days(tmp_path_factory):
 def local(days, tmp_path_factory):
     """The reference: the same files on the local engine."""
     root = tmp_path_factory.mktemp("local")
-    inputs = root / "in"
-    inputs.mkdir()
-    for p in days:
-        shutil.copy2(p, inputs / p.name)
-    report = run_job(load_job_spec(make_job(root, inputs)), progress=False)
+    report = run_job(load_job_spec(job_with_files(root, days)), progress=False)
     assert report.new_alerts, "the reference raises alerts (b1 degums from day 3)"
     return snapshot(root / "store"), len(report.new_alerts)
 
@@ -99,11 +93,7 @@ def _job(root: Path, address: str, wait=True):
 
 
 def _job_dir(tmp_path: Path, days) -> Path:
-    inputs = tmp_path / "in"
-    inputs.mkdir()
-    for p in days:
-        shutil.copy2(p, inputs / p.name)
-    make_job(tmp_path, inputs)
+    job_with_files(tmp_path, days)
     return tmp_path
 
 
