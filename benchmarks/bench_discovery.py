@@ -27,10 +27,10 @@ import argparse
 import itertools
 import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from benchmarks.parallel import map_cases
 from monitor.datasets import (
     SWEEP_TYPICAL_MAGNITUDES,
     TYPICAL_MAGNITUDES,
@@ -212,11 +212,7 @@ def main(argv=None) -> int:
     if args.suite in ("all", "sweep"):
         cases += sweep_cases(args.quick)
     start = time.perf_counter()
-    if args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            results = list(pool.map(run_case, cases))
-    else:
-        results = [run_case(c) for c in cases]
+    results = map_cases(run_case, cases, args.jobs)
     wall = time.perf_counter() - start
     time_results = [r for r in results if r["domain"] == "time"]
     sweep_results = [r for r in results if r["domain"] == "sweep"]

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import argparse
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from benchmarks.parallel import map_cases
 from monitor.datasets.discovery import TYPICAL_MAGNITUDES, simulate_recording
 from monitor.discovery import EFFECT_NAMES, Discovery
 from monitor.discovery.effects import effect_by_name
@@ -89,11 +89,7 @@ def main(argv=None) -> int:
     counts = (40, 3, 3) if args.quick else (200, 10, 10)
     tasks = [(name, *counts) for name in EFFECT_NAMES]
     start = time.perf_counter()
-    if args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            results = list(pool.map(campaign, tasks))
-    else:
-        results = [campaign(t) for t in tasks]
+    results = map_cases(campaign, tasks, args.jobs)
     print(f"{counts[0]} refits, {counts[1]} discoveries from the base model and {counts[2]} from the truth per effect "
           f"(force noise {NOISE_N:g} N, 1 um displacement noise)\n")
     print(f"{'effect':<24} {'named':>6} {'|z|max':>7} {'cover95':>8}  {'largest |mean z|':<24} {'sd z':<10} {'false':>6}")
