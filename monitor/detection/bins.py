@@ -5,6 +5,10 @@ detector feeds each batch of a belt's windows and rejects to the bins they fall 
 :class:`BinBatch` parts; the bin being filled keeps only additive sums
 (:class:`BinAccumulator`), so a bin split across batches, or across resumed runs, gives the same
 sums as one batch (to rounding) and the detector's state stays small.
+
+:meth:`BinBatch.accumulators` sums every bin of a batch at once; its sums are those of
+:meth:`BinAccumulator.added` bin by bin to the last bit (each in numpy's own order of summation,
+:func:`segment_sums` and :func:`sequential_sums`).
 """
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ from monitor.detection.codec import PlainData
 from monitor.detection.deviations import Deviations, DeviationSums
 from monitor.detection.quality import BinCounts
 
-__all__ = ["BinBatch", "BinAccumulator"]
+__all__ = ["BinBatch", "BinAccumulator", "segment_sums", "sequential_sums"]
 
 #: ``ranges`` of a bin without windows: every minimum +inf, every maximum -inf.
 _NO_RANGE = (math.inf, -math.inf) * 3
@@ -95,6 +99,189 @@ class BinBatch:
     def usable(self) -> np.ndarray:
         """Windows that feed the drift tracker: valid and inside the baseline's domain."""
         return self.valid & self.in_domain
+
+    def accumulators(self, bins, window_counts, reject_start_ns, reject_end_ns,
+                     reject_counts) -> list["BinAccumulator"]:
+        """A new accumulator for each bin, with its windows and rejects: ``BinAccumulator(b).added(part)``.
+
+        Parameters
+        ----------
+        bins : ndarray of int, (m,)
+            The bins, increasing.
+        window_counts : ndarray of int, (m,)
+            Windows of each bin: the windows of this batch are its bins' windows, in order.
+        reject_start_ns, reject_end_ns : ndarray of int
+            The rejects, in the order of their start (their bins in order).
+        reject_counts : ndarray of int, (m,)
+            Rejects of each bin.
+
+        Returns
+        -------
+        list of BinAccumulator
+            Equal, to the last bit, to adding each bin's part of the batch to an empty accumulator.
+        """
+        m = len(bins)
+        window_counts, reject_counts = np.asarray(window_counts, np.int64), np.asarray(reject_counts, np.int64)
+        segment = np.repeat(np.arange(m), window_counts)
+        valid, u = self.valid, self.usable
+        accepted = np.bincount(segment[valid], minlength=m)
+        rejected = reject_counts + np.bincount(segment[~valid], minlength=m)
+        out_of_domain = np.bincount(segment[valid & ~self.in_domain], minlength=m)
+        n_u = np.bincount(segment[u], minlength=m)
+        deviations = _deviation_sums(self, u, n_u)
+        isolation = segment_sums(self.isolation[u], n_u)
+        ratio = segment_sums(self.degumming_ratio[u], n_u)
+        baseline_log = sequential_sums(self.baseline_log[u], n_u)
+        share_kept = u & np.isfinite(self.rubber_share)
+        share_count = np.bincount(segment[share_kept], minlength=m)
+        share = segment_sums(self.rubber_share[share_kept], share_count)
+        noise_kept = valid & np.isfinite(self.log_noise)
+        noise_count = np.bincount(segment[noise_kept], minlength=m)
+        log_noise = segment_sums(self.log_noise[noise_kept], noise_count)
+        ranges = np.tile(np.array(_NO_RANGE), (m, 1))
+        for j in range(3):
+            v = self.operating[:, j]
+            kept = valid & np.isfinite(v)
+            has = np.bincount(segment[kept], minlength=m) > 0
+            ranges[has, 2 * j] = _segment_extreme(np.minimum, np.where(kept, v, np.inf), window_counts)[has]
+            ranges[has, 2 * j + 1] = _segment_extreme(np.maximum, np.where(kept, v, -np.inf), window_counts)[has]
+        t_first = _first_last(self.t_start_ns, window_counts, reject_start_ns, reject_counts, np.minimum)
+        t_last = _first_last(self.t_end_ns, window_counts, reject_end_ns, reject_counts, np.maximum)
+        columns = zip(bins.tolist(), deviations, accepted.tolist(), rejected.tolist(), out_of_domain.tolist(),
+                      isolation.tolist(), share.tolist(), share_count.tolist(), log_noise.tolist(),
+                      noise_count.tolist(), t_first, t_last, map(tuple, ranges.tolist()),
+                      map(tuple, baseline_log.tolist()), ratio.tolist())
+        return [BinAccumulator(*values) for values in columns]
+
+
+def _deviation_sums(batch: BinBatch, usable: np.ndarray, counts: np.ndarray) -> list[DeviationSums]:
+    """:class:`DeviationSums` of the usable windows of each bin, as :meth:`DeviationSums.added` sums them."""
+    residual = batch.residual[usable]
+    if not residual.shape[0]:
+        return [DeviationSums()] * len(counts)
+    info = np.linalg.inv(batch.window_covariance[usable])
+    information = sequential_sums(info.reshape(-1, 9), counts)
+    baseline = sequential_sums(batch.baseline_covariance[usable].reshape(-1, 9), counts)
+    ts, te = batch.t_start_ns[usable] / 1e9, batch.t_end_ns[usable] / 1e9
+    starts = np.cumsum(counts) - counts
+    reach_before = np.full(len(te), -np.inf)  # latest end of the bin's earlier windows
+    for k in range(1, int(counts.max())):
+        at = starts[counts > k] + k
+        reach_before[at] = np.maximum(reach_before[at - 1], te[at - 1])
+    union = segment_sums(np.maximum(0.0, te - np.maximum(ts, reach_before)), counts)
+    duration = segment_sums(te - ts, counts)
+    reach = _segment_extreme(np.maximum, te, counts)
+    out = []
+    for i, (lo, n) in enumerate(zip(starts.tolist(), counts.tolist())):
+        if not n:
+            out.append(DeviationSums())
+            continue
+        weighted = 0.0 + np.einsum("nij,nj->i", info[lo : lo + n], residual[lo : lo + n])
+        out.append(DeviationSums(tuple(information[i].tolist()), tuple(weighted.tolist()), tuple(baseline[i].tolist()),
+                                 n, 0.0 + float(duration[i]), 0.0 + float(union[i]), float(reach[i])))
+    return out
+
+
+def sequential_sums(values: np.ndarray, counts) -> np.ndarray:
+    """Sums over axis 0 of consecutive segments of ``values``, each as ``values[lo:hi].sum(axis=0)`` sums it.
+
+    numpy sums an axis that is not the last one element after element, from zero: so is each
+    segment here (rows ``counts[0]`` first, then ``counts[1]``, ...).
+
+    Parameters
+    ----------
+    values : ndarray, (n, ...)
+    counts : ndarray of int, (m,)
+        Rows of each segment (summing to ``n``; zero gives a zero sum).
+
+    Returns
+    -------
+    ndarray, (m, ...)
+    """
+    counts = np.asarray(counts, np.int64)
+    starts = np.cumsum(counts) - counts
+    out = np.zeros((len(counts),) + values.shape[1:])
+    for k in range(int(counts.max(initial=0))):
+        rows = np.flatnonzero(counts > k)
+        out[rows] = out[rows] + values[starts[rows] + k]
+    return out
+
+
+#: Elements numpy's pairwise summation adds in one block with eight partial sums.
+_PAIRWISE_BLOCK = 128
+
+
+def segment_sums(values: np.ndarray, counts) -> np.ndarray:
+    """Sums of consecutive segments of a 1-d array, each equal to ``np.sum(values[lo:hi])`` to the last bit.
+
+    ``np.sum`` of a float array adds fewer than 8 elements one by one; up to 128 into eight
+    partial sums (element ``i`` into sum ``i % 8``, the elements past the last multiple of 8
+    one by one after the partial sums are combined pairwise); more, by halves. This repeats it
+    for all segments at once (segments over 128 elements are summed by ``np.sum`` itself).
+
+    Parameters
+    ----------
+    values : ndarray, (n,)
+    counts : ndarray of int, (m,)
+        Elements of each segment (summing to ``n``).
+
+    Returns
+    -------
+    ndarray, (m,)
+    """
+    values = np.asarray(values, float)
+    counts = np.asarray(counts, np.int64)
+    starts = np.cumsum(counts) - counts
+    out = np.zeros(len(counts))
+    short = counts < 8
+    for k in range(7):
+        rows = np.flatnonzero(short & (counts > k))
+        out[rows] = out[rows] + values[starts[rows] + k]
+    blocked = np.flatnonzero(~short & (counts <= _PAIRWISE_BLOCK))
+    if blocked.size:
+        n, lo = counts[blocked], starts[blocked]
+        whole = n - n % 8
+        partial = values[lo[:, None] + np.arange(8)]
+        for k in range(8, _PAIRWISE_BLOCK, 8):
+            rows = np.flatnonzero(whole > k)
+            partial[rows] = partial[rows] + values[lo[rows, None] + k + np.arange(8)]
+        p = partial.T
+        res = ((p[0] + p[1]) + (p[2] + p[3])) + ((p[4] + p[5]) + (p[6] + p[7]))
+        for k in range(7):
+            rows = np.flatnonzero(n % 8 > k)
+            res[rows] = res[rows] + values[lo[rows] + whole[rows] + k]
+        out[blocked] = 0.0 + res
+    for i in np.flatnonzero(counts > _PAIRWISE_BLOCK).tolist():
+        out[i] = np.sum(values[starts[i] : starts[i] + counts[i]])
+    return out
+
+
+def _segment_extreme(ufunc, values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``ufunc.reduce`` (minimum or maximum) of consecutive segments (the identity's sign of infinity where empty)."""
+    out = np.full(len(counts), np.inf if ufunc is np.minimum else -np.inf)
+    full = np.flatnonzero(counts > 0)
+    if full.size:
+        starts = np.cumsum(counts) - counts
+        out[full] = ufunc.reduceat(values, starts[full])
+    return out
+
+
+def _first_last(window_ns, window_counts, reject_ns, reject_counts, ufunc) -> list:
+    """Earliest start (``np.minimum``) or latest end (``np.maximum``) of each bin's windows and rejects (None without any)."""
+    out = []
+    ends = []
+    for values, counts in ((np.asarray(window_ns), window_counts), (np.asarray(reject_ns), reject_counts)):
+        full = counts > 0
+        starts = np.cumsum(counts) - counts
+        extreme = np.zeros(len(counts), np.int64)
+        if np.any(full):
+            extreme[full] = ufunc.reduceat(values, starts[full])
+        ends.append((full, extreme))
+    (wf, we), (rf, re) = ends
+    both = ufunc(we, re)
+    for has_w, has_r, w, r, b in zip(wf.tolist(), rf.tolist(), we.tolist(), re.tolist(), both.tolist()):
+        out.append(b if has_w and has_r else w if has_w else r if has_r else None)
+    return out
 
 
 @dataclass(frozen=True)

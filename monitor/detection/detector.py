@@ -471,16 +471,19 @@ class Detector:
             dev, iso, batch = self._window_batch(w, tw0, ctx)
         w_edges = np.searchsorted(bw, bins, side="left"), np.searchsorted(bw, bins, side="right")
         r_edges = np.searchsorted(br, bins, side="left"), np.searchsorted(br, bins, side="right")
+        fresh = batch.accumulators(bins, w_edges[1] - w_edges[0], tr0, tr1, r_edges[1] - r_edges[0])
         assessments: dict[int, BinAssessment] = {}
-        for b, w_lo, w_hi, r_lo, r_hi in zip(bins.tolist(), *w_edges, *r_edges):
-            part = batch.part(slice(w_lo, w_hi), tr0[r_lo:r_hi], tr1[r_lo:r_hi])
+        for i, (b, w_lo, w_hi, r_lo, r_hi) in enumerate(zip(bins.tolist(), *w_edges, *r_edges)):
             if state.open_bin is not None and state.open_bin.bin != b:
                 completed = state.open_bin.bin
                 state, assessments[completed], closed = _commit(state, state.open_bin, ctx)
                 self._alerts.extend(closed)
                 self._bins.append(bin_record(assessments[completed]) | {"complete": True})
-            acc = state.open_bin if state.open_bin is not None else BinAccumulator(b)
-            state = replace(state, open_bin=acc.added(part))
+            if state.open_bin is not None:  # the bin left open by the previous batch: its sums go on
+                acc = state.open_bin.added(batch.part(slice(w_lo, w_hi), tr0[r_lo:r_hi], tr1[r_lo:r_hi]))
+            else:
+                acc = fresh[i]
+            state = replace(state, open_bin=acc)
         held = self._held.pop(belt_id, None)
         if held is not None and held[0] in assessments and held[0] != state.open_bin.bin:
             ready, held = [with_outcome(held[1], assessments[held[0]])], None  # its bin is complete now
