@@ -104,6 +104,10 @@ class TimeDomain:
     def applicable(self, effect: Effect) -> str | None:
         return effect.time_applicable(self.problem)
 
+    def refinements(self, effect: Effect) -> tuple[Effect, ...]:
+        """The effect's richer forms within its family (:meth:`Effect.time_refinements`)."""
+        return effect.time_refinements(self.problem)
+
     def fit(self, model, start=None) -> TimeFit:
         """Fit to all runs; the initial-state columns settled where the fit ends (:class:`TimeModel`)."""
         fit = fit_time_model(self.problem, model, self.all, start=start)
@@ -225,6 +229,10 @@ class SweepDomain:
 
     def applicable(self, effect: Effect) -> str | None:
         return effect.sweep_applicable(self.problem)
+
+    def refinements(self, effect: Effect) -> tuple[Effect, ...]:
+        """None: a sweep's effects keep the forms of the library."""
+        return ()
 
     def fit(self, model, start=None) -> SweepFit:
         return fit_sweep_model(self.problem, model, self.problem.all_points, start=start)

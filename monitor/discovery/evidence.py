@@ -67,6 +67,7 @@ __all__ = [
     "sweep_gap",
     "time_gap_metric",
     "sweep_gap_metric",
+    "skew_phase_evidence",
 ]
 
 #: One-sided threshold of the held-out z statistic (p about 3e-5 under the current model).
@@ -270,3 +271,36 @@ def sweep_gap(relative_residuals: Mapping[int, np.ndarray]) -> GapEstimate:
     all_r = np.concatenate(list(relative_residuals.values()))
     ms = float(np.mean(all_r**2))
     return GapEstimate(float(np.sqrt(ms)), ms)
+
+
+def skew_phase_evidence(domain, before: dict, after: dict, rival: dict, skew_s: float) -> dict:
+    """A channel skew against its rival in the residual's phase: per frequency, the phase error
+    before the skew is added, the phase the fitted skew gives (``2 pi f tau``, in the domain's
+    sign), and the phase error left with the skew and with the rival in its place; the delay of
+    the line through the phase before. The other parameters of a model without the skew take up
+    part of its phase (a dashpot's is linear in f too), so the phase before is less than the
+    skew's own."""
+    def by_frequency(residuals) -> dict[float, float]:
+        groups: dict[float, list[float]] = {}
+        for f, phase in domain.phase_rows(domain.diagnostics(residuals)):
+            groups.setdefault(float(f"{f:.3g}"), []).append(phase)  # runs' estimated frequencies differ slightly
+        return {f: float(np.mean(v)) for f, v in sorted(groups.items())}
+
+    was, kept, left = by_frequency(before), by_frequency(after), by_frequency(rival)
+    f = np.array(list(was))
+    phase = np.array([was[k] for k in f])
+    unit = domain.skew_phase_sign * 2 * np.pi * f  # phase per second of delay
+    from_phase = float(phase @ unit / (unit @ unit))
+    after_phase = np.array([kept.get(k, np.nan) for k in f])
+    rival_phase = np.array([left.get(k, np.nan) for k in f])
+
+    def rms(values) -> float:
+        return float(np.sqrt(np.nanmean(np.asarray(values) ** 2)))
+
+    return {
+        "frequency_Hz": f.tolist(), "before_rad": phase.tolist(), "skew_rad": (unit * skew_s).tolist(),
+        "after_rad": after_phase.tolist(), "rival_rad": rival_phase.tolist(), "skew_s": float(skew_s),
+        "skew_from_phase_s": from_phase, "rms_before_rad": rms(phase),
+        "rms_before_about_line_rad": rms(phase - unit * from_phase), "rms_after_rad": rms(after_phase),
+        "rms_rival_rad": rms(rival_phase),
+    }

@@ -26,11 +26,18 @@ data on held-out runs or temperatures, and then repeatedly
    choice. For a channel skew, also the
    residual's phase against frequency before it is added, against the phase the fitted skew
    gives (``2 pi f tau``, linear in ``f``) and the one the rival leaves;
-5. re-tests the effects added before: one whose removal, given the others, no longer increases
+5. tries the effect's richer forms within its family
+   (:meth:`Effect.time_refinements <monitor.discovery.effects.Effect.time_refinements>`: more
+   knots, a higher degree, another relaxation time), each against the form kept so far by the
+   test of step 3, keeps the best significant one and goes on from it: a form is kept only when
+   held-out data show it, so the number of terms is chosen by held-out error. Each form kept is
+   a step ``refined`` of the path. Not tried when the gap left is under a tenth of the noise
+   (:func:`monitor.discovery.pruning.nothing_to_explain`);
+6. re-tests the effects added before: one whose removal, given the others, no longer increases
    the held-out gap significantly (adding it back would not pass the test of step 3) is
    removed (the least significant first, one at a time) and not offered again; the path of
    additions and removals is the result's ``steps``;
-6. refits and repeats, until no candidate is significant or the library is exhausted.
+7. refits and repeats, until no candidate is significant or the library is exhausted.
 
 The result is a small immutable :class:`DiscoveryResult`; :mod:`monitor.reports.discovery`
 formats it.
@@ -40,13 +47,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Sequence
 
-import numpy as np
 from threadpoolctl import threadpool_limits
 
 from monitor.discovery.data import SweepRecord, TimeSeriesRecord
 from monitor.discovery.domains import SweepDomain, TimeDomain
 from monitor.discovery.effects import LIBRARY, Effect
-from monitor.discovery.evidence import Comparison, GapEstimate
+from monitor.discovery.evidence import Comparison, GapEstimate, skew_phase_evidence
 from monitor.discovery.fitting import ParameterEstimates
 from monitor.discovery.model import DiscoveredModel
 from monitor.discovery.pruning import cannot_win, nothing_to_explain
@@ -96,7 +102,7 @@ class CandidateScore:
 
 @dataclass(frozen=True)
 class Step:
-    """One effect added or removed: the evidence and the refitted parameters.
+    """One effect added, refined or removed: the evidence and the refitted parameters.
 
     Attributes
     ----------
@@ -104,14 +110,16 @@ class Step:
     gap_before, gap_after : float
         Held-out gap of the model before and after the step.
     comparison : Comparison
-        Added: the significance test that admitted it. Removed: the same test of adding it back
-        to the model without it, which it no longer passes.
+        Added: the significance test that admitted it. Refined: the same test of the richer
+        form against the form before. Removed: the test of adding it back to the model without
+        it, which it no longer passes.
     candidates : tuple of CandidateScore
-        Every candidate tried at this step, best first (none for a removal).
+        Every candidate tried at this step, best first (added); the richer forms tried, the
+        one kept first (refined); none for a removal.
     parameters : tuple of dict
         ``{"name", "value", "standard_error"}`` of the model after the step, refitted on all data.
     action : str
-        ``"added"`` or ``"removed"``.
+        ``"added"``, ``"refined"`` or ``"removed"``.
     rival : dict, optional
         Added: the nearest rival fitted in its place (module notes): ``effect``, ``fitted`` (how),
         ``gap_effect``, ``gap_rival``, ``difference`` (of their squares), ``standard_error``,
@@ -122,6 +130,8 @@ class Step:
         ``rival_rad`` (what the model with it, and with its rival in its place, leave),
         ``skew_s``, ``skew_from_phase_s`` (the delay of the line through ``before_rad``) and
         RMS values (``rms_before_about_line_rad``: about that line).
+    form : str
+        The effect's form after the step (:attr:`Effect.form <monitor.discovery.effects.Effect.form>`).
     """
 
     effect: str
@@ -133,11 +143,13 @@ class Step:
     action: str = "added"
     rival: dict | None = None
     phase: dict | None = None
+    form: str = ""
 
     def as_dict(self) -> dict:
         out = {
             "effect": self.effect,
             "action": self.action,
+            "form": self.form,
             "gap_before": float(self.gap_before),
             "gap_after": float(self.gap_after),
             "evidence": {**self.comparison.as_dict(), "candidates": [c.as_dict() for c in self.candidates]},
@@ -168,7 +180,7 @@ class DiscoveryResult:
     gap_metric : dict
         Name, unit and definition of the gap, with the groups held out.
     steps : tuple of Step
-        The path: every effect added and every one removed, in order.
+        The path: every effect added, refined and removed, in order.
     rejected : tuple of CandidateScore
         Candidates of the last round, none significant.
     not_applicable : dict
@@ -401,6 +413,29 @@ class Discovery:
         return {"effect": name, "fitted": how, **evidence}, rival_residuals, trial
 
     @staticmethod
+    def _refine(domain, model, trial: Trial) -> list[tuple[Trial, tuple[CandidateScore, ...]]]:
+        """The richer forms of ``trial``'s effect kept (module notes, step 5), each with the forms
+        tried since the one before it (the one kept first): ``model`` is the model before the
+        effect was added."""
+        kept = []
+        while not nothing_to_explain(trial.gap, domain.noise_rms()):
+            tried = []
+            for richer in domain.refinements(trial.effect):
+                extended = model.with_effect(richer)
+                ext_full = domain.fit(extended, start=trial.fit.theta)
+                ext_res = domain.heldout(extended, ext_full)
+                ext_gap = domain.gap(ext_res)
+                score = CandidateScore(richer.form, float("nan"), ext_gap.gap,
+                                       domain.compare(trial.residuals, ext_res, trial.gap, ext_gap, ext_full))
+                tried.append(Trial(effect=richer, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap))
+            significant = sorted((t for t in tried if t.score.significant), key=lambda t: t.mean_square)
+            if not significant:
+                break
+            trial = significant[0]
+            kept.append((trial, (trial.score, *(t.score for t in tried if t is not trial))))
+        return kept
+
+    @staticmethod
     def _weakest(domain, model, full, residuals, gap, earlier: list[Effect]):
         """The earlier effect whose removal, given the others, costs least and not significantly:
         ``(effect, reduced model, its fit, held-out residuals, gap, comparison of adding it back)``,
@@ -489,16 +524,20 @@ class Discovery:
                 scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
             phase = None
             if best.effect.name == "channel_time_skew":
-                phase = _phase_evidence(domain, residuals, best.residuals, rival_residuals, best.fit.theta["skew_s"])
+                phase = skew_phase_evidence(domain, residuals, best.residuals, rival_residuals, best.fit.theta["skew_s"])
             steps.append(Step(best.effect.name, gap.gap, best.gap.gap, best.score.comparison, scores,
-                              estimated(best.fit).rows, rival=rival, phase=phase))
-            model, full, residuals, gap = best.model, best.fit, best.residuals, best.gap
+                              estimated(best.fit).rows, rival=rival, phase=phase, form=best.effect.form))
             candidates = [c for c in candidates if c is not best.effect]
+            for richer, tried in self._refine(domain, model, best):
+                steps.append(Step(richer.effect.name, best.gap.gap, richer.gap.gap, richer.score.comparison, tried,
+                                  estimated(richer.fit).rows, action="refined", form=richer.effect.form))
+                best = richer
+            model, full, residuals, gap = best.model, best.fit, best.residuals, best.gap
             added.append(best.effect)
             while (weakest := self._weakest(domain, model, full, residuals, gap, added[:-1])) is not None:
                 effect, reduced, reduced_fit, reduced_residuals, reduced_gap, comparison = weakest
                 steps.append(Step(effect.name, gap.gap, reduced_gap.gap, comparison, (), estimated(reduced_fit).rows,
-                                  action="removed"))
+                                  action="removed", form=effect.form))
                 model, full, residuals, gap = reduced, reduced_fit, reduced_residuals, reduced_gap
                 added.remove(effect)
         return DiscoveryResult(
@@ -527,35 +566,3 @@ class Discovery:
             started_from=start,
         )
 
-
-def _phase_evidence(domain, before: dict, after: dict, rival: dict, skew_s: float) -> dict:
-    """A channel skew against its rival in the residual's phase: per frequency, the phase error
-    before the skew is added, the phase the fitted skew gives (``2 pi f tau``, in the domain's
-    sign), and the phase error left with the skew and with the rival in its place; the delay of
-    the line through the phase before. The other parameters of a model without the skew take up
-    part of its phase (a dashpot's is linear in f too), so the phase before is less than the
-    skew's own."""
-    def by_frequency(residuals) -> dict[float, float]:
-        groups: dict[float, list[float]] = {}
-        for f, phase in domain.phase_rows(domain.diagnostics(residuals)):
-            groups.setdefault(float(f"{f:.3g}"), []).append(phase)  # runs' estimated frequencies differ slightly
-        return {f: float(np.mean(v)) for f, v in sorted(groups.items())}
-
-    was, kept, left = by_frequency(before), by_frequency(after), by_frequency(rival)
-    f = np.array(list(was))
-    phase = np.array([was[k] for k in f])
-    unit = domain.skew_phase_sign * 2 * np.pi * f  # phase per second of delay
-    from_phase = float(phase @ unit / (unit @ unit))
-    after_phase = np.array([kept.get(k, np.nan) for k in f])
-    rival_phase = np.array([left.get(k, np.nan) for k in f])
-
-    def rms(values) -> float:
-        return float(np.sqrt(np.nanmean(np.asarray(values) ** 2)))
-
-    return {
-        "frequency_Hz": f.tolist(), "before_rad": phase.tolist(), "skew_rad": (unit * skew_s).tolist(),
-        "after_rad": after_phase.tolist(), "rival_rad": rival_phase.tolist(), "skew_s": float(skew_s),
-        "skew_from_phase_s": from_phase, "rms_before_rad": rms(phase),
-        "rms_before_about_line_rad": rms(phase - unit * from_phase), "rms_after_rad": rms(after_phase),
-        "rms_rival_rad": rms(rival_phase),
-    }

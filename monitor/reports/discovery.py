@@ -271,11 +271,13 @@ def _sweep_figures(result, data: SweepRecord) -> str:
 def _steps(result) -> str:
     if not result.steps:
         return "<h2>Steps</h2><p>No candidate reduced the held-out gap significantly.</p>"
-    path = [(str(k), step.action, step.effect, f"{_gap_text(result, step.gap_before)} → {_gap_text(result, step.gap_after)}")
+    path = [(str(k), step.action, step.effect, step.form,
+             f"{_gap_text(result, step.gap_before)} → {_gap_text(result, step.gap_after)}")
             for k, step in enumerate(result.steps, 1)]
-    parts = ["<h2>Steps</h2><p class='note'>The path of the search: each effect added, and each one removed when, "
-             "given those added after it, it no longer reduced the held-out gap significantly.</p>",
-             html_table(["step", "action", "effect", "held-out gap"], path)]
+    parts = ["<h2>Steps</h2><p class='note'>The path of the search: each effect added in the library's form, each "
+             "richer form of it within its family kept when held-out data show it (refined), and each effect removed "
+             "when, given those added after it, it no longer reduced the held-out gap significantly.</p>",
+             html_table(["step", "action", "effect", "form", "held-out gap"], path)]
     for k, step in enumerate(result.steps, 1):
         effect = effect_by_name(step.effect)
         c = step.comparison
@@ -286,6 +288,18 @@ def _steps(result) -> str:
                 f"{_gap_text(result, step.gap_before)} with it: adding it back gives held-out z = {_fmt(c.statistic, 3)}, "
                 f"a reduction of the squared gap of {_fmt(100 * c.relative_reduction, 3)} %, not significant. It is "
                 "not offered again.</p>")
+            parts.append(html_table(["parameter (refitted on all data)", "value", "standard error"],
+                                    _parameter_rows(step.parameters)))
+            continue
+        if step.action == "refined":
+            others = [c for c in step.candidates[1:]]
+            tried = ("" if not others else " Also tried, not kept: " + "; ".join(
+                f"{html.escape(c.name)} (gap {_gap_text(result, c.gap)})" for c in others) + ".")
+            parts.append(
+                f"<h3>{k}. {html.escape(step.effect)} refined</h3><p>A richer form within its family: "
+                f"{html.escape(step.form)}. Gap {_gap_text(result, step.gap_before)} &rarr; "
+                f"{_gap_text(result, step.gap_after)}; against the form before, held-out z = {_fmt(c.statistic, 3)}, "
+                f"reduction of the squared gap {100 * c.relative_reduction:.1f} %.{tried}</p>")
             parts.append(html_table(["parameter (refitted on all data)", "value", "standard error"],
                                     _parameter_rows(step.parameters)))
             continue
