@@ -26,10 +26,13 @@ t_first)``, of an :class:`Alert` or of its record alike.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 
-__all__ = ["Alert", "alert_key", "alerts_to_jsonl", "alerts_from_jsonl", "merge_alert_records"]
+from monitor.detection.hysteresis import LEVELS
+from monitor.times import iso_utc
+
+__all__ = ["Alert", "EpisodeTracker", "alert_key", "alerts_to_jsonl", "alerts_from_jsonl", "merge_alert_records"]
 
 #: What identifies an episode across resumed runs.
 _KEY_FIELDS = ("belt_id", "level", "cause", "t_first")
@@ -76,6 +79,58 @@ class Alert:
         return cls(str(record["belt_id"]), str(record["level"]), str(record["cause"]), str(record["t_first"]),
                    str(record["t_raised"]), str(record["t_last"]), int(record.get("n_bins", 1)),
                    float(record.get("peak_risk", 0.0)), bool(record.get("open", False)), dict(record.get("evidence", {})))
+
+
+class EpisodeTracker:
+    """The open alert episode of one belt over a run of bins, its evidence made only for the bins it keeps.
+
+    An episode closes when the level falls to ``ok`` or the level or cause changes; a bin at an
+    alert level extends the open episode or opens one. The evidence of a bin (made by
+    ``evidence`` from what :meth:`step` was given) is needed only for the bin that raised the
+    episode and for its latest: so it is made for those alone, when the episode is handed out
+    (:attr:`episode`, or closed). The result equals extending an :class:`Alert` bin by bin
+    (:meth:`Alert.extended`).
+
+    Parameters
+    ----------
+    belt_id : str
+    episode : Alert or None
+        The episode open before the run.
+    evidence : callable
+        The evidence of a bin from the ``item`` given to :meth:`step`.
+    """
+
+    def __init__(self, belt_id: str, episode: Alert | None, evidence: Callable[[object], dict]):
+        self._belt_id, self._evidence = belt_id, evidence
+        self._base, self._extra, self._peak, self._last = episode, 0, None, None
+
+    def step(self, level: int, cause: str | None, t_first_ns: int, t_last_ns: int, risk: float, item) -> list[Alert]:
+        """One more bin at alert ``level`` (index into LEVELS) with ``cause``; returns the episode it closed, if any."""
+        closed = []
+        if self._base is not None and (level == 0 or (LEVELS[level], cause) != (self._base.level, self._base.cause)):
+            closed.append(self.episode.closed())
+            self._base, self._extra = None, 0
+        if level > 0:
+            if self._base is None:
+                ev = self._evidence(item)
+                t_last = iso_utc(t_last_ns)
+                self._base = Alert(self._belt_id, LEVELS[level], cause, iso_utc(t_first_ns), t_last, t_last, 1, risk, True,
+                                   {"raised": ev, "latest": ev})
+            else:
+                self._peak = max(self._base.peak_risk if self._extra == 0 else self._peak, risk)
+                self._extra += 1
+                self._last = (t_last_ns, item)
+        return closed
+
+    @property
+    def episode(self) -> Alert | None:
+        """The open episode after the bins so far."""
+        if self._base is not None and self._extra:
+            t_last_ns, item = self._last
+            self._base = replace(self._base, t_last=iso_utc(t_last_ns), n_bins=self._base.n_bins + self._extra,
+                                 peak_risk=self._peak, evidence=dict(self._base.evidence, latest=self._evidence(item)))
+            self._extra = 0
+        return self._base
 
 
 def alert_key(alert: Alert | Mapping) -> tuple[str, str, str, str]:

@@ -49,7 +49,8 @@ from monitor.detection.baseline import Baseline
 from monitor.detection.deviations import MEAN_CONTRASTS, PooledBin, signature_contrasts
 from monitor.detection.drift import DriftState, DriftStep
 
-__all__ = ["CAUSES", "CauseRule", "Diagnosis", "classify_cause", "diagnose", "debonded_fraction"]
+__all__ = ["CAUSES", "CauseRule", "Diagnosis", "classify_cause", "diagnose", "systematic_covariance",
+           "debonded_fraction"]
 
 #: Causes an alert can carry, and what each means.
 CAUSES = {
@@ -167,8 +168,19 @@ def classify_cause(change, covariance, direction: str, mean_data_quality: float,
     return Diagnosis("unexplained", False, *numbers, f"{pct}; a stiffening with a changed loss factor fits no signature")
 
 
+def systematic_covariance(baseline: Baseline, rule: CauseRule) -> np.ndarray:
+    """The baseline's systematic uncertainty of the two contrasts (2, 2), which :func:`diagnose` adds.
+
+    Its level uncertainty plus its spread over ``rule.independent_bins`` bins, through
+    :data:`monitor.detection.deviations.MEAN_CONTRASTS`.
+    """
+    systematic = baseline.level_covariance + baseline.spread / rule.independent_bins
+    return MEAN_CONTRASTS @ systematic @ MEAN_CONTRASTS.T
+
+
 def diagnose(drift: DriftState, pooled: PooledBin | None, step: DriftStep | None, data_quality: float,
-             degumming_ratio: float, baseline: Baseline, rule: CauseRule) -> Diagnosis | None:
+             degumming_ratio: float, baseline: Baseline, rule: CauseRule, *,
+             systematic: np.ndarray | None = None) -> Diagnosis | None:
     """Cause of the change under way, or of the bin itself when the CUSUM holds none.
 
     A change under way (``drift.cusum > 0``) is judged on its evidence since the CUSUM left
@@ -191,6 +203,8 @@ def diagnose(drift: DriftState, pooled: PooledBin | None, step: DriftStep | None
         The bin's mean degumming ratio (:attr:`monitor.detection.bins.BinAccumulator.degumming_ratio`).
     baseline : Baseline
     rule : CauseRule
+    systematic : ndarray, (2, 2), optional
+        :func:`systematic_covariance` of ``baseline`` and ``rule``, when already known.
 
     Returns
     -------
@@ -206,9 +220,9 @@ def diagnose(drift: DriftState, pooled: PooledBin | None, step: DriftStep | None
         mean_dq, ratio = data_quality, degumming_ratio
     if estimate is None:
         return None
-    systematic = baseline.level_covariance + baseline.spread / rule.independent_bins
-    level_cov = MEAN_CONTRASTS @ systematic @ MEAN_CONTRASTS.T
-    return classify_cause(estimate[0], estimate[1] + level_cov, direction, mean_dq, rule, degumming_ratio=ratio)
+    if systematic is None:
+        systematic = systematic_covariance(baseline, rule)
+    return classify_cause(estimate[0], estimate[1] + systematic, direction, mean_dq, rule, degumming_ratio=ratio)
 
 
 def debonded_fraction(log_change: float, measured_share: float, log_change_se: float = 0.0) -> tuple[float, float]:

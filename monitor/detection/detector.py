@@ -35,10 +35,10 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from monitor.detection.alerts import Alert
+from monitor.detection.alerts import Alert, EpisodeTracker
 from monitor.detection.baseline import Baseline
 from monitor.detection.bins import BinAccumulator, BinBatch
-from monitor.detection.cause import CauseRule, Diagnosis, diagnose
+from monitor.detection.cause import CauseRule, Diagnosis, diagnose, systematic_covariance
 from monitor.detection.columns import (
     detected_windows_schema,
     detection_columns,
@@ -46,10 +46,10 @@ from monitor.detection.columns import (
     with_detection_columns,
     with_outcome,
 )
-from monitor.detection.deviations import Deviations, compute_deviations
-from monitor.detection.drift import DriftParameters, update_drift
+from monitor.detection.deviations import Deviations, compute_deviations, many_signature_contrasts, pooled_sums
+from monitor.detection.drift import DriftParameters, advance_drift
 from monitor.detection.evidence import BinAssessment, bin_record, evidence
-from monitor.detection.hysteresis import LEVELS, Hysteresis, LevelState, step_level
+from monitor.detection.hysteresis import LEVELS, Hysteresis, step_levels
 from monitor.detection.isolation import IsolationScorer
 from monitor.detection.observables import degumming_loss_factor_ratio
 from monitor.detection.paper_baseline import PAPER_CAUTION, PaperBaseline, baseline_for
@@ -153,87 +153,98 @@ class _Context:
 
 def _commit(state: BeltState, acc: BinAccumulator, ctx: _Context) -> tuple[BeltState, BinAssessment, list[Alert]]:
     """Complete bin ``acc``: data quality, drift, risk, levels, cause, alert episodes."""
+    state, assessments, closed = _commit_bins(state, [acc], ctx)
+    return state, assessments[0], closed
+
+
+def _commit_bins(state: BeltState, accs: list[BinAccumulator],
+                 ctx: _Context) -> tuple[BeltState, list[BinAssessment], list[Alert]]:
+    """Complete bins ``accs`` (in time order), one after the other, as :func:`_commit` of each would.
+
+    What a bin's own sums decide (its pooled deviation and signature contrasts) is computed for
+    all bins at once; then, bin after bin, data quality and drift; the drift risks at once; each
+    channel's levels over the run; and, bin after bin, cause and alert episodes (whose evidence
+    is made only for the bins an alert keeps, :class:`monitor.detection.alerts.EpisodeTracker`).
+    """
     p = ctx.parameters
-    bin_start_ns = int(acc.bin * p.drift.bin_s * 1e9)
-    t_first = acc.t_first if acc.t_first is not None else bin_start_ns
-    t_last = acc.t_last if acc.t_last is not None else t_first
+    if not accs:
+        return state, [], []
+    pooled = pooled_sums([acc.deviations for acc in accs])
+    kept = [i for i, x in enumerate(pooled) if x is not None]
+    if kept:
+        covariance = np.array([pooled[i].covariance for i in kept])
+        contrasts, contrast_cov = many_signature_contrasts(np.array([pooled[i].residual for i in kept]), covariance)
+    row = {i: k for k, i in enumerate(kept)}
+    recent, drift = state.recent, state.drift
+    times, qualities, drifts, steps = [], [], [], []
+    for i, acc in enumerate(accs):
+        bin_start_ns = int(acc.bin * p.drift.bin_s * 1e9)
+        t_first = acc.t_first if acc.t_first is not None else bin_start_ns
+        times.append((bin_start_ns, t_first, acc.t_last if acc.t_last is not None else t_first))
+        recent = recent_counts(recent, acc.counts(), p.quality.history_bins)
+        quality = assess_data_quality(recent, ctx.reject_reference, p.quality)
+        step = None
+        if i in row:
+            k = row[i]
+            drift, step = advance_drift(drift, contrasts[k], contrast_cov[k], pooled[i].residual, covariance[k],
+                                        quality.score, t_first, p.drift, degumming_ratio=acc.degumming_ratio)
+        qualities.append(quality)
+        drifts.append(drift)
+        steps.append(step)
+    drift_risks = p.threshold.risks([d.cusum for d in drifts])
+    risks = [fuse_risk(r, acc.isolation_risk, p.isolation_weight) for r, acc in zip(drift_risks, accs)]
+    highest = LEVELS.index(p.fallback_max_level) if ctx.baseline.is_fallback else None
+    condition_levels, condition = step_levels(state.condition, risks, p.condition, highest)
+    quality_levels, data_quality = step_levels(state.data_quality, [q.score for q in qualities], p.data_quality)
+    domain_levels, domain = step_levels(state.domain, [acc.out_of_domain_fraction for acc in accs], p.domain)
 
-    recent = recent_counts(state.recent, acc.counts(), p.quality.history_bins)
-    quality = assess_data_quality(recent, ctx.reject_reference, p.quality)
-
-    drift, step, pooled = state.drift, None, None
-    if acc.deviations.n_windows:
-        pooled = acc.deviations.pooled()
-        drift, step = update_drift(drift, pooled.residual, pooled.covariance, quality.score, iso_utc(t_first), p.drift,
-                                   degumming_ratio=acc.degumming_ratio)
-
-    drift_risk = p.threshold.risk(drift.cusum)
-    risk = fuse_risk(drift_risk, acc.isolation_risk, p.isolation_weight)
-
-    condition = step_level(state.condition, risk, p.condition)
-    if ctx.baseline.is_fallback:
-        condition = replace(condition, level=min(condition.level, LEVELS.index(p.fallback_max_level)))
-    data_quality = step_level(state.data_quality, quality.score, p.data_quality)
-    domain = step_level(state.domain, acc.out_of_domain_fraction, p.domain)
-
-    diagnosis = None
-    if condition.level > 0 and (drift.cusum > 0 or state.cause is None):
-        # a change under way is judged on its evidence; an alert held by hysteresis after the
-        # CUSUM fell back to zero keeps its cause; an alert raised without a CUSUM change (by
-        # the isolation forest) is judged on the bin itself
-        diagnosis = diagnose(drift, pooled, step, quality.score, acc.degumming_ratio, ctx.baseline, p.cause)
-    cause = _condition_cause(condition, diagnosis, state.cause)
-    level, alert_cause = _alert_level(condition, data_quality, domain, cause)
-
-    assessment = BinAssessment(
-        belt_id=ctx.belt_id, sums=acc, bin_start_ns=bin_start_ns, t_first=t_first, t_last=t_last, pooled=pooled,
-        step=step, drift=drift, diagnosis=diagnosis, drift_risk=drift_risk, isolation_risk=acc.isolation_risk,
-        risk=risk, quality=quality, out_of_domain_fraction=acc.out_of_domain_fraction, share=acc.share,
-        condition_level=condition.level, level=level, cause=alert_cause)
-    episode, closed = _next_episode(state.episode, assessment, evidence(assessment, ctx.baseline.kind))
-    new = BeltState(drift=drift, condition=condition, data_quality=data_quality, domain=domain, cause=cause,
-                    episode=episode, first_bin=state.first_bin if state.first_bin is not None else acc.bin,
-                    last_bin=acc.bin, recent=recent, open_bin=None)
-    return new, assessment, closed
+    episodes = EpisodeTracker(ctx.belt_id, state.episode, lambda a: evidence(a, ctx.baseline.kind))
+    cause, systematic, assessments, closed = state.cause, None, [], []
+    for i, acc in enumerate(accs):
+        drift, step, quality, condition_level = drifts[i], steps[i], qualities[i], condition_levels[i]
+        diagnosis = None
+        if condition_level > 0 and (drift.cusum > 0 or cause is None):
+            # a change under way is judged on its evidence; an alert held by hysteresis after the
+            # CUSUM fell back to zero keeps its cause; an alert raised without a CUSUM change (by
+            # the isolation forest) is judged on the bin itself
+            if systematic is None:
+                systematic = systematic_covariance(ctx.baseline, p.cause)
+            diagnosis = diagnose(drift, pooled[i], step, quality.score, acc.degumming_ratio, ctx.baseline, p.cause,
+                                 systematic=systematic)
+        cause = _condition_cause(condition_level, diagnosis, cause)
+        level, alert_cause = _alert_level(condition_level, quality_levels[i], domain_levels[i], cause)
+        bin_start_ns, t_first, t_last = times[i]
+        assessment = BinAssessment(
+            belt_id=ctx.belt_id, sums=acc, bin_start_ns=bin_start_ns, t_first=t_first, t_last=t_last,
+            pooled=pooled[i], step=step, drift=drift, diagnosis=diagnosis, drift_risk=drift_risks[i],
+            isolation_risk=acc.isolation_risk, risk=risks[i], quality=quality,
+            out_of_domain_fraction=acc.out_of_domain_fraction, share=acc.share, condition_level=condition_level,
+            level=level, cause=alert_cause)
+        closed.extend(episodes.step(level, alert_cause, t_first, t_last, risks[i], assessment))
+        assessments.append(assessment)
+    new = BeltState(drift=drifts[-1], condition=condition, data_quality=data_quality, domain=domain, cause=cause,
+                    episode=episodes.episode, first_bin=state.first_bin if state.first_bin is not None else accs[0].bin,
+                    last_bin=accs[-1].bin, recent=recent, open_bin=None)
+    return new, assessments, closed
 
 
-def _condition_cause(condition: LevelState, diagnosis: Diagnosis | None, previous: str | None) -> str | None:
+def _condition_cause(condition_level: int, diagnosis: Diagnosis | None, previous: str | None) -> str | None:
     """The condition channel's cause: none at ``ok``; else the diagnosis, or the cause held, or ``unexplained``."""
-    if condition.level == 0:
+    if condition_level == 0:
         return None
     if diagnosis is not None:
         return diagnosis.cause
     return previous or "unexplained"
 
 
-def _alert_level(condition: LevelState, data_quality: LevelState, domain: LevelState,
-                 cause: str | None) -> tuple[int, str | None]:
-    """The alert's level, the highest of the three channels, and its cause: that channel's (the condition's first)."""
-    level = max(condition.level, data_quality.level, domain.level)
+def _alert_level(condition: int, data_quality: int, domain: int, cause: str | None) -> tuple[int, str | None]:
+    """The alert's level, the highest of the three channels' levels, and its cause: that channel's (the condition's first)."""
+    level = max(condition, data_quality, domain)
     if level == 0:
         return 0, None
-    if condition.level == level:
+    if condition == level:
         return level, cause
-    return level, "data_quality" if data_quality.level == level else "out_of_domain"
-
-
-def _next_episode(episode: Alert | None, a: BinAssessment, ev: dict) -> tuple[Alert | None, list[Alert]]:
-    """The open episode after bin ``a`` (with evidence ``ev``), and the episode it closed, if any.
-
-    An episode closes when the level falls to ``ok`` or the level or cause changes; a bin at an
-    alert level extends the open episode or opens one.
-    """
-    closed = []
-    if episode is not None and (a.level == 0 or (LEVELS[a.level], a.cause) != (episode.level, episode.cause)):
-        closed.append(episode.closed())
-        episode = None
-    if a.level > 0:
-        if episode is None:
-            episode = Alert(a.belt_id, LEVELS[a.level], a.cause, iso_utc(a.t_first), iso_utc(a.t_last),
-                            iso_utc(a.t_last), 1, a.risk, True, {"raised": ev, "latest": ev})
-        else:
-            episode = episode.extended(iso_utc(a.t_last), a.risk, ev)
-    return episode, closed
+    return level, "data_quality" if data_quality == level else "out_of_domain"
 
 
 def _log_noise(windows: pa.Table, noise_reference: float | None) -> np.ndarray:
@@ -471,19 +482,20 @@ class Detector:
             dev, iso, batch = self._window_batch(w, tw0, ctx)
         w_edges = np.searchsorted(bw, bins, side="left"), np.searchsorted(bw, bins, side="right")
         r_edges = np.searchsorted(br, bins, side="left"), np.searchsorted(br, bins, side="right")
-        fresh = batch.accumulators(bins, w_edges[1] - w_edges[0], tr0, tr1, r_edges[1] - r_edges[0])
-        assessments: dict[int, BinAssessment] = {}
-        for i, (b, w_lo, w_hi, r_lo, r_hi) in enumerate(zip(bins.tolist(), *w_edges, *r_edges)):
-            if state.open_bin is not None and state.open_bin.bin != b:
-                completed = state.open_bin.bin
-                state, assessments[completed], closed = _commit(state, state.open_bin, ctx)
-                self._alerts.extend(closed)
-                self._bins.append(bin_record(assessments[completed]) | {"complete": True})
-            if state.open_bin is not None:  # the bin left open by the previous batch: its sums go on
-                acc = state.open_bin.added(batch.part(slice(w_lo, w_hi), tr0[r_lo:r_hi], tr1[r_lo:r_hi]))
-            else:
-                acc = fresh[i]
-            state = replace(state, open_bin=acc)
+        accs = batch.accumulators(bins, w_edges[1] - w_edges[0], tr0, tr1, r_edges[1] - r_edges[0])
+        if state.open_bin is not None and accs and state.open_bin.bin == accs[0].bin:
+            # the bin left open by the previous batch: its sums go on
+            part = batch.part(slice(w_edges[0][0], w_edges[1][0]), tr0[r_edges[0][0]:r_edges[1][0]],
+                              tr1[r_edges[0][0]:r_edges[1][0]])
+            accs[0] = state.open_bin.added(part)
+        elif state.open_bin is not None:
+            accs.insert(0, state.open_bin)
+        state, completed, closed = _commit_bins(state, accs[:-1], ctx)
+        if accs:
+            state = replace(state, open_bin=accs[-1])
+        self._alerts.extend(closed)
+        self._bins.extend(bin_record(a) | {"complete": True} for a in completed)
+        assessments: dict[int, BinAssessment] = {a.sums.bin: a for a in completed}
         held = self._held.pop(belt_id, None)
         if held is not None and held[0] in assessments and held[0] != state.open_bin.bin:
             ready, held = [with_outcome(held[1], assessments[held[0]])], None  # its bin is complete now

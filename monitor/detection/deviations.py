@@ -31,9 +31,11 @@ __all__ = [
     "PooledBin",
     "PooledBins",
     "pool_bins",
+    "pooled_sums",
     "stiffness_change",
     "loss_factor_change",
     "signature_contrasts",
+    "many_signature_contrasts",
     "LOSS_FACTOR_CONTRAST",
     "MEAN_CONTRASTS",
 ]
@@ -192,6 +194,33 @@ class DeviationSums(PlainData):
         return PooledBin(mean, noise * max(coverage, 1.0), base)
 
 
+def pooled_sums(sums) -> list[PooledBin | None]:
+    """:meth:`DeviationSums.pooled` of many bins at once (None for a bin without windows), equal to the last bit.
+
+    Parameters
+    ----------
+    sums : sequence of DeviationSums
+
+    Returns
+    -------
+    list of PooledBin or None
+    """
+    out: list[PooledBin | None] = [None] * len(sums)
+    kept = [i for i, s in enumerate(sums) if s.n_windows]
+    if not kept:
+        return out
+    chosen = [sums[i] for i in kept]
+    noise = np.linalg.inv(np.array([s.information for s in chosen]).reshape(-1, 3, 3))
+    mean = (noise @ np.array([s.weighted_sum for s in chosen])[..., None])[..., 0]
+    factor = [max(min(s.duration_s / s.union_s, float(s.n_windows)) if s.union_s > 0 else 1.0, 1.0) for s in chosen]
+    noise = noise * np.array(factor)[:, None, None]
+    base = np.array([s.baseline_sum for s in chosen]).reshape(-1, 3, 3) / np.array([s.n_windows for s in chosen],
+                                                                                   float)[:, None, None]
+    for k, i in enumerate(kept):
+        out[i] = PooledBin(mean[k], noise[k], base[k])
+    return out
+
+
 @dataclass(frozen=True)
 class PooledBins:
     """Deviations pooled per time bin.
@@ -314,6 +343,27 @@ def signature_contrasts(residual, covariance):
     C = np.asarray(covariance, dtype=float)
     A = np.stack([_stiffness_weights(C)[0], LOSS_FACTOR_CONTRAST])
     return A @ np.asarray(residual, dtype=float), A @ C @ A.T
+
+
+def many_signature_contrasts(residual, covariance):
+    """:func:`signature_contrasts` of many deviations at once, equal to the last bit.
+
+    Parameters
+    ----------
+    residual : ndarray, (m, 3)
+    covariance : ndarray, (m, 3, 3)
+
+    Returns
+    -------
+    values : ndarray, (m, 2)
+    covariance : ndarray, (m, 2, 2)
+    """
+    C = np.asarray(covariance, dtype=float)
+    A = np.empty(C.shape[:-2] + (2, 3))
+    A[..., 0, :] = _stiffness_weights(C)[0]
+    A[..., 1, :] = LOSS_FACTOR_CONTRAST
+    values = (A @ np.asarray(residual, dtype=float)[..., None])[..., 0]
+    return values, A @ C @ np.swapaxes(A, -1, -2)
 
 
 def loss_factor_change(residual, covariance):

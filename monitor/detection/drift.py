@@ -40,8 +40,9 @@ import numpy as np
 
 from monitor.detection.codec import PlainData
 from monitor.detection.deviations import signature_contrasts
+from monitor.times import iso_utc
 
-__all__ = ["DriftParameters", "ChangeEvidence", "DriftState", "DriftStep", "update_drift"]
+__all__ = ["DriftParameters", "ChangeEvidence", "DriftState", "DriftStep", "update_drift", "advance_drift"]
 
 
 @dataclass(frozen=True)
@@ -255,3 +256,65 @@ def update_drift(state: DriftState, residual, covariance, data_quality: float, t
     new = DriftState(soft, stiff, soft_change, stiff_change, tuple(ewma.tolist()), tuple(ewma_cov.ravel().tolist()),
                      state.n_bins + 1)
     return new, DriftStep(z, float(s), float(se), float(t), float(t_se))
+
+
+#: The change evidence of a side at zero.
+_NO_CHANGE = ChangeEvidence()
+
+
+def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, covariance, data_quality: float,
+                  t_first_ns: int, parameters: DriftParameters, *,
+                  degumming_ratio: float) -> tuple[DriftState, DriftStep]:
+    """:func:`update_drift` from the bin's signature contrasts, in plain floats, equal to it to the last bit.
+
+    The detector computes the contrasts of all bins of a batch at once
+    (:func:`monitor.detection.deviations.many_signature_contrasts`); this tracks one bin with
+    them, the ISO time of ``t_first_ns`` written only when a change begins.
+
+    Parameters
+    ----------
+    state : DriftState
+    contrasts : ndarray, (2,)
+        :func:`monitor.detection.deviations.signature_contrasts` of the bin's deviation.
+    contrast_covariance : ndarray, (2, 2)
+        Their covariance.
+    residual, covariance : ndarray, (3,) and (3, 3)
+        As for :func:`update_drift`.
+    data_quality : float
+    t_first_ns : int
+        Start of the bin's first window, ns.
+    parameters : DriftParameters
+    degumming_ratio : float
+
+    Returns
+    -------
+    DriftState, DriftStep
+    """
+    s, t = contrasts.tolist()
+    (v00, v01), (_, v11) = contrast_covariance.tolist()
+    se, t_se = np.sqrt([v00, v11]).tolist()
+    z = s / se
+    c = parameters.clip
+    zc = z if -c <= z <= c else c if z > c else -c if z < -c else z
+    k = parameters.allowance
+    soft = max(0.0, state.softening - zc - k)
+    stiff = max(0.0, state.stiffening + zc - k)
+    dq, ratio = float(data_quality), float(degumming_ratio)
+    soft_change = (_added(state.softening_change, s, t, v00, v01, v11, dq, t_first_ns, ratio) if soft > 0
+                   else _NO_CHANGE)
+    stiff_change = (_added(state.stiffening_change, s, t, v00, v01, v11, dq, t_first_ns, ratio) if stiff > 0
+                    else _NO_CHANGE)
+    lam = parameters.ewma_lambda
+    keep, keep2, lam2 = 1 - lam, (1 - lam) ** 2, lam**2
+    ewma = tuple(keep * e + lam * r for e, r in zip(state.ewma, residual.tolist()))
+    ewma_cov = tuple(keep2 * e + lam2 * v for e, v in zip(state.ewma_covariance, covariance.ravel().tolist()))
+    new = DriftState(soft, stiff, soft_change, stiff_change, ewma, ewma_cov, state.n_bins + 1)
+    return new, DriftStep(z, s, se, t, t_se)
+
+
+def _added(change: ChangeEvidence, s, t, v00, v01, v11, data_quality, t_first_ns, ratio) -> ChangeEvidence:
+    """:meth:`ChangeEvidence.added` in plain floats."""
+    (w0, w1), (x0, x1) = change.weights, change.weighted_sum
+    return ChangeEvidence((w0 + 1.0 / v00, w1 + 1.0 / v11), (x0 + s / v00, x1 + t / v11),
+                          change.cross + v01 / (v00 * v11), change.n_bins + 1, change.t_start or iso_utc(t_first_ns),
+                          change.data_quality_sum + data_quality, change.degumming_ratio_sum + ratio / v11)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from monitor.detection.codec import PlainData
 
-__all__ = ["LEVELS", "Hysteresis", "LevelState", "step_level"]
+__all__ = ["LEVELS", "Hysteresis", "LevelState", "step_level", "step_levels"]
 
 #: Alert levels, in increasing severity.
 LEVELS = ("ok", "watch", "warning", "alarm")
@@ -116,3 +116,54 @@ def step_level(state: LevelState, score: float, hysteresis: Hysteresis) -> Level
             level = max([i + 1 for i in range(level - 1) if score >= hysteresis.leave[i]], default=0)
             leave = 0
     return LevelState(level, counts, leave, armed)
+
+
+def step_levels(state: LevelState, scores, hysteresis: Hysteresis,
+                highest: int | None = None) -> tuple[list[int], LevelState]:
+    """Advance one channel by a run of bins: :func:`step_level` bin after bin, in plain Python.
+
+    Parameters
+    ----------
+    state : LevelState
+    scores : iterable of float
+        The bins' scores, in time order.
+    hysteresis : Hysteresis
+    highest : int, optional
+        A cap on the level after every step (the state carries the capped level on).
+
+    Returns
+    -------
+    levels : list of int
+        The level after each bin.
+    state : LevelState
+        After the last bin (``state`` itself without any).
+    """
+    n = hysteresis.max_level
+    enter, leave_at = hysteresis.enter, hysteresis.leave
+    persist_enter, persist_leave, persist_escalate = (hysteresis.persist_enter, hysteresis.persist_leave,
+                                                      hysteresis.persist_escalate)
+    counts = list(state.enter_counts or (0,) * n)
+    level, leave, armed = state.level, state.leave_count, state.armed_count
+    levels = []
+    for score in scores:
+        counts = [c + 1 if score >= enter[i] else 0 for i, c in enumerate(counts)]
+        armed = armed + 1 if score >= leave_at[0] else 0
+        previous_leave, leave = leave, 0
+        risen = 0
+        if level > 0 or armed >= persist_enter:
+            for i in range(n):
+                if counts[i] >= persist_escalate:
+                    risen = i + 1
+        if risen > level:
+            level = risen
+        elif level > 0 and score < leave_at[level - 1]:
+            leave = previous_leave + 1
+            if leave >= persist_leave:
+                level = max([i + 1 for i in range(level - 1) if score >= leave_at[i]], default=0)
+                leave = 0
+        if highest is not None:
+            level = min(level, highest)
+        levels.append(level)
+    if not levels:
+        return levels, state
+    return levels, LevelState(level, tuple(counts), leave, armed)

@@ -14,10 +14,9 @@ The mean score over a change decides whether bad data explains it
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
-
-import numpy as np
 
 from monitor.detection.codec import PlainData
 
@@ -60,8 +59,15 @@ class DataQualityParameters:
 
 
 def _ramp(x: float, lo_hi: tuple[float, float]) -> float:
+    """``(x - lo) / (hi - lo)`` clipped to [0, 1] (NaN stays NaN, as with ``np.clip``)."""
     lo, hi = lo_hi
-    return float(np.clip((x - lo) / (hi - lo), 0.0, 1.0))
+    v = (x - lo) / (hi - lo)
+    return 1.0 if v >= 1.0 else 0.0 if v <= 0.0 else float(v)
+
+
+@functools.cache
+def _log_ramp(lo_hi: tuple[float, float]) -> tuple[float, float]:
+    return tuple(math.log(v) for v in lo_hi)
 
 
 def data_quality_score(reject_fraction: float, reference_reject_fraction: float, noise_ratio: float | None,
@@ -90,7 +96,7 @@ def data_quality_score(reject_fraction: float, reference_reject_fraction: float,
     excess = (reject_fraction - reference_reject_fraction) / max(1.0 - reference_reject_fraction, 1e-9)
     parts = {"rejects": _ramp(excess, parameters.reject_excess)}
     if noise_ratio is not None and noise_ratio > 0:
-        parts["noise"] = _ramp(math.log(noise_ratio), tuple(math.log(v) for v in parameters.noise_ratio))
+        parts["noise"] = _ramp(math.log(noise_ratio), _log_ramp(tuple(parameters.noise_ratio)))
     if missing_fraction is not None:
         parts["gaps"] = _ramp(missing_fraction, parameters.missing_fraction)
     return max(parts.values()), parts
@@ -154,11 +160,18 @@ def assess_data_quality(recent: tuple[BinCounts, ...], reference_reject_fraction
     noise_ratio = math.exp(sum(c.log_noise_sum for c in pooled) / n_noise) if n_noise else None
     missing = None
     if len(recent) >= _FEWEST_BINS_FOR_GAPS:
-        intervals = np.diff([c.bin for c in recent])
-        expected = (recent[-1].bin - recent[0].bin) / float(np.median(intervals))
+        bins = [c.bin for c in recent]
+        expected = (bins[-1] - bins[0]) / _median([b - a for a, b in zip(bins, bins[1:])])
         missing = max(0.0, 1.0 - (len(recent) - 1) / expected)
     accepted = sum(c.accepted for c in pooled)
     rejected = sum(c.rejected for c in pooled)
     reject_fraction = rejected / max(accepted + rejected, 1)
     score, parts = data_quality_score(reject_fraction, reference_reject_fraction, noise_ratio, missing, parameters)
     return DataQuality(score, parts, reject_fraction)
+
+
+def _median(values: list[int]) -> float:
+    """``float(np.median(values))`` of integers (the mean of the two middle ones of an even count)."""
+    ordered = sorted(values)
+    half = len(ordered) // 2
+    return float(ordered[half]) if len(ordered) % 2 else (ordered[half - 1] + ordered[half]) / 2

@@ -39,6 +39,11 @@ class ThresholdDetector:
         h1, h2, h3 = self.thresholds
         return float(np.interp(cusum, [0.0, h1, h2, h3, 2 * h3], [0.0, 0.25, 0.5, 0.75, 1.0]))
 
+    def risks(self, cusums) -> list[float]:
+        """:meth:`risk` of many CUSUM sums at once (equal to it, value by value)."""
+        h1, h2, h3 = self.thresholds
+        return np.interp(np.asarray(cusums, float), [0.0, h1, h2, h3, 2 * h3], [0.0, 0.25, 0.5, 0.75, 1.0]).tolist()
+
 
 def fuse_risk(drift_risk: float, isolation_risk: float, isolation_weight: float) -> float:
     """``1 - (1 - drift_risk)(1 - isolation_weight * isolation_risk)``."""

@@ -2,7 +2,10 @@
 import numpy as np
 import pytest
 
-from monitor.detection.cause import CauseRule, classify_cause
+from monitor.detection.cause import CauseRule, classify_cause, diagnose, systematic_covariance
+from monitor.detection.deviations import MEAN_CONTRASTS
+from monitor.detection.drift import ChangeEvidence, DriftState
+from monitor.detection.paper_baseline import PaperBaseline
 from tests.detection.signatures import POINTS, ratio_at, signature
 
 SMALL = np.diag([1e-8, 1e-6])  # se 0.01 % on the stiffness, 0.1 % on the loss factor
@@ -57,3 +60,15 @@ def test_an_undecided_softening_is_called_degumming_and_flagged():
     diag = classify_cause(np.array([-0.01, 0.0]), np.diag([1e-8, 1e-4]), "softening", 0.0, CauseRule(),
                           degumming_ratio=ratio_at(1.1, 0.07))
     assert diag.cause == "degumming" and diag.ambiguous
+
+
+def test_a_diagnosis_with_the_systematic_covariance_given_is_the_one_without():
+    baseline = PaperBaseline.from_paper()
+    rule = CauseRule()
+    systematic = systematic_covariance(baseline, rule)
+    explicit = MEAN_CONTRASTS @ (baseline.level_covariance + baseline.spread / 24) @ MEAN_CONTRASTS.T
+    assert np.array_equal(systematic, explicit) and systematic.shape == (2, 2) and systematic[0, 0] > 0
+    change = ChangeEvidence().added(np.array([-0.004, 0.004]), np.diag([1e-6, 1e-5]), 0.1, "2024-03-01T00:00:00Z", 0.9)
+    drift = DriftState(softening=3.0, softening_change=change)
+    given = diagnose(drift, None, None, 0.1, 0.9, baseline, rule, systematic=systematic)
+    assert given == diagnose(drift, None, None, 0.1, 0.9, baseline, rule) and given.cause == "degumming"

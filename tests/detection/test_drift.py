@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from monitor.detection.deviations import signature_contrasts
-from monitor.detection.drift import ChangeEvidence, DriftParameters, DriftState, update_drift
+from monitor.detection.drift import ChangeEvidence, DriftParameters, DriftState, advance_drift, update_drift
+from monitor.times import iso_utc
 
 # a bin whose stiffness deviations are independent with sd 0.1 % each and damping sd 1 %:
 # the GLS stiffness change then has se 0.1 %/sqrt(2)
@@ -106,3 +107,21 @@ def test_state_round_trips_through_json_and_resumes_exactly():
 def test_parameters_are_validated(kwargs):
     with pytest.raises(ValueError):
         DriftParameters(**kwargs)
+
+
+def test_tracking_from_the_contrasts_in_plain_floats_equals_update_drift_to_the_last_bit():
+    rng = np.random.default_rng(11)
+    params = DriftParameters()
+    slow = fast = DriftState()
+    t0 = 1709251200 * 10**9
+    for i in range(200):
+        a = rng.normal(size=(3, 3))
+        cov = (a @ a.T + 0.2 * np.eye(3)) * 1e-6
+        # a drift that softens, recovers and stiffens: both sides leave zero and return
+        residual = rng.normal(-3e-3 * np.sin(i / 30), 1e-3, 3)
+        dq, ratio, t_ns = float(rng.uniform()), float(rng.uniform(0.7, 1.0)), t0 + i * 3600 * 10**9
+        slow, slow_step = update_drift(slow, residual, cov, dq, iso_utc(t_ns), params, degumming_ratio=ratio)
+        x, V = signature_contrasts(residual, cov)
+        fast, fast_step = advance_drift(fast, x, V, residual, cov, dq, t_ns, params, degumming_ratio=ratio)
+        assert fast == slow and fast_step == slow_step
+    assert slow.n_bins == 200 and slow.stiffening_change.n_bins + slow.softening_change.n_bins > 0

@@ -1,8 +1,10 @@
 """Alert levels with hysteresis: no flapping, persistence to raise and to leave."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from monitor.detection.hysteresis import Hysteresis, LevelState, step_level
+from monitor.detection.hysteresis import Hysteresis, LevelState, step_level, step_levels
 
 
 def levels_of(scores, hysteresis=Hysteresis()):
@@ -40,3 +42,23 @@ def test_hysteresis_validates_its_thresholds():
         Hysteresis(enter=(0.3, 0.2, 0.9), leave=(0.1, 0.1, 0.5))
     with pytest.raises(ValueError):
         Hysteresis(enter=(0.3,), leave=(0.4,))
+
+
+@pytest.mark.parametrize("hysteresis", [Hysteresis(), Hysteresis((0.4, 0.7), (0.25, 0.55), 3, 12, 3),
+                                        Hysteresis((0.5,), (0.3,), 2, 24)])
+@pytest.mark.parametrize("highest", [None, 1])
+def test_a_run_of_bins_steps_as_bin_by_bin(hysteresis, highest):
+    rng = np.random.default_rng(2)
+    wave = 0.45 + 0.5 * np.sin(np.arange(400) / 20)  # long spells high and low, with noise
+    scores = np.clip(wave + rng.normal(0, 0.1, 400), 0, 1).tolist() + [float("nan"), 0.9, 0.9]
+    start = LevelState(1, (1,) * hysteresis.max_level, 1, 3)
+    state, expected = start, []
+    for score in scores:
+        state = step_level(state, score, hysteresis)
+        if highest is not None:
+            state = replace(state, level=min(state.level, highest))
+        expected.append(state.level)
+    levels, final = step_levels(start, scores, hysteresis, highest)
+    assert levels == expected and final == state
+    assert len(set(levels)) > 1  # the run went through levels
+    assert step_levels(start, [], hysteresis) == ([], start)
