@@ -171,15 +171,16 @@ def _deviation_sums(batch: BinBatch, usable: np.ndarray, counts: np.ndarray) -> 
     union = segment_sums(np.maximum(0.0, te - np.maximum(ts, reach_before)), counts)
     duration = segment_sums(te - ts, counts)
     reach = _segment_extreme(np.maximum, te, counts)
-    out = []
-    for i, (lo, n) in enumerate(zip(starts.tolist(), counts.tolist())):
-        if not n:
-            out.append(DeviationSums())
-            continue
-        weighted = 0.0 + np.einsum("nij,nj->i", info[lo : lo + n], residual[lo : lo + n])
-        out.append(DeviationSums(tuple(information[i].tolist()), tuple(weighted.tolist()), tuple(baseline[i].tolist()),
-                                 n, 0.0 + float(duration[i]), 0.0 + float(union[i]), float(reach[i])))
-    return out
+    weighted = np.zeros((len(counts), 3))
+    for n in np.unique(counts[counts > 0]).tolist():
+        # bins of equal counts at once: einsum sums each as it sums one alone
+        rows = np.flatnonzero(counts == n)
+        at = starts[rows, None] + np.arange(n)
+        weighted[rows] = 0.0 + np.einsum("bnij,bnj->bi", info[at], residual[at])
+    columns = zip(counts.tolist(), information.tolist(), weighted.tolist(), baseline.tolist(), duration.tolist(),
+                  union.tolist(), reach.tolist())
+    return [DeviationSums(tuple(i), tuple(w), tuple(b), n, 0.0 + d, 0.0 + u, r) if n else DeviationSums()
+            for n, i, w, b, d, u, r in columns]
 
 
 def sequential_sums(values: np.ndarray, counts) -> np.ndarray:

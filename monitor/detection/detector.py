@@ -48,7 +48,7 @@ from monitor.detection.columns import (
 )
 from monitor.detection.deviations import Deviations, compute_deviations, many_signature_contrasts, pooled_sums
 from monitor.detection.drift import DriftParameters, advance_drift
-from monitor.detection.evidence import BinAssessment, bin_record, evidence
+from monitor.detection.evidence import BinAssessment, bin_record, bins_frame, evidence
 from monitor.detection.hysteresis import LEVELS, Hysteresis, step_levels
 from monitor.detection.isolation import IsolationScorer
 from monitor.detection.observables import degumming_loss_factor_ratio
@@ -171,10 +171,12 @@ def _commit_bins(state: BeltState, accs: list[BinAccumulator],
         return state, [], []
     pooled = pooled_sums([acc.deviations for acc in accs])
     kept = [i for i, x in enumerate(pooled) if x is not None]
+    inputs = {}  # bin -> its contrasts, their covariance, its deviation and its covariance (lists of floats)
     if kept:
+        residual = np.array([pooled[i].residual for i in kept])
         covariance = np.array([pooled[i].covariance for i in kept])
-        contrasts, contrast_cov = many_signature_contrasts(np.array([pooled[i].residual for i in kept]), covariance)
-    row = {i: k for k, i in enumerate(kept)}
+        contrasts, contrast_cov = many_signature_contrasts(residual, covariance)
+        inputs = dict(zip(kept, zip(contrasts.tolist(), contrast_cov.tolist(), residual.tolist(), covariance.tolist())))
     recent, drift = state.recent, state.drift
     times, qualities, drifts, steps = [], [], [], []
     for i, acc in enumerate(accs):
@@ -184,10 +186,9 @@ def _commit_bins(state: BeltState, accs: list[BinAccumulator],
         recent = recent_counts(recent, acc.counts(), p.quality.history_bins)
         quality = assess_data_quality(recent, ctx.reject_reference, p.quality)
         step = None
-        if i in row:
-            k = row[i]
-            drift, step = advance_drift(drift, contrasts[k], contrast_cov[k], pooled[i].residual, covariance[k],
-                                        quality.score, t_first, p.drift, degumming_ratio=acc.degumming_ratio)
+        if i in inputs:
+            drift, step = advance_drift(drift, *inputs[i], quality.score, t_first, p.drift,
+                                        degumming_ratio=acc.degumming_ratio)
         qualities.append(quality)
         drifts.append(drift)
         steps.append(step)
@@ -437,12 +438,12 @@ class Detector:
             if state.open_bin is not None:
                 provisional, assessment, closed = _commit(state, state.open_bin, self._context(belt_id))
                 alerts.extend(closed)
-                bins.append(bin_record(assessment) | {"complete": False})
+                bins.append(bin_record(assessment, as_ns=True) | {"complete": False})
                 state = provisional
             if state.episode is not None:
                 alerts.append(state.episode)
         rejects = to_pandas(concat_tables(self._rejects, rejects_schema())) if self._rejects else empty_rejects_frame()
-        result = DetectionResult(None, rejects, pd.DataFrame(bins), tuple(alerts), self.state,
+        result = DetectionResult(None, rejects, bins_frame(bins), tuple(alerts), self.state,
                                  tuple(self._notes[k] for k in sorted(self._notes)))
         self._reset_run()
         return result
@@ -494,7 +495,7 @@ class Detector:
         if accs:
             state = replace(state, open_bin=accs[-1])
         self._alerts.extend(closed)
-        self._bins.extend(bin_record(a) | {"complete": True} for a in completed)
+        self._bins.extend(bin_record(a, as_ns=True) | {"complete": True} for a in completed)
         assessments: dict[int, BinAssessment] = {a.sums.bin: a for a in completed}
         held = self._held.pop(belt_id, None)
         if held is not None and held[0] in assessments and held[0] != state.open_bin.bin:

@@ -34,6 +34,7 @@ degumming of 0.5 %/day passes 2 standard deviations within hours), ``clip`` 4,
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -274,12 +275,12 @@ def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, c
     Parameters
     ----------
     state : DriftState
-    contrasts : ndarray, (2,)
+    contrasts : array-like, (2,)
         :func:`monitor.detection.deviations.signature_contrasts` of the bin's deviation.
-    contrast_covariance : ndarray, (2, 2)
+    contrast_covariance : array-like, (2, 2)
         Their covariance.
-    residual, covariance : ndarray, (3,) and (3, 3)
-        As for :func:`update_drift`.
+    residual, covariance : array-like, (3,) and (3, 3)
+        As for :func:`update_drift` (nested lists of floats are fastest).
     data_quality : float
     t_first_ns : int
         Start of the bin's first window, ns.
@@ -290,9 +291,9 @@ def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, c
     -------
     DriftState, DriftStep
     """
-    s, t = contrasts.tolist()
-    (v00, v01), (_, v11) = contrast_covariance.tolist()
-    se, t_se = np.sqrt([v00, v11]).tolist()
+    s, t = float(contrasts[0]), float(contrasts[1])
+    (v00, v01), (_, v11) = ((float(a), float(b)) for a, b in contrast_covariance)
+    se, t_se = math.sqrt(v00), math.sqrt(v11)
     z = s / se
     c = parameters.clip
     zc = z if -c <= z <= c else c if z > c else -c if z < -c else z
@@ -306,8 +307,8 @@ def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, c
                     else _NO_CHANGE)
     lam = parameters.ewma_lambda
     keep, keep2, lam2 = 1 - lam, (1 - lam) ** 2, lam**2
-    ewma = tuple(keep * e + lam * r for e, r in zip(state.ewma, residual.tolist()))
-    ewma_cov = tuple(keep2 * e + lam2 * v for e, v in zip(state.ewma_covariance, covariance.ravel().tolist()))
+    ewma = tuple(keep * e + lam * float(r) for e, r in zip(state.ewma, residual))
+    ewma_cov = tuple(keep2 * e + lam2 * float(v) for e, v in zip(state.ewma_covariance, (v for row in covariance for v in row)))
     new = DriftState(soft, stiff, soft_change, stiff_change, ewma, ewma_cov, state.n_bins + 1)
     return new, DriftStep(z, s, se, t, t_se)
 

@@ -21,10 +21,12 @@ from monitor.detection.hysteresis import LEVELS
 from monitor.detection.observables import OBSERVABLES
 from monitor.detection.quality import DataQuality
 
-__all__ = ["BinAssessment", "evidence", "bin_record"]
+__all__ = ["BinAssessment", "evidence", "bin_record", "bins_frame"]
 
 #: Names of the operating variables, in the order of :attr:`BinAccumulator.ranges`.
 _OPERATING = ("amplitude_mm", "frequency_Hz", "temperature_C")
+#: The times of a bin's row.
+_TIMES = ("bin_start", "t_first", "t_last")
 
 
 @dataclass(frozen=True)
@@ -139,17 +141,20 @@ def evidence(a: BinAssessment, baseline_kind: str) -> dict:
     return ev
 
 
-def bin_record(a: BinAssessment) -> dict:
+def bin_record(a: BinAssessment, *, as_ns: bool = False) -> dict:
     """The bin's row of :attr:`monitor.detection.detector.DetectionResult.bins` (without ``complete``).
 
     Counts; per observable the pooled deviation with its se, the baseline's sd, value and the
     measured value (NaN without usable windows), and the EWMA with its se; the bin's stiffness
     and loss-factor change, ``z`` and rubber share; CUSUM sums, risks, data quality and its
-    parts, fractions, the condition and alert levels and the cause.
+    parts, fractions, the condition and alert levels and the cause. The times (``bin_start``,
+    ``t_first``, ``t_last``) are pandas timestamps, or integer ns with ``as_ns`` (for
+    :func:`bins_frame`, which makes them timestamps a column at a time).
     """
     acc, pooled, step, drift, quality = a.sums, a.pooled, a.step, a.drift, a.quality
-    rec = {"belt_id": a.belt_id, "bin_start": pd.Timestamp(a.bin_start_ns, tz="UTC"),
-           "t_first": pd.Timestamp(a.t_first, tz="UTC"), "t_last": pd.Timestamp(a.t_last, tz="UTC"),
+    times = (a.bin_start_ns, a.t_first, a.t_last) if as_ns else (pd.Timestamp(t, tz="UTC") for t in
+                                                                  (a.bin_start_ns, a.t_first, a.t_last))
+    rec = {"belt_id": a.belt_id, **dict(zip(_TIMES, times)),
            "n_windows": acc.accepted, "n_rejects": acc.rejected, "n_out_of_domain": acc.out_of_domain}
     n = acc.deviations.n_windows
     for j, name in enumerate(OBSERVABLES):
@@ -181,3 +186,12 @@ def bin_record(a: BinAssessment) -> dict:
         "alert_level": LEVELS[a.level], "cause": a.cause,
     })
     return rec
+
+
+def bins_frame(records: list[dict]) -> pd.DataFrame:
+    """The bins frame of rows :func:`bin_record` made with ``as_ns`` (times made timestamps, UTC, ns)."""
+    frame = pd.DataFrame(records)
+    for name in _TIMES:
+        if name in frame.columns:
+            frame[name] = pd.to_datetime(frame[name], unit="ns", utc=True)
+    return frame

@@ -52,10 +52,11 @@ def test_all_bins_of_a_batch_at_once_sum_as_bin_by_bin_to_the_last_bit():
     rng = np.random.default_rng(7)
     n = 400
     batch = _random_batch(rng, n)
-    bins = np.array([0, 1, 3, 4, 6, 9])
-    window_counts = np.array([0, 9, 1, 200, 150, 40])  # a bin of rejects alone, a single window, over 128
+    bins = np.array([0, 1, 3, 4, 6, 9, 10, 11])
+    # a bin of rejects alone, a single window, over 128, equal counts
+    window_counts = np.array([0, 9, 1, 150, 150, 40, 9, 41])
     reject_start = np.sort(rng.integers(0, 40 * 10**9, 5))
-    reject_counts = np.array([2, 0, 0, 1, 0, 2])
+    reject_counts = np.array([2, 0, 0, 1, 0, 2, 0, 0])
     reject_end = reject_start + 10**9
     fast = batch.accumulators(bins, window_counts, reject_start, reject_end, reject_counts)
     w_hi, r_hi = np.cumsum(window_counts), np.cumsum(reject_counts)
