@@ -292,7 +292,8 @@ def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, c
     DriftState, DriftStep
     """
     s, t = float(contrasts[0]), float(contrasts[1])
-    (v00, v01), (_, v11) = ((float(a), float(b)) for a, b in contrast_covariance)
+    (v00, v01), (_, v11) = contrast_covariance
+    v00, v01, v11 = float(v00), float(v01), float(v11)
     se, t_se = math.sqrt(v00), math.sqrt(v11)
     z = s / se
     c = parameters.clip
@@ -307,8 +308,9 @@ def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, c
                     else _NO_CHANGE)
     lam = parameters.ewma_lambda
     keep, keep2, lam2 = 1 - lam, (1 - lam) ** 2, lam**2
-    ewma = tuple(keep * e + lam * float(r) for e, r in zip(state.ewma, residual))
-    ewma_cov = tuple(keep2 * e + lam2 * float(v) for e, v in zip(state.ewma_covariance, (v for row in covariance for v in row)))
+    ewma = tuple([keep * e + lam * float(r) for e, r in zip(state.ewma, residual)])
+    flat = [v for row in covariance for v in row]
+    ewma_cov = tuple([keep2 * e + lam2 * float(v) for e, v in zip(state.ewma_covariance, flat)])
     new = DriftState(soft, stiff, soft_change, stiff_change, ewma, ewma_cov, state.n_bins + 1)
     return new, DriftStep(z, s, se, t, t_se)
 

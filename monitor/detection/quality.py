@@ -155,16 +155,18 @@ def assess_data_quality(recent: tuple[BinCounts, ...], reference_reject_fraction
     Rejects and noise are pooled over the last ``pooling_bins`` bins; the missing fraction is
     estimated from all of ``recent`` when it holds at least 5 bins (unknown otherwise).
     """
-    pooled = recent[-parameters.pooling_bins:]
-    n_noise = sum(c.noise_count for c in pooled)
-    noise_ratio = math.exp(sum(c.log_noise_sum for c in pooled) / n_noise) if n_noise else None
+    n_noise = log_noise = accepted = rejected = 0  # summed in order, as sum() would
+    for c in recent[-parameters.pooling_bins:]:
+        n_noise += c.noise_count
+        log_noise += c.log_noise_sum
+        accepted += c.accepted
+        rejected += c.rejected
+    noise_ratio = math.exp(log_noise / n_noise) if n_noise else None
     missing = None
     if len(recent) >= _FEWEST_BINS_FOR_GAPS:
         bins = [c.bin for c in recent]
         expected = (bins[-1] - bins[0]) / _median([b - a for a, b in zip(bins, bins[1:])])
         missing = max(0.0, 1.0 - (len(recent) - 1) / expected)
-    accepted = sum(c.accepted for c in pooled)
-    rejected = sum(c.rejected for c in pooled)
     reject_fraction = rejected / max(accepted + rejected, 1)
     score, parts = data_quality_score(reject_fraction, reference_reject_fraction, noise_ratio, missing, parameters)
     return DataQuality(score, parts, reject_fraction)
