@@ -15,7 +15,7 @@ one), cases with a spurious extra effect, the median held-out gap shrink; then t
 the paired cases. Targets: named right >= 95 %, no spurious extra effect (none on clean data),
 median shrink >= 85 %.
 
-Run: ``python -m benchmarks.bench_discovery_forms [--quick] [--jobs N]``.
+Run: ``python -m benchmarks.bench_discovery_forms [--quick] [--jobs N] [--seed S]``.
 """
 from __future__ import annotations
 
@@ -39,10 +39,15 @@ PAIRS = (
 )
 
 
-def cases(quick: bool) -> list[dict]:
+#: First seed of the cases (``--seed``): another one draws new noise, runs of the random walk,
+#: step times, skew signs and spectra, a check that the figures are not those of one draw.
+FIRST_SEED = 7000
+
+
+def cases(quick: bool, first_seed: int = FIRST_SEED) -> list[dict]:
     """The seeded cases: ``{"hidden": {effect: (form, magnitude)}, "level", "seed"}``."""
     levels = (1,) if quick else (0, 1, 2)
-    out, seed = [], 7000
+    out, seed = [], first_seed
     for effect, forms in FORM_TYPICAL_MAGNITUDES.items():
         for form, magnitudes in forms.items():
             for level in levels:
@@ -125,8 +130,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the medium magnitude only")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--seed", type=int, default=FIRST_SEED, help=f"first seed of the cases (default {FIRST_SEED})")
     args = parser.parse_args(argv)
-    todo = cases(args.quick)
+    todo = cases(args.quick, args.seed)
     start = time.perf_counter()
     results = map_cases(run_case, todo, args.jobs)
     summarise(results)

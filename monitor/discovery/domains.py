@@ -108,6 +108,10 @@ class TimeDomain:
         """The effect's richer forms within its family (:meth:`Effect.time_refinements`)."""
         return effect.time_refinements(self.problem)
 
+    def alternatives(self, effect: Effect) -> tuple[Effect, ...]:
+        """Other forms of the effect's family tried in place of the library's (:meth:`Effect.time_alternatives`)."""
+        return effect.time_alternatives(self.problem)
+
     def fit(self, model, start=None) -> TimeFit:
         """Fit to all runs; the initial-state columns settled where the fit ends (:class:`TimeModel`)."""
         fit = fit_time_model(self.problem, model, self.all, start=start)
@@ -231,6 +235,10 @@ class SweepDomain:
         return effect.sweep_applicable(self.problem)
 
     def refinements(self, effect: Effect) -> tuple[Effect, ...]:
+        """None: a sweep's effects keep the forms of the library."""
+        return ()
+
+    def alternatives(self, effect: Effect) -> tuple[Effect, ...]:
         """None: a sweep's effects keep the forms of the library."""
         return ()
 

@@ -73,8 +73,8 @@ class PinnedEffect(Effect):
     def time_parameters(self, problem) -> tuple[Nonlinear, ...]:
         return self.pinned_parameters
 
-    def time_shift_s(self, theta) -> float:
-        return self.inner.time_shift_s(theta)
+    def time_shift_s(self, problem, run, theta) -> float:
+        return self.inner.time_shift_s(problem, run, theta)
 
     def relaxation_factor(self, problem, run, theta):
         return self.inner.relaxation_factor(problem, run, theta)

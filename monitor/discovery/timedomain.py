@@ -191,7 +191,7 @@ class TimeModel:
 
     def _terms(self, problem: TimeProblem, run: RunData, theta: Mapping[str, float]):
         """The run's rubber terms and its delay."""
-        skew = float(sum(e.time_shift_s(theta) for e in self.effects))
+        skew = float(sum(e.time_shift_s(problem, run, theta) for e in self.effects))
         tau_factor = float(np.prod([e.relaxation_factor(problem, run, theta) for e in self.effects]))
         terms = list(self.base.rubber_terms(problem, run, theta, skew, tau_factor))
         for effect in self.effects:

@@ -12,7 +12,10 @@ data on held-out runs or temperatures, and then repeatedly
 2. fits the current model extended by each remaining candidate to all data, then, in order of
    their gap on that fit (a lower bound of the held-out gap), in every cross-validation fold,
    and scores its held-out gap and test statistic; a candidate whose lower bound shows it
-   cannot win is set aside unrefitted (:mod:`monitor.discovery.pruning`);
+   cannot win is set aside unrefitted (:mod:`monitor.discovery.pruning`); a candidate whose
+   library form is not significant is also tried in its alternative forms
+   (:meth:`Effect.time_alternatives <monitor.discovery.effects.Effect.time_alternatives>`), and
+   scored in the best of them;
 3. ranks the candidates by held-out gap; adds the best one only when its improvement is
    significant (:mod:`monitor.discovery.evidence`: a test against chance **and** a material
    reduction). Parsimony breaks near ties: a significant candidate with fewer parameters is
@@ -44,7 +47,7 @@ formats it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 from threadpoolctl import threadpool_limits
@@ -52,9 +55,10 @@ from threadpoolctl import threadpool_limits
 from monitor.discovery.data import SweepRecord, TimeSeriesRecord
 from monitor.discovery.domains import SweepDomain, TimeDomain
 from monitor.discovery.effects import LIBRARY, Effect
-from monitor.discovery.evidence import Comparison, GapEstimate, skew_phase_evidence
+from monitor.discovery.evidence import GapEstimate, skew_phase_evidence
 from monitor.discovery.fitting import ParameterEstimates
 from monitor.discovery.model import DiscoveredModel
+from monitor.discovery.outcome import CandidateScore, DiscoveryResult, Step
 from monitor.discovery.pruning import cannot_win, nothing_to_explain
 from monitor.discovery.sweep import SweepFit, SweepModel
 from monitor.discovery.timedomain import TimeFit, TimeModel
@@ -71,197 +75,6 @@ SIGNATURE_SCREEN = 3.0
 MAX_FITTED = 5
 #: Held-out z below which the best candidate does not beat a simpler one (parsimony).
 Z_TIE = 2.0
-
-
-@dataclass(frozen=True)
-class CandidateScore:
-    """How one candidate did at one step (on held-out data).
-
-    ``gap`` and ``comparison`` are ``None`` for a candidate screened out by its signature, or
-    set aside because it cannot win (:mod:`monitor.discovery.pruning`; ``note`` says why).
-    """
-
-    name: str
-    signature: float
-    gap: float | None = None
-    comparison: Comparison | None = None
-    note: str = ""
-
-    @property
-    def significant(self) -> bool:
-        return self.comparison is not None and self.comparison.significant
-
-    def as_dict(self) -> dict:
-        out = {"name": self.name, "signature_F": float(self.signature), "fitted": self.comparison is not None}
-        if self.comparison is not None:
-            out.update(gap=float(self.gap), **self.comparison.as_dict())
-        if self.note:
-            out["note"] = self.note
-        return out
-
-
-@dataclass(frozen=True)
-class Step:
-    """One effect added, refined or removed: the evidence and the refitted parameters.
-
-    Attributes
-    ----------
-    effect : str
-    gap_before, gap_after : float
-        Held-out gap of the model before and after the step.
-    comparison : Comparison
-        Added: the significance test that admitted it. Refined: the same test of the richer
-        form against the form before. Removed: the test of adding it back to the model without
-        it, which it no longer passes.
-    candidates : tuple of CandidateScore
-        Every candidate tried at this step, best first (added); the richer forms tried, the
-        one kept first (refined); none for a removal.
-    parameters : tuple of dict
-        ``{"name", "value", "standard_error"}`` of the model after the step, refitted on all data.
-    action : str
-        ``"added"``, ``"refined"`` or ``"removed"``.
-    rival : dict, optional
-        Added: the nearest rival fitted in its place (module notes): ``effect``, ``fitted`` (how),
-        ``gap_effect``, ``gap_rival``, ``difference`` (of their squares), ``standard_error``,
-        ``z``; ``effect`` ``None`` with ``why`` when no rival applies.
-    phase : dict, optional
-        A channel skew's phase evidence: ``frequency_Hz``, ``before_rad`` (the residual's phase
-        error before it is added), ``skew_rad`` (what the fitted skew gives), ``after_rad`` and
-        ``rival_rad`` (what the model with it, and with its rival in its place, leave),
-        ``skew_s``, ``skew_from_phase_s`` (the delay of the line through ``before_rad``) and
-        RMS values (``rms_before_about_line_rad``: about that line).
-    form : str
-        The effect's form after the step (:attr:`Effect.form <monitor.discovery.effects.Effect.form>`).
-    """
-
-    effect: str
-    gap_before: float
-    gap_after: float
-    comparison: Comparison
-    candidates: tuple[CandidateScore, ...]
-    parameters: tuple[dict, ...]
-    action: str = "added"
-    rival: dict | None = None
-    phase: dict | None = None
-    form: str = ""
-
-    def as_dict(self) -> dict:
-        out = {
-            "effect": self.effect,
-            "action": self.action,
-            "form": self.form,
-            "gap_before": float(self.gap_before),
-            "gap_after": float(self.gap_after),
-            "evidence": {**self.comparison.as_dict(), "candidates": [c.as_dict() for c in self.candidates]},
-            "parameters": [dict(p) for p in self.parameters],
-        }
-        if self.rival is not None:
-            out["evidence"]["rival"] = dict(self.rival)
-        if self.phase is not None:
-            out["evidence"]["phase_against_frequency"] = dict(self.phase)
-        return out
-
-
-@dataclass(frozen=True)
-class DiscoveryResult:
-    """What the workflow found.
-
-    Attributes
-    ----------
-    domain : str
-        ``"time"`` (a recording) or ``"sweep"``.
-    effects : tuple of str
-        Effects added and kept, in the order added; empty when the base model explains the data.
-    gap_before, gap_after : float
-        Held-out gap of the base and of the final model.
-    mean_square_before, mean_square_after : float
-        Their squares before clipping at zero (for a recording, slightly negative when a model
-        explains everything but the noise).
-    gap_metric : dict
-        Name, unit and definition of the gap, with the groups held out.
-    steps : tuple of Step
-        The path: every effect added, refined and removed, in order.
-    rejected : tuple of CandidateScore
-        Candidates of the last round, none significant.
-    not_applicable : dict
-        ``{effect: reason}`` for candidates the data cannot reveal.
-    rejected_runs : dict
-        ``{run id: reason}`` for runs left out (no load cycle to fit).
-    base : str
-    base_parameters : tuple of dict
-    noise : dict
-        Noise of the force channel by run id (N, one level for a recording), or the final
-        model's relative residual on all data (sweeps).
-    heldout_before, heldout_after : dict
-        Held-out residuals per group (N for recordings, relative for sweeps) of the base and
-        of the final model, for the report's plots.
-    groups : dict
-        ``{group index: label}`` (run id or temperature).
-    group_times : dict
-        ``{group index: sample times from the start of the run or block, s}`` (recordings;
-        empty for sweeps), for the report's plots.
-    diagnostics_before, diagnostics_after : dict
-        Residual diagnostics (:mod:`monitor.discovery.diagnostics`).
-    source : str
-    model : DiscoveredModel
-        The final model: the base, the effects it started with and those added, fitted to all
-        the data (``model.json``, :mod:`monitor.discovery.model`).
-    started_from : DiscoveredModel, optional
-        The model the search started from (``Discovery(start=...)``): its effects were not
-        offered again, and ``gap_before`` is its held-out gap on this data.
-    """
-
-    domain: str
-    effects: tuple[str, ...]
-    gap_before: float
-    gap_after: float
-    mean_square_before: float
-    mean_square_after: float
-    gap_metric: dict
-    steps: tuple[Step, ...]
-    rejected: tuple[CandidateScore, ...]
-    not_applicable: dict
-    rejected_runs: dict
-    base: str
-    base_parameters: tuple[dict, ...]
-    noise: dict
-    heldout_before: dict = field(repr=False)
-    heldout_after: dict = field(repr=False)
-    groups: dict = field(repr=False)
-    group_times: dict = field(repr=False)
-    diagnostics_before: dict = field(repr=False)
-    diagnostics_after: dict = field(repr=False)
-    source: str = ""
-    model: DiscoveredModel | None = field(default=None, repr=False)
-    started_from: DiscoveredModel | None = field(default=None, repr=False)
-
-    @property
-    def gap_shrink(self) -> float:
-        """``1 - gap_after / gap_before`` (0 when nothing was found)."""
-        return float(1.0 - self.gap_after / self.gap_before) if self.gap_before > 0 else 0.0
-
-    def as_dict(self) -> dict:
-        """The contract's ``discovery.json`` (plus context keys)."""
-        return {
-            "effects": list(self.effects),
-            "gap_before": float(self.gap_before),
-            "gap_after": float(self.gap_after),
-            "gap_metric": dict(self.gap_metric),
-            "steps": [s.as_dict() for s in self.steps],
-            "removed": [s.effect for s in self.steps if s.action == "removed"],
-            "domain": self.domain,
-            "source": self.source,
-            "base_model": self.base,
-            "base_parameters": [dict(p) for p in self.base_parameters],
-            "rejected_candidates": [c.as_dict() for c in self.rejected],
-            "not_applicable": dict(self.not_applicable),
-            "rejected_runs": dict(self.rejected_runs),
-            "noise": {str(k): float(v) for k, v in self.noise.items()},
-            "model_effects": list(self.model.effects) if self.model is not None else list(self.effects),
-            "started_from": None if self.started_from is None else {
-                "effects": list(self.started_from.effects), "source": self.started_from.source,
-                "base": self.started_from.base_name},
-        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -374,7 +187,20 @@ class Discovery:
             ext_res = domain.heldout(extended, ext_full)
             ext_gap = domain.gap(ext_res)
             score = CandidateScore(effect.name, signature, ext_gap.gap, domain.compare(residuals, ext_res, gap, ext_gap, ext_full))
-            trials.append(Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap))
+            trial = Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap)
+            for other in (() if score.significant else domain.alternatives(effect)):
+                alt_model = model.with_effect(other)
+                alt_full = domain.fit(alt_model, start=full.theta)
+                alt_res = domain.heldout(alt_model, alt_full)
+                alt_gap = domain.gap(alt_res)
+                alt_score = CandidateScore(effect.name, signature, alt_gap.gap,
+                                           domain.compare(residuals, alt_res, gap, alt_gap, alt_full),
+                                           note=f"in its form {other.form}, in place of the library's (held-out gap "
+                                                f"{ext_gap.gap:.3g}, not significant)")
+                if alt_score.significant or alt_gap.mean_square < trial.mean_square:
+                    trial = Trial(effect=other, score=alt_score, model=alt_model, fit=alt_full, residuals=alt_res,
+                                  gap=alt_gap)
+            trials.append(trial)
         return trials, screened, set_aside
 
     @staticmethod
@@ -391,11 +217,11 @@ class Discovery:
             how, rival_residuals, rival_gap = "already in the model: the model before this step", residuals, gap
         else:
             trial = next((t for t in others if t.effect.name == name), None)
-            effect = next((c for c in candidates if c.name == name and c is not best.effect), None)
+            effect = next((c for c in candidates if c.name == name and c.name != best.effect.name), None)
             if trial is None and effect is None and others:
                 trial = others[0]
             if trial is None and effect is None:
-                effect = next((c for c in candidates if c is not best.effect), None)
+                effect = next((c for c in candidates if c.name != best.effect.name), None)
             if trial is None and effect is None:
                 return {"effect": None, "why": "no other candidate applies to this data"}, residuals, None
             if trial is None:
@@ -514,21 +340,37 @@ class Discovery:
                 break
             rival, rival_residuals, rival_trial = self._rival(domain, model, full, residuals, gap, best, trials,
                                                               candidates, scores)
+            other = rival_trial
             if (rival_trial is not None and rival_trial.score.significant and rival["z"] is not None
                     and rival["z"] < -Z_TIE):
                 # fitted in its place, the rival does better: it is added instead, told from the first choice
-                first, best = best, rival_trial
-                rival = {"effect": first.effect.name, "fitted": f"first chosen; {best.effect.name} in its place does "
-                         "better", **domain.difference(first.residuals, best.residuals, first.gap, best.gap, best.fit)}
-                rival_residuals = first.residuals
+                other, best = best, rival_trial
+                rival = {"effect": other.effect.name, "fitted": f"first chosen; {best.effect.name} in its place does "
+                         "better", **domain.difference(other.residuals, best.residuals, other.gap, best.gap, best.fit)}
+                rival_residuals = other.residuals
                 scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
+            path = self._refine(domain, model, best)
+            if other is not None and other.score.significant:
+                other_path = self._refine(domain, model, other)
+                if other_path:
+                    mine, theirs = (path[-1][0] if path else best), other_path[-1][0]
+                    rival["richest_forms"] = _richest(domain, mine, theirs)
+                    if rival["richest_forms"]["z"] is not None and rival["richest_forms"]["z"] < -Z_TIE:
+                        # in the richest forms held-out data keep, the rival does better: it is added instead
+                        other, best, path = best, other, other_path
+                        rival = {"effect": other.effect.name, "fitted": f"first chosen; {best.effect.name} in its place "
+                                 "does better in the richest forms held-out data keep of each",
+                                 **domain.difference(other.residuals, best.residuals, other.gap, best.gap, best.fit),
+                                 "richest_forms": _richest(domain, theirs, mine)}
+                        rival_residuals = other.residuals
+                        scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
             phase = None
             if best.effect.name == "channel_time_skew":
                 phase = skew_phase_evidence(domain, residuals, best.residuals, rival_residuals, best.fit.theta["skew_s"])
             steps.append(Step(best.effect.name, gap.gap, best.gap.gap, best.score.comparison, scores,
                               estimated(best.fit).rows, rival=rival, phase=phase, form=best.effect.form))
-            candidates = [c for c in candidates if c is not best.effect]
-            for richer, tried in self._refine(domain, model, best):
+            candidates = [c for c in candidates if c.name != best.effect.name]
+            for richer, tried in path:
                 steps.append(Step(richer.effect.name, best.gap.gap, richer.gap.gap, richer.score.comparison, tried,
                                   estimated(richer.fit).rows, action="refined", form=richer.effect.form))
                 best = richer
@@ -566,3 +408,9 @@ class Discovery:
             started_from=start,
         )
 
+
+def _richest(domain, effect: Trial, rival: Trial) -> dict:
+    """An effect told from its rival, each in the richest form held-out data keep: the forms and
+    the difference of their held-out gaps' squares (:func:`monitor.discovery.evidence.gap_difference`)."""
+    return {"effect_form": effect.effect.form, "rival_form": rival.effect.form,
+            **domain.difference(rival.residuals, effect.residuals, rival.gap, effect.gap, effect.fit)}

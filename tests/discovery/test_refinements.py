@@ -122,5 +122,49 @@ def test_every_richer_form_is_stored_and_restored_by_its_settings(clean, effect)
         assert richer.name == effect.name and richer.form != effect.form
         settings = richer.time_settings(problem)
         restored = effect_by_name(effect.name).configured(json.loads(json.dumps(settings)))
-        assert repr(restored) == repr(richer)
+        assert restored.time_settings(problem) == settings
         assert [p.name for p in restored.time_parameters(problem)] == [p.name for p in richer.time_parameters(problem)]
+
+
+def test_the_local_drift_holds_a_line_exactly_and_is_one_at_its_knot():
+    from monitor.discovery.effects.forces import _linear_pieces
+
+    knots = np.array([100.0, 250.0, 400.0, 900.0])
+    t = np.linspace(0.0, 1200.0, 241)
+    pieces = np.column_stack(_linear_pieces(t, knots))
+    np.testing.assert_allclose(pieces.sum(axis=1), 1.0, rtol=0, atol=1e-12)
+    # a line a + b t is held exactly by its values at the knots, beyond the end knots too
+    np.testing.assert_allclose(pieces @ (3.0 - 0.01 * knots), 3.0 - 0.01 * t, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.column_stack(_linear_pieces(knots, knots)), np.eye(knots.size), atol=1e-12)
+
+
+def test_a_drifting_delay_is_the_constant_one_at_the_recording_middle(clean):
+    from monitor.discovery.effects import ChannelTimeSkew
+
+    problem = TimeProblem(clean)
+    drifting = ChannelTimeSkew(drifting=True)
+    t0, t1 = problem.time_span_s
+    theta = {"skew_s": 0.01, "skew_drift_s": 0.004}
+    shifts = []
+    for run in problem.runs:
+        u = (run.t_s[0] + run.t_s[-1] - t0 - t1) / (t1 - t0)
+        shifts.append(drifting.time_shift_s(problem, run, theta))
+        assert shifts[-1] == pytest.approx(0.01 + 0.004 * u, rel=1e-12)
+        assert ChannelTimeSkew().time_shift_s(problem, run, theta) == 0.01
+    assert shifts == sorted(shifts)  # later runs, later force
+
+
+OUT_OF_FAMILY = [("channel_time_skew", "clock_drift", 0.02), ("cyclic_softening", "strain_travel", 0.08),
+                 ("sensor_offset_drift", "random_walk", 40.0), ("coulomb_friction", "stribeck", 12.0)]
+
+
+@pytest.mark.parametrize("effect, form, magnitude", OUT_OF_FAMILY, ids=[f for _, f, _ in OUT_OF_FAMILY])
+def test_an_effect_in_a_form_the_library_lacks_is_named_alone_and_mostly_explained(effect, form, magnitude):
+    """Forms from the independent generator (no library formula): without the richer forms the
+    first three named a spurious extra effect or nothing, and the fourth kept a fifth of its gap."""
+    from monitor.datasets.out_of_family import simulate_out_of_family
+
+    case = simulate_out_of_family(effect, form, magnitude, noise_N=NOISE_N, seed=7050)
+    result = Discovery().fit(case.record)
+    assert result.effects == (effect,)
+    assert result.gap_after < 0.35 * result.gap_before

@@ -62,6 +62,12 @@ class Effect:
             raise ValueError(f"{self.name} takes no settings, got {', '.join(sorted(settings))}")
         return self
 
+    def _check_settings(self, settings: Mapping, allowed: set[str]) -> None:
+        """Refuse settings this effect does not take, in one line."""
+        unknown = set(settings) - allowed
+        if unknown:
+            raise ValueError(f"{self.name} takes the settings {', '.join(sorted(allowed))}, got {', '.join(sorted(unknown))}")
+
     @property
     def form(self) -> str:
         """The form of the extension in a recording, in a few words."""
@@ -79,6 +85,12 @@ class Effect:
         """
         return ()
 
+    def time_alternatives(self, problem) -> tuple["Effect", ...]:
+        """Other forms of the family, tried in the search in place of the library's when it does
+        not lower the held-out gap significantly (a form that predicts held-out data where the
+        library's cannot); ``()`` for most effects."""
+        return ()
+
     # -- time domain -------------------------------------------------------------------
     def time_applicable(self, problem) -> str | None:
         """``None`` when a recording like ``problem`` can reveal the effect, else the reason."""
@@ -88,8 +100,8 @@ class Effect:
         """The extension's nonlinear parameters (its linear ones are its columns' coefficients)."""
         return ()
 
-    def time_shift_s(self, theta: Mapping[str, float]) -> float:
-        """Delay of the force channel: the model is driven by ``x(t - shift)``."""
+    def time_shift_s(self, problem, run, theta: Mapping[str, float]) -> float:
+        """Delay of the force channel in the run: the model is driven by ``x(t - shift)``."""
         return 0.0
 
     def relaxation_factor(self, problem, run, theta) -> float:

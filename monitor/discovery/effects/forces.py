@@ -45,9 +45,7 @@ class StiffeningNonlinearity(Effect):
         return {"degree": self.degree} if self.degree != 3 else {}
 
     def configured(self, settings: Mapping) -> "StiffeningNonlinearity":
-        unknown = set(settings) - {"degree"}
-        if unknown:
-            raise ValueError(f"{self.name} takes the setting degree, got {', '.join(sorted(unknown))}")
+        self._check_settings(settings, {"degree"})
         return StiffeningNonlinearity(int(settings["degree"])) if "degree" in settings else self
 
     def time_refinements(self, problem):
@@ -73,7 +71,7 @@ class CoulombFriction(Effect):
     meaning = "a force of constant magnitude opposing the velocity"
     signature = "a step at every velocity reversal: odd harmonics, a square wave in phase with the velocity"
     #: Most knots of the speed-dependent magnitude besides zero.
-    MAX_KNOTS = 4
+    MAX_KNOTS = 6
 
     def __init__(self, speed_knots_mm_s: tuple[float, ...] = (), load: bool = False):
         #: Knots of the magnitude besides zero, increasing (``()``: a magnitude constant in speed).
@@ -103,9 +101,7 @@ class CoulombFriction(Effect):
             {"load": True} if self.load else {})
 
     def configured(self, settings: Mapping) -> "CoulombFriction":
-        unknown = set(settings) - {"speed_knots_mm_s", "load"}
-        if unknown:
-            raise ValueError(f"{self.name} takes the settings speed_knots_mm_s and load, got {', '.join(sorted(unknown))}")
+        self._check_settings(settings, {"speed_knots_mm_s", "load"})
         return CoulombFriction(tuple(settings.get("speed_knots_mm_s", self.speed_knots_mm_s)),
                                bool(settings.get("load", self.load)))
 
@@ -130,7 +126,9 @@ class CoulombFriction(Effect):
 class ChannelTimeSkew(Effect):
     """Force and displacement channels offset in time: the force is recorded ``skew`` late.
 
-    Time domain: the model is driven by ``x(t - skew)``. Sweep: ``E* -> E* exp(-i w skew)``.
+    Time domain: the model is driven by ``x(t - skew)``; within the family, a delay that
+    drifts over the recording (clocks that run apart), ``skew + d u`` with ``u`` the run's
+    middle on the recording's time axis scaled to ``[-1, 1]``. Sweep: ``E* -> E* exp(-i w skew)``.
     """
 
     name = "channel_time_skew"
@@ -138,15 +136,43 @@ class ChannelTimeSkew(Effect):
     signature = "a phase error growing in proportion to frequency"
     rival = "frequency_dependence"
 
+    def __init__(self, drifting: bool = False):
+        #: Whether the delay drifts over the recording.
+        self.drifting = bool(drifting)
+
+    def __repr__(self) -> str:
+        return "ChannelTimeSkew(drifting=True)" if self.drifting else "ChannelTimeSkew()"
+
+    @property
+    def form(self) -> str:
+        return "x(t - skew - d u), a delay drifting over the recording" if self.drifting else "x(t - skew), a constant delay"
+
+    def time_settings(self, problem) -> dict:
+        return {"drifting": True} if self.drifting else {}
+
+    def configured(self, settings: Mapping) -> "ChannelTimeSkew":
+        self._check_settings(settings, {"drifting"})
+        return ChannelTimeSkew(bool(settings["drifting"])) if "drifting" in settings else self
+
+    def time_refinements(self, problem):
+        return () if self.drifting or len(problem.runs) < 3 else (ChannelTimeSkew(drifting=True),)
+
     def _limit(self, frequency_Hz) -> float:
         return 0.25 / float(np.max(frequency_Hz))
 
     def time_parameters(self, problem):
         lim = self._limit(problem.frequencies_Hz)
-        return (Nonlinear("skew_s", 0.0, -lim, lim, grid=tuple(lim * np.array([-0.2, -0.02, 0.0, 0.02, 0.2]))),)
+        params = (Nonlinear("skew_s", 0.0, -lim, lim, grid=tuple(lim * np.array([-0.2, -0.02, 0.0, 0.02, 0.2]))),)
+        if self.drifting:
+            params += (Nonlinear("skew_drift_s", 0.0, -lim, lim, grid=(0.0,)),)
+        return params
 
-    def time_shift_s(self, theta) -> float:
-        return float(theta["skew_s"])
+    def time_shift_s(self, problem, run, theta) -> float:
+        if not self.drifting:
+            return float(theta["skew_s"])
+        t0, t1 = problem.time_span_s
+        u = 2 * (0.5 * (run.t_s[0] + run.t_s[-1]) - t0) / max(t1 - t0, 1e-9) - 1
+        return float(theta["skew_s"] + theta["skew_drift_s"] * u)
 
     def sweep_applicable(self, problem) -> str | None:
         return None
@@ -163,9 +189,14 @@ class SensorOffsetDrift(Effect):
     """The force zero drifts slowly: ``+ sum_k d_k P_k(u)``, Legendre polynomials of the
     recording time ``u`` in ``[-1, 1]``, degree up to 3 (at most the number of runs less 3).
     A held-out run's drift is interpolated (or, for the first and last run, extrapolated) from
-    the others: a higher degree fits better but predicts held-out runs worse. Within the
-    family, degrees up to :data:`MAX_DEGREE` (at most the number of runs less 3), each kept only
-    when held-out runs show it.
+    the others: a higher degree fits better but predicts held-out runs worse.
+
+    Within the family (each kept only when held-out runs show it): degrees up to
+    :data:`MAX_DEGREE` (at most the number of runs less 3); a settling term
+    ``c exp(-(t - t_0) / tau)`` (a warm-up); a step ``c H(t - t_step)`` in one of the rests
+    between runs (a zero that jumps); and a local form, piecewise linear in time between knots
+    in the middle of the rests (linear beyond the first and last), in place of the polynomial:
+    a held-out run's drift is then the line between its neighbours' (a wandering zero).
     """
 
     #: Highest degree of the richer forms.
@@ -175,42 +206,114 @@ class SensorOffsetDrift(Effect):
     meaning = "the force zero drifts slowly"
     signature = "a slow residual that follows the recording time, not the load cycles"
 
-    def __init__(self, degree: int | None = None):
-        #: Degree of the drift polynomial (``None``: from the number of runs).
+    def __init__(self, degree: int | None = None, settling: bool = False, step: bool = False,
+                 knots_s: tuple[float, ...] = ()):
+        #: Degree of the drift polynomial (``None``: from the number of runs; not used with knots).
         self.degree = degree
+        #: Whether a settling (exponential) term is added.
+        self.settling = bool(settling)
+        #: Whether a step in a rest between runs is added.
+        self.step = bool(step)
+        #: Knots of the local (piecewise-linear) form, s on the recording's time axis (``()``: a polynomial).
+        knots = tuple(float(k) for k in knots_s)
+        if knots and (len(knots) < 2 or list(knots) != sorted(set(knots))):
+            raise ValueError(f"sensor_offset_drift's knots must be at least two increasing times, got {knots!r}")
+        self.knots_s = knots
 
     def __repr__(self) -> str:
-        return f"SensorOffsetDrift(degree={self.degree})" if self.degree is not None else "SensorOffsetDrift()"
+        args = ([f"degree={self.degree}"] if self.degree is not None and not self.knots_s else []) + (
+            ["settling=True"] if self.settling else []) + (["step=True"] if self.step else []) + (
+            [f"knots_s={self.knots_s}"] if self.knots_s else [])
+        return f"SensorOffsetDrift({', '.join(args)})"
 
     @property
     def form(self) -> str:
-        return "force + Legendre polynomial of the recording time" + (
-            f", degree {self.degree}" if self.degree is not None else "")
+        if self.knots_s:
+            text = f"force + piecewise linear in time, {len(self.knots_s)} knots in the rests"
+        else:
+            text = "force + Legendre polynomial of the recording time" + (
+                f", degree {self.degree}" if self.degree is not None else "")
+        return text + (" + a settling exp(-(t - t0)/tau)" if self.settling else "") + (
+            " + a step in a rest" if self.step else "")
 
     def time_settings(self, problem) -> dict:
-        return {"degree": self._degree(problem)}
+        out = {"knots_s": list(self.knots_s)} if self.knots_s else {"degree": self._degree(problem)}
+        return out | ({"settling": True} if self.settling else {}) | ({"step": True} if self.step else {})
+
+    def _with(self, **changes) -> "SensorOffsetDrift":
+        values = {"degree": self.degree, "settling": self.settling, "step": self.step, "knots_s": self.knots_s} | changes
+        return SensorOffsetDrift(**values)
 
     def time_refinements(self, problem):
-        return tuple(SensorOffsetDrift(d) for d in range(self._degree(problem) + 1,
-                                                         min(self.MAX_DEGREE, len(problem.runs) - 3) + 1))
+        richer = []
+        if not self.knots_s:
+            top = min(self.MAX_DEGREE, len(problem.runs) - 3)
+            richer += [self._with(degree=d) for d in range(self._degree(problem) + 1, top + 1)]
+            rests = _rest_midpoints(problem)
+            if len(rests) >= 2:
+                richer.append(self._with(knots_s=tuple(rests)))
+        if not self.settling:
+            richer.append(self._with(settling=True))
+        if not self.step and _rest_midpoints(problem):
+            richer.append(self._with(step=True))
+        return tuple(richer)
+
+    def time_alternatives(self, problem):
+        """The local form: a polynomial extrapolates a wandering zero badly into the first and
+        last runs held out, where lines between neighbours hold it."""
+        rests = _rest_midpoints(problem)
+        return (self._with(knots_s=tuple(rests)),) if len(rests) >= 2 and not self.knots_s else ()
 
     def configured(self, settings: Mapping) -> "SensorOffsetDrift":
-        unknown = set(settings) - {"degree"}
-        if unknown:
-            raise ValueError(f"{self.name} takes the setting degree, got {', '.join(sorted(unknown))}")
-        return SensorOffsetDrift(int(settings["degree"])) if "degree" in settings else self
+        self._check_settings(settings, {"degree", "settling", "step", "knots_s"})
+        degree = int(settings["degree"]) if "degree" in settings else self.degree
+        return SensorOffsetDrift(degree, bool(settings.get("settling", self.settling)), bool(settings.get("step", self.step)),
+                                 tuple(settings.get("knots_s", self.knots_s)))
 
     def _degree(self, problem) -> int:
         if self.degree is not None:
             return self.degree
         return int(max(0, min(3, len(problem.runs) - 3)))
 
+    def time_parameters(self, problem):
+        t0, t1 = problem.time_span_s
+        span = max(t1 - t0, 1e-9)
+        params = []
+        if self.settling:
+            params.append(Nonlinear("drift_settling_time_s", 0.1 * span, 0.005 * span, span, log=True,
+                                    grid=tuple(span * np.array([0.03, 0.1, 0.3]))))
+        if self.step:
+            rests = _rest_midpoints(problem) or [0.5 * (t0 + t1)]
+            params.append(Nonlinear("drift_step_time_s", rests[len(rests) // 2], t0, t1, grid=tuple(rests)))
+        return tuple(params)
+
     def additive_columns(self, problem, run, strain, strain_rate, theta):
         t0, t1 = problem.time_span_s
-        u = 2 * (run.t_s - t0) / max(t1 - t0, 1e-9) - 1
         out = []
-        for k in range(self._degree(problem) + 1):
-            coef = np.zeros(k + 1)
-            coef[k] = 1.0
-            out.append((f"drift_P{k}_N", legendre.legval(u, coef)))
+        if self.knots_s:
+            out += [(f"drift_knot{j}_N", column) for j, column in enumerate(_linear_pieces(run.t_s, np.array(self.knots_s)))]
+        else:
+            u = 2 * (run.t_s - t0) / max(t1 - t0, 1e-9) - 1
+            for k in range(self._degree(problem) + 1):
+                coef = np.zeros(k + 1)
+                coef[k] = 1.0
+                out.append((f"drift_P{k}_N", legendre.legval(u, coef)))
+        if self.settling:
+            out.append(("drift_settling_N", np.exp(-(run.t_s - t0) / theta["drift_settling_time_s"])))
+        if self.step:
+            out.append(("drift_step_N", (run.t_s > theta["drift_step_time_s"]).astype(float)))
         return out
+
+
+def _rest_midpoints(problem) -> list[float]:
+    """Middle of each gap between consecutive runs (or time blocks), in time order."""
+    spans = sorted((float(r.t_s[0]), float(r.t_s[-1])) for r in problem.runs)
+    return [0.5 * (a[1] + b[0]) for a, b in zip(spans, spans[1:])]
+
+
+def _linear_pieces(t: np.ndarray, knots: np.ndarray) -> list[np.ndarray]:
+    """Columns of the piecewise-linear functions of ``t`` with unit value at one knot and zero at
+    the others, continued linearly beyond the first and last knot (so a line is held exactly)."""
+    i = np.clip(np.searchsorted(knots, t) - 1, 0, knots.size - 2)
+    w = (t - knots[i]) / (knots[i + 1] - knots[i])
+    return [np.where(i == j, 1.0 - w, 0.0) + np.where(i + 1 == j, w, 0.0) for j in range(knots.size)]

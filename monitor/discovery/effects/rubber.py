@@ -67,10 +67,7 @@ class TemperatureDependence(Effect):
         return {"degree": self._degree(problem)}
 
     def configured(self, settings: Mapping) -> "TemperatureDependence":
-        unknown = set(settings) - {"degree", "relaxation_degree"}
-        if unknown:
-            raise ValueError(f"{self.name} takes the settings degree and relaxation_degree, got "
-                             f"{', '.join(sorted(unknown))}")
+        self._check_settings(settings, {"degree", "relaxation_degree"})
         degree = int(settings["degree"]) if "degree" in settings else self.degree
         return TemperatureDependence(degree, int(settings.get("relaxation_degree", self.relaxation_degree)))
 
@@ -181,9 +178,7 @@ class AmplitudeDependence(Effect):
         return {"relaxation": True} if self.relaxation else {}
 
     def configured(self, settings: Mapping) -> "AmplitudeDependence":
-        unknown = set(settings) - {"relaxation"}
-        if unknown:
-            raise ValueError(f"{self.name} takes the setting relaxation, got {', '.join(sorted(unknown))}")
+        self._check_settings(settings, {"relaxation"})
         return AmplitudeDependence(bool(settings["relaxation"])) if "relaxation" in settings else self
 
     def time_refinements(self, problem):
@@ -261,9 +256,7 @@ class FrequencyDependence(Effect):
         return {"branches": self.branches} if self.branches != 1 else {}
 
     def configured(self, settings: Mapping) -> "FrequencyDependence":
-        unknown = set(settings) - {"branches"}
-        if unknown:
-            raise ValueError(f"{self.name} takes the setting branches, got {', '.join(sorted(unknown))}")
+        self._check_settings(settings, {"branches"})
         return FrequencyDependence(int(settings["branches"])) if "branches" in settings else self
 
     def time_refinements(self, problem):
@@ -302,38 +295,44 @@ class CyclicSoftening(Effect):
 
     Time domain: the rubber moduli times ``1 + s exp(-N / N_s)``, ``N`` the cycles since the
     start of the run; ``s`` (the initial excess stiffness) and ``N_s`` fitted. Within the
-    family, ``1 + s exp(-N / N_s) + s_2 exp(-N / N_2)``: two time scales, which follow a
-    power-law, logarithmic or two-stage softening over the cycles of a run.
+    family, two time scales, ``1 + s exp(-N / N_s) + s_2 exp(-N / N_2)`` (a power-law,
+    logarithmic or two-stage softening), and a softening driven by the displacement travelled
+    rather than by the cycles counted: each exponent ``- N / N_j - k S``, ``S = 4 M N`` the
+    travel of the run's sinusoid, so that runs of larger amplitude soften in fewer cycles.
     """
 
     name = "cyclic_softening"
     meaning = "stiffness falls over the first load cycles of a run"
     signature = "a residual in phase with the displacement whose envelope decays over the first cycles of every run"
 
-    def __init__(self, terms: int = 1):
+    def __init__(self, terms: int = 1, travel: bool = False):
         #: Exponential terms of the softening (1 or 2).
         if terms not in (1, 2):
             raise ValueError(f"cyclic_softening has 1 or 2 terms, got {terms!r}")
         self.terms = int(terms)
+        #: Whether the softening also proceeds with the displacement travelled.
+        self.travel = bool(travel)
 
     def __repr__(self) -> str:
-        return f"CyclicSoftening(terms={self.terms})" if self.terms != 1 else "CyclicSoftening()"
+        args = ([f"terms={self.terms}"] if self.terms != 1 else []) + (["travel=True"] if self.travel else [])
+        return f"CyclicSoftening({', '.join(args)})"
 
     @property
     def form(self) -> str:
-        return "moduli x (1 + s exp(-N/N_s))" if self.terms == 1 else "moduli x (1 + s exp(-N/N_s) + s_2 exp(-N/N_2))"
+        decay = "N/N_s - k S" if self.travel else "N/N_s"
+        second = " + s_2 exp(-N/N_2" + (" - k S" if self.travel else "") + ")" if self.terms == 2 else ""
+        return f"moduli x (1 + s exp(-{decay}){second})" + (", S = 4 M N the displacement travelled" if self.travel else "")
 
     def time_settings(self, problem) -> dict:
-        return {"terms": self.terms} if self.terms != 1 else {}
+        return ({"terms": self.terms} if self.terms != 1 else {}) | ({"travel": True} if self.travel else {})
 
     def configured(self, settings: Mapping) -> "CyclicSoftening":
-        unknown = set(settings) - {"terms"}
-        if unknown:
-            raise ValueError(f"{self.name} takes the setting terms, got {', '.join(sorted(unknown))}")
-        return CyclicSoftening(int(settings["terms"])) if "terms" in settings else self
+        self._check_settings(settings, {"terms", "travel"})
+        return CyclicSoftening(int(settings.get("terms", self.terms)), bool(settings.get("travel", self.travel)))
 
     def time_refinements(self, problem):
-        return (CyclicSoftening(2),) if self.terms == 1 else ()
+        richer = [CyclicSoftening(2, self.travel)] if self.terms == 1 else []
+        return tuple(richer + ([] if self.travel else [CyclicSoftening(self.terms, travel=True)]))
 
     def time_applicable(self, problem) -> str | None:
         cycles = [r.cycles[-1] for r in problem.runs]
@@ -342,16 +341,20 @@ class CyclicSoftening(Effect):
         return None
 
     def time_parameters(self, problem):
-        return (
+        params = [
             Nonlinear("initial_excess_stiffness", 0.0, -0.9, 5.0, grid=(-0.05, 0.05)),
             Nonlinear("softening_cycles", 1.0, 0.1, 30.0, log=True, grid=(0.3, 1.0, 3.0, 10.0)),
-        ) + ((
-            Nonlinear("initial_excess_stiffness_2", 0.0, -0.9, 5.0, grid=(-0.05, 0.05)),
-            Nonlinear("softening_cycles_2", 3.0, 0.1, 30.0, log=True, grid=(0.3, 3.0, 10.0)),
-        ) if self.terms == 2 else ())
+        ]
+        if self.terms == 2:
+            params += [Nonlinear("initial_excess_stiffness_2", 0.0, -0.9, 5.0, grid=(-0.05, 0.05)),
+                       Nonlinear("softening_cycles_2", 3.0, 0.1, 30.0, log=True, grid=(0.3, 3.0, 10.0))]
+        if self.travel:
+            params.append(Nonlinear("softening_per_mm_travelled", 0.0, 0.0, 5.0, grid=(0.0, 0.1, 0.5)))
+        return tuple(params)
 
     def stiffness_factor(self, problem, run, theta):
-        factor = 1.0 + theta["initial_excess_stiffness"] * np.exp(-run.cycles / theta["softening_cycles"])
+        travel = theta.get("softening_per_mm_travelled", 0.0) * 4 * run.amplitude_mm * run.cycles
+        factor = 1.0 + theta["initial_excess_stiffness"] * np.exp(-run.cycles / theta["softening_cycles"] - travel)
         if self.terms == 2:
-            factor = factor + theta["initial_excess_stiffness_2"] * np.exp(-run.cycles / theta["softening_cycles_2"])
+            factor = factor + theta["initial_excess_stiffness_2"] * np.exp(-run.cycles / theta["softening_cycles_2"] - travel)
         return factor
