@@ -114,8 +114,8 @@ class EpisodeTracker:
             if self._base is None:
                 ev = self._evidence(item)
                 t_last = iso_utc(t_last_ns)
-                self._base = Alert(self._belt_id, LEVELS[level], cause, iso_utc(t_first_ns), t_last, t_last, 1, risk, True,
-                                   {"raised": ev, "latest": ev})
+                self._base = Alert(self._belt_id, LEVELS[level], cause, iso_utc(t_first_ns), t_last, t_last, 1, risk,
+                                   True, {"raised": ev, "latest": ev})
             else:
                 self._peak = max(self._base.peak_risk if self._extra == 0 else self._peak, risk)
                 self._extra += 1

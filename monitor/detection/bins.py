@@ -234,22 +234,24 @@ def segment_sums(values: np.ndarray, counts) -> np.ndarray:
     counts = np.asarray(counts, np.int64)
     starts = np.cumsum(counts) - counts
     out = np.zeros(len(counts))
-    short = counts < 8
-    for k in range(7):
-        rows = np.flatnonzero(short & (counts > k))
-        out[rows] = out[rows] + values[starts[rows] + k]
-    blocked = np.flatnonzero(~short & (counts <= _PAIRWISE_BLOCK))
+    short = np.flatnonzero(counts < 8)
+    if short.size:
+        n = counts[short]
+        for k in range(int(n.max())):
+            rows = short[n > k]
+            out[rows] = out[rows] + values[starts[rows] + k]
+    blocked = np.flatnonzero((counts >= 8) & (counts <= _PAIRWISE_BLOCK))
     if blocked.size:
         n, lo = counts[blocked], starts[blocked]
-        whole = n - n % 8
+        whole, rest = n - n % 8, n % 8
         partial = values[lo[:, None] + np.arange(8)]
-        for k in range(8, _PAIRWISE_BLOCK, 8):
+        for k in range(8, int(whole.max()), 8):
             rows = np.flatnonzero(whole > k)
             partial[rows] = partial[rows] + values[lo[rows, None] + k + np.arange(8)]
         p = partial.T
         res = ((p[0] + p[1]) + (p[2] + p[3])) + ((p[4] + p[5]) + (p[6] + p[7]))
-        for k in range(7):
-            rows = np.flatnonzero(n % 8 > k)
+        for k in range(int(rest.max())):
+            rows = np.flatnonzero(rest > k)
             res[rows] = res[rows] + values[lo[rows] + whole[rows] + k]
         out[blocked] = 0.0 + res
     for i in np.flatnonzero(counts > _PAIRWISE_BLOCK).tolist():
@@ -268,7 +270,10 @@ def _segment_extreme(ufunc, values: np.ndarray, counts: np.ndarray) -> np.ndarra
 
 
 def _first_last(window_ns, window_counts, reject_ns, reject_counts, ufunc) -> list:
-    """Earliest start (``np.minimum``) or latest end (``np.maximum``) of each bin's windows and rejects (None without any)."""
+    """Earliest start (``np.minimum``) or latest end (``np.maximum``) of each bin's windows and rejects.
+
+    None for a bin without either.
+    """
     out = []
     ends = []
     for values, counts in ((np.asarray(window_ns), window_counts), (np.asarray(reject_ns), reject_counts)):

@@ -19,6 +19,11 @@ steps:
 6. **episodes** (:mod:`monitor.detection.alerts`): an alert episode opens, extends or closes,
    with the evidence of :mod:`monitor.detection.evidence`.
 
+The bins a batch completes are summed at once (:meth:`monitor.detection.bins.BinBatch.accumulators`)
+and committed as one run, each step over all of them where a bin does not depend on the one
+before (pooling, signature contrasts, drift risks, each channel's levels) and bin after bin in
+plain floats where it does: to the last bit what committing them one by one gives.
+
 :class:`Detector` runs it all over windows and rejects frames, one belt at a time, adds
 :data:`monitor.detection.columns.DETECTION_COLUMNS` to the windows and keeps a
 :class:`monitor.detection.state.DetectorState` (small frozen values, JSON via
@@ -239,7 +244,10 @@ def _condition_cause(condition_level: int, diagnosis: Diagnosis | None, previous
 
 
 def _alert_level(condition: int, data_quality: int, domain: int, cause: str | None) -> tuple[int, str | None]:
-    """The alert's level, the highest of the three channels' levels, and its cause: that channel's (the condition's first)."""
+    """The alert's level, the highest of the three channels' levels, and its cause: that channel's.
+
+    The condition channel's cause comes first when it shares the highest level.
+    """
     level = max(condition, data_quality, domain)
     if level == 0:
         return 0, None
