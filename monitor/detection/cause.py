@@ -140,6 +140,12 @@ def classify_cause(change, covariance, direction: str, mean_data_quality: float,
     """
     s, t = (float(v) for v in change)
     s_se, t_se = (float(v) for v in np.sqrt(np.diag(covariance)))
+    return _classify(s, s_se, t, t_se, direction, mean_data_quality, rule, degumming_ratio)
+
+
+def _classify(s: float, s_se: float, t: float, t_se: float, direction: str, mean_data_quality: float,
+              rule: CauseRule, degumming_ratio: float) -> Diagnosis:
+    """:func:`classify_cause` of the stiffness change ``s`` and loss-factor change ``t`` with their standard errors."""
     numbers = (s, s_se, t, t_se, float(degumming_ratio))
     pct = f"stiffness {100 * s:+.3f} % (se {100 * s_se:.3f}), loss factor {100 * t:+.3f} % (se {100 * t_se:.3f})"
     if mean_data_quality >= rule.data_quality_limit:
@@ -212,17 +218,27 @@ def diagnose(drift: DriftState, pooled: PooledBin | None, step: DriftStep | None
         None when there is neither a change under way nor a usable bin.
     """
     change = drift.change
-    estimate = change.estimate() if drift.cusum > 0 else None
-    direction, mean_dq, ratio = drift.direction, change.mean_data_quality, change.degumming_ratio
-    if estimate is None and pooled is not None:
-        estimate = signature_contrasts(pooled.residual, pooled.covariance)
+    if drift.cusum > 0 and change.n_bins:
+        # the change's mean contrasts and their variances (ChangeEvidence.estimate), in plain floats
+        (w_s, w_t), (x_s, x_t) = change.weights, change.weighted_sum
+        s, t, var_s, var_t = x_s / w_s, x_t / w_t, 1.0 / w_s, 1.0 / w_t
+        direction, mean_dq, ratio = drift.direction, change.mean_data_quality, change.degumming_ratio
+    elif pooled is not None:
+        x, V = signature_contrasts(pooled.residual, pooled.covariance)
+        s, t, var_s, var_t = float(x[0]), float(x[1]), float(V[0, 0]), float(V[1, 1])
         direction = "softening" if step.stiffness_change <= 0 else "stiffening"
         mean_dq, ratio = data_quality, degumming_ratio
-    if estimate is None:
+    else:
         return None
     if systematic is None:
         systematic = systematic_covariance(baseline, rule)
-    return classify_cause(estimate[0], estimate[1] + systematic, direction, mean_dq, rule, degumming_ratio=ratio)
+    s_se, t_se = (_sqrt(v) for v in (var_s + float(systematic[0, 0]), var_t + float(systematic[1, 1])))
+    return _classify(s, s_se, t, t_se, direction, mean_dq, rule, ratio)
+
+
+def _sqrt(value: float) -> float:
+    """``float(np.sqrt(value))``: NaN for a negative value (as numpy gives), rather than an error."""
+    return math.sqrt(value) if value >= 0 else math.nan
 
 
 def debonded_fraction(log_change: float, measured_share: float, log_change_se: float = 0.0) -> tuple[float, float]:

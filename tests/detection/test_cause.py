@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from monitor.detection.cause import CauseRule, classify_cause, diagnose, systematic_covariance
-from monitor.detection.deviations import MEAN_CONTRASTS
-from monitor.detection.drift import ChangeEvidence, DriftState
+from monitor.detection.deviations import MEAN_CONTRASTS, PooledBin, signature_contrasts
+from monitor.detection.drift import ChangeEvidence, DriftState, DriftStep
 from monitor.detection.paper_baseline import PaperBaseline
 from tests.detection.signatures import POINTS, ratio_at, signature
 
@@ -72,3 +72,26 @@ def test_a_diagnosis_with_the_systematic_covariance_given_is_the_one_without():
     drift = DriftState(softening=3.0, softening_change=change)
     given = diagnose(drift, None, None, 0.1, 0.9, baseline, rule, systematic=systematic)
     assert given == diagnose(drift, None, None, 0.1, 0.9, baseline, rule) and given.cause == "degumming"
+
+
+def test_a_diagnosis_is_the_classification_of_the_change_or_of_the_bin_with_the_systematic_covariance():
+    baseline, rule = PaperBaseline.from_paper(), CauseRule()
+    systematic = systematic_covariance(baseline, rule)
+    rng = np.random.default_rng(12)
+    for _ in range(50):
+        change = ChangeEvidence()
+        for _ in range(int(rng.integers(1, 6))):
+            a = rng.normal(size=(2, 2))
+            change = change.added(rng.normal(-0.003, 0.002, 2), (a @ a.T + 0.1 * np.eye(2)) * 1e-6, 0.1, "t", 0.9)
+        under_way = DriftState(softening=2.0, softening_change=change)
+        x, V = change.estimate()
+        assert diagnose(under_way, None, None, 0.0, 0.8, baseline, rule) == classify_cause(
+            x, V + systematic, "softening", change.mean_data_quality, rule, degumming_ratio=change.degumming_ratio)
+        a = rng.normal(size=(3, 3))
+        pooled = PooledBin(rng.normal(0, 2e-3, 3), (a @ a.T + 0.1 * np.eye(3)) * 1e-6, np.eye(3) * 1e-7)
+        x, V = signature_contrasts(pooled.residual, pooled.covariance)
+        step = DriftStep(0.0, float(x[0]), 0.0, float(x[1]), 0.0)
+        direction = "softening" if x[0] <= 0 else "stiffening"
+        assert diagnose(DriftState(), pooled, step, 0.3, 0.8, baseline, rule) == classify_cause(
+            x, V + systematic, direction, 0.3, rule, degumming_ratio=0.8)
+    assert diagnose(DriftState(), None, None, 0.0, 0.8, baseline, rule) is None
