@@ -27,6 +27,10 @@ __all__ = ["BinAssessment", "evidence", "bin_record", "bins_frame"]
 _OPERATING = ("amplitude_mm", "frequency_Hz", "temperature_C")
 #: The times of a bin's row.
 _TIMES = ("bin_start", "t_first", "t_last")
+#: The keys of a bin's row for each observable, in the order of the row.
+_OBSERVABLE_KEYS = tuple(tuple(key.format(name) for key in ("dev_{}", "dev_{}_se", "baseline_{}_sd", "baseline_{}",
+                                                            "measured_{}", "ewma_{}", "ewma_{}_se"))
+                         for name in OBSERVABLES)
 
 
 @dataclass(frozen=True)
@@ -157,19 +161,21 @@ def bin_record(a: BinAssessment, *, as_ns: bool = False) -> dict:
     rec = {"belt_id": a.belt_id, **dict(zip(_TIMES, times)),
            "n_windows": acc.accepted, "n_rejects": acc.rejected, "n_out_of_domain": acc.out_of_domain}
     n = acc.deviations.n_windows
-    for j, name in enumerate(OBSERVABLES):
+    if pooled is not None:
+        residual = pooled.residual.tolist()
+        total, base = np.diagonal(pooled.covariance).tolist(), np.diagonal(pooled.baseline_covariance).tolist()
+    for j, keys in enumerate(_OBSERVABLE_KEYS):
+        dev, dev_se, base_sd, base_value, measured, ewma, ewma_se = keys
         if pooled is not None:
-            total = pooled.covariance
-            rec[f"dev_{name}"] = pooled.residual[j]
-            rec[f"dev_{name}_se"] = math.sqrt(total[j, j])
-            rec[f"baseline_{name}_sd"] = math.sqrt(pooled.baseline_covariance[j, j])
-            rec[f"baseline_{name}"] = math.exp(acc.baseline_log_sum[j] / n)
-            rec[f"measured_{name}"] = math.exp(acc.baseline_log_sum[j] / n + pooled.residual[j])
+            rec[dev] = residual[j]
+            rec[dev_se] = math.sqrt(total[j])
+            rec[base_sd] = math.sqrt(base[j])
+            rec[base_value] = math.exp(acc.baseline_log_sum[j] / n)
+            rec[measured] = math.exp(acc.baseline_log_sum[j] / n + residual[j])
         else:
-            for key in ("dev_{}", "dev_{}_se", "baseline_{}_sd", "baseline_{}", "measured_{}"):
-                rec[key.format(name)] = np.nan
-        rec[f"ewma_{name}"] = drift.ewma[j]
-        rec[f"ewma_{name}_se"] = math.sqrt(max(drift.ewma_covariance[4 * j], 0.0))
+            rec[dev] = rec[dev_se] = rec[base_sd] = rec[base_value] = rec[measured] = np.nan
+        rec[ewma] = drift.ewma[j]
+        rec[ewma_se] = math.sqrt(max(drift.ewma_covariance[4 * j], 0.0))
     rec.update({
         "stiffness_change": step.stiffness_change if step else np.nan,
         "stiffness_change_se": step.stiffness_change_se if step else np.nan,

@@ -18,6 +18,7 @@ from monitor.detection.columns import DETECTION_COLUMNS
 from monitor.detection.commissioning import fit_baseline
 from monitor.detection.detector import DetectionParameters, Detector
 from monitor.detection.drift import DriftParameters
+from monitor.detection.observables import OBSERVABLES
 from monitor.detection.state import DetectorState
 from monitor.errors import ConfigError, InputDataError
 from monitor.times import times_ns
@@ -242,6 +243,17 @@ def test_a_baseline_learned_with_other_bins_is_refused(baseline):
 def test_detection_adds_exactly_its_columns(degumming):
     _, data, whole = degumming
     assert list(whole.windows.columns) == list(data.windows.columns) + list(DETECTION_COLUMNS)
+
+
+def test_the_bins_frame_has_its_columns_in_order_and_times_in_utc(degumming):
+    _, _, whole = degumming
+    per_observable = [key.format(name) for name in OBSERVABLES for key in
+                      ("dev_{}", "dev_{}_se", "baseline_{}_sd", "baseline_{}", "measured_{}", "ewma_{}", "ewma_{}_se")]
+    columns = list(whole.bins.columns)
+    assert columns[:7] == ["belt_id", "bin_start", "t_first", "t_last", "n_windows", "n_rejects", "n_out_of_domain"]
+    assert columns[7:7 + len(per_observable)] == per_observable and columns[-1] == "complete"
+    assert all(str(whole.bins[c].dtype) == "datetime64[ns, UTC]" for c in ("bin_start", "t_first", "t_last"))
+    assert (whole.bins["t_first"] >= whole.bins["bin_start"]).all() and not whole.bins["complete"].iloc[-1]
 
 
 def test_a_belt_without_baseline_falls_back_to_the_paper_with_a_caution(degumming):
