@@ -105,7 +105,25 @@ class EpisodeTracker:
         self._base, self._extra, self._peak, self._last = episode, 0, None, None
 
     def step(self, level: int, cause: str | None, t_first_ns: int, t_last_ns: int, risk: float, item) -> list[Alert]:
-        """One more bin at alert ``level`` (index into LEVELS) with ``cause``; returns the episode it closed, if any."""
+        """One more bin; the episode it closed, if any.
+
+        Parameters
+        ----------
+        level : int
+            The bin's alert level, an index into :data:`monitor.detection.hysteresis.LEVELS`.
+        cause : str or None
+            Its cause.
+        t_first_ns, t_last_ns : int
+            Its first window's start and last window's end, ns.
+        risk : float
+        item : object
+            What ``evidence`` makes the bin's evidence from (kept only while the bin is the latest).
+
+        Returns
+        -------
+        list of Alert
+            The closed episode (none or one).
+        """
         closed = []
         if self._base is not None and (level == 0 or (LEVELS[level], cause) != (self._base.level, self._base.cause)):
             closed.append(self.episode.closed())
