@@ -239,16 +239,30 @@ class Discovery:
         return {"effect": name, "fitted": how, **evidence}, rival_residuals, trial
 
     @staticmethod
-    def _refine(domain, model, trial: Trial) -> list[tuple[Trial, tuple[CandidateScore, ...]]]:
+    def _refine(domain, model, trial: Trial, beat: Trial | None = None) -> list[tuple[Trial, tuple[CandidateScore, ...]]]:
         """The richer forms of ``trial``'s effect kept (module notes, step 5), each with the forms
         tried since the one before it (the one kept first): ``model`` is the model before the
-        effect was added."""
+        effect was added. The forms are held out in the order of their gap on all data, and one
+        that cannot be significant, or cannot beat a form already held out (or ``beat``, a
+        rival's), is set aside unrefitted (:func:`monitor.discovery.pruning.cannot_win`)."""
         kept = []
-        while not nothing_to_explain(trial.gap, domain.noise_rms()):
-            tried = []
+        noise_rms = domain.noise_rms()
+        while not nothing_to_explain(trial.gap, noise_rms):
+            fitted = []
             for richer in domain.refinements(trial.effect):
                 extended = model.with_effect(richer)
                 ext_full = domain.fit(extended, start=trial.fit.theta)
+                fitted.append((domain.in_sample(ext_full), richer, extended, ext_full))
+            fitted.sort(key=lambda item: item[0].mean_square)
+            tried, set_aside = [], []
+            for in_sample, richer, extended, ext_full in fitted:
+                size = len(ext_full.theta) + len(ext_full.coefficients)
+                held = [(t.mean_square, t.size, domain.power(t.residuals)) for t in tried + [beat] * (beat is not None)
+                        if t.score.significant]
+                reason = cannot_win(in_sample, trial.gap, noise_rms, size, held, domain.power(in_sample.residuals), Z_TIE)
+                if reason:
+                    set_aside.append(CandidateScore(richer.form, float("nan"), note=f"not held out: {reason}"))
+                    continue
                 ext_res = domain.heldout(extended, ext_full)
                 ext_gap = domain.gap(ext_res)
                 score = CandidateScore(richer.form, float("nan"), ext_gap.gap,
@@ -258,7 +272,7 @@ class Discovery:
             if not significant:
                 break
             trial = significant[0]
-            kept.append((trial, (trial.score, *(t.score for t in tried if t is not trial))))
+            kept.append((trial, (trial.score, *(t.score for t in tried if t is not trial), *set_aside)))
         return kept
 
     @staticmethod
@@ -350,10 +364,12 @@ class Discovery:
                 rival_residuals = other.residuals
                 scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
             path = self._refine(domain, model, best)
-            if other is not None and other.score.significant:
-                other_path = self._refine(domain, model, other)
+            mine = path[-1][0] if path else best
+            # a rival in any form can remove no more than the effect leaves
+            if other is not None and other.score.significant and not nothing_to_explain(mine.gap, domain.noise_rms()):
+                other_path = self._refine(domain, model, other, beat=mine)
                 if other_path:
-                    mine, theirs = (path[-1][0] if path else best), other_path[-1][0]
+                    theirs = other_path[-1][0]
                     rival["richest_forms"] = _richest(domain, mine, theirs)
                     if rival["richest_forms"]["z"] is not None and rival["richest_forms"]["z"] < -Z_TIE:
                         # in the richest forms held-out data keep, the rival does better: it is added instead

@@ -294,7 +294,8 @@ def _steps(result) -> str:
         if step.action == "refined":
             others = [c for c in step.candidates[1:]]
             tried = ("" if not others else " Also tried, not kept: " + "; ".join(
-                f"{html.escape(c.name)} (gap {_gap_text(result, c.gap)})" for c in others) + ".")
+                f"{html.escape(c.name)} ({'gap ' + _gap_text(result, c.gap) if c.gap is not None else 'not held out'})"
+                for c in others) + ".")
             parts.append(
                 f"<h3>{k}. {html.escape(step.effect)} refined</h3><p>A richer form within its family: "
                 f"{html.escape(step.form)}. Gap {_gap_text(result, step.gap_before)} &rarr; "
