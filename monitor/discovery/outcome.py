@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from monitor.discovery.evidence import Comparison
 from monitor.discovery.model import DiscoveredModel
 
@@ -32,7 +34,9 @@ class CandidateScore:
         return self.comparison is not None and self.comparison.significant
 
     def as_dict(self) -> dict:
-        out = {"name": self.name, "signature_F": float(self.signature), "fitted": self.comparison is not None}
+        # a richer form of an effect already in the model has no signature score of its own
+        signature = float(self.signature) if np.isfinite(self.signature) else None
+        out = {"name": self.name, "signature_F": signature, "fitted": self.comparison is not None}
         if self.comparison is not None:
             out.update(gap=float(self.gap), **self.comparison.as_dict())
         if self.note:

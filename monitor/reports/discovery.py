@@ -292,15 +292,16 @@ def _steps(result) -> str:
                                     _parameter_rows(step.parameters)))
             continue
         if step.action == "refined":
-            others = [c for c in step.candidates[1:]]
-            tried = ("" if not others else " Also tried, not kept: " + "; ".join(
-                f"{html.escape(c.name)} ({'gap ' + _gap_text(result, c.gap) if c.gap is not None else 'not held out'})"
-                for c in others) + ".")
             parts.append(
                 f"<h3>{k}. {html.escape(step.effect)} refined</h3><p>A richer form within its family: "
                 f"{html.escape(step.form)}. Gap {_gap_text(result, step.gap_before)} &rarr; "
                 f"{_gap_text(result, step.gap_after)}; against the form before, held-out z = {_fmt(c.statistic, 3)}, "
-                f"reduction of the squared gap {100 * c.relative_reduction:.1f} %.{tried}</p>")
+                f"{_reduction_text(c)}.</p>")
+            rows = [(cand.name, _gap_text(result, cand.gap) if cand.gap is not None else "not held out",
+                     "kept" if n == 0 else ("significant, not the best" if cand.significant else
+                                            "not significant" if cand.gap is not None else "cannot win"))
+                    for n, cand in enumerate(step.candidates)]
+            parts.append(html_table(["form tried", "held-out gap", "result"], rows))
             parts.append(html_table(["parameter (refitted on all data)", "value", "standard error"],
                                     _parameter_rows(step.parameters)))
             continue
@@ -308,7 +309,7 @@ def _steps(result) -> str:
             f"<h3>{k}. {html.escape(step.effect)}</h3><p>{html.escape(effect.meaning)}. Signature: "
             f"{html.escape(effect.signature)}. Gap {_gap_text(result, step.gap_before)} &rarr; "
             f"{_gap_text(result, step.gap_after)}; held-out z = {_fmt(c.statistic, 3)} (p = {_fmt(c.p_value, 2)}), "
-            f"reduction of the squared gap {100 * c.relative_reduction:.1f} %.</p>"
+            f"{_reduction_text(c)}.</p>"
         )
         if step.rival is not None:
             parts.append(_rival_text(result, step))
@@ -324,6 +325,14 @@ def _steps(result) -> str:
                                 _parameter_rows(step.parameters)))
         parts += [_skew_note(p) for p in step.parameters if p["name"] == "skew_s" and step.effect == "channel_time_skew"]
     return "".join(parts)
+
+
+def _reduction_text(c) -> str:
+    """How much of the squared held-out gap a step removed (all of it when the noise-corrected
+    square falls below zero)."""
+    if c.relative_reduction >= 1.0:
+        return "the whole squared gap removed (its noise-corrected estimate falls below zero)"
+    return f"reduction of the squared gap {100 * c.relative_reduction:.1f} %"
 
 
 def _squares_text(result, value: float) -> str:

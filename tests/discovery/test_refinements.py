@@ -18,6 +18,7 @@ from monitor.datasets.discovery import simulate_recording
 from monitor.discovery import DiscoveredModel, Discovery, Run, TimeSeriesRecord
 from monitor.discovery.effects import LIBRARY, CoulombFriction, effect_by_name
 from monitor.discovery.runs import TimeProblem
+from monitor.reports.discovery import discovery_json
 
 NOISE_N = 15.0
 
@@ -78,6 +79,12 @@ def test_a_friction_in_the_library_form_keeps_it():
 
 def test_a_refined_model_keeps_its_form_through_plain_data(clean):
     result = Discovery().fit(_with_force(clean, FORMS["smooth"]))
+    # discovery.json (strict JSON: no NaN) holds the path with each step's form
+    steps = json.loads(discovery_json(result))["steps"]
+    assert [s["action"] for s in steps] == [s.action for s in result.steps] and "refined" in [s["action"] for s in steps]
+    assert [s["form"] for s in steps] == [s.form for s in result.steps]
+    refined = next(s for s in steps if s["action"] == "refined")
+    assert refined["evidence"]["candidates"][0]["signature_F"] is None and refined["evidence"]["significant"]
     model = result.model
     knots = model.settings["coulomb_friction"]["speed_knots_mm_s"]
     assert len(knots) >= 1 and knots == sorted(knots)
