@@ -50,6 +50,8 @@ KINDS = {
     "paper": (["reproduce-paper", "--out", "{out}"], "paper"),
     "discovery": (["discover", str(DMA_SWEEP), "--out", "{out}"], "discovery"),
     "discovery-recording": (["discover", str(RECORDINGS / "healthy.mcap"), "--out", "{out}"], "discovery"),
+    # a lab CSV of a Stribeck friction (written by the independent generator): a refined step
+    "discovery-refined": (["discover", "{lab_csv}", "--out", "{out}"], "discovery"),
     "fleet": (["report", "{store}", "--out", "{out}"], "fleet"),
 }
 #: The page each report kind writes in its output directory (default ``report.html``).
@@ -119,11 +121,27 @@ def generated(tmp_path_factory):
                 spec = write_fleet_job(root / f"{kind}-job")
                 run(["job", "run", str(spec), "--quiet"])
                 args = [a.replace("{store}", str(spec.parent / "store")) for a in args]
+            if "{lab_csv}" in args:
+                csv = root / f"{kind}.csv"
+                _write_lab_csv(csv)
+                args = [a.replace("{lab_csv}", str(csv)) for a in args]
             run([a.replace("{out}", str(out)) for a in args])
             cache[kind] = out / PAGES.get(kind, "report.html")
         return cache[kind]
 
     return get
+
+
+def _write_lab_csv(path: Path) -> None:
+    """A lab recording of a Stribeck friction (a form the library's ``F_c sign(v)`` leaves part of)."""
+    import pandas as pd
+
+    from monitor.datasets.out_of_family import simulate_out_of_family
+
+    record = simulate_out_of_family("coulomb_friction", "stribeck", 12.0, seed=7025).record
+    pd.concat([pd.DataFrame({"time_s": r.t_s, "displacement_mm": r.displacement_mm, "tension_N": r.force_N,
+                             "temperature_C": r.temperature_C, "run": r.run_id}) for r in record.runs]).to_csv(
+        path, index=False, float_format="%.6f")
 
 
 @pytest.fixture(scope="session")
@@ -203,6 +221,9 @@ def test_report_in_the_browser(kind, generated, browser, summary):
             assert inside, f"{kind}: {selector} ({text!r}) at {box} is not on the first 1366x768 screen"
             checked.append({"what": label, "selector": selector, "text": text[:160]})
         source = page.locator(".verdict").first.get_attribute("data-source") if page.locator(".verdict").count() else None
+        if kind == "discovery-refined":  # the path shows the form kept, as the person reads it
+            steps = page.locator("table", has=page.locator("th", has_text="form")).first.inner_text()
+            assert "refined\tcoulomb_friction\tsign(v) m(|v|)" in steps, steps
         summary[kind] = {"report": str(path.name), "first_screen": checked, "verdict_source": source}
         _layout_holds(page, kind, DESKTOP["width"])
         page.screenshot(path=str(SCREENSHOTS / f"{kind}-1366.png"), full_page=True)
