@@ -398,7 +398,9 @@ class Detector:
             missing = [c for c in ("belt_id", "t_start", "t_end") if c not in column_names(frame)]
             if missing:
                 raise InputDataError(f"{name} lack column(s) {', '.join(missing)}")
-            tables.append(as_table(frame))
+            # one chunk per column: filtering a column of many chunks (a frame concatenated from
+            # many, a replay's merged batches) by a mask costs far more than the copy
+            tables.append(as_table(frame).combine_chunks())
         w_all, r_all = tables
         ids = {belt for table in tables if table is not None for belt in pc.unique(table.column("belt_id")).to_pylist()}
         out = []

@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pytest
 
 from monitor.datasets import DAY_S, Degumming, EvaluationScenario, Fault, generate
@@ -221,6 +222,19 @@ def test_a_batch_in_any_order_gives_the_results_of_one_in_time_order(baseline, d
     pd.testing.assert_frame_equal(shuffled.bins, whole.bins)
     assert [a.to_record() for a in shuffled.alerts] == [a.to_record() for a in whole.alerts]
     assert shuffled.state.to_dict() == whole.state.to_dict()
+
+
+def test_input_of_many_chunks_gives_the_results_of_one_chunk(baseline, degumming):
+    # a frame concatenated from many pieces holds its strings in many arrow chunks (as a replay's
+    # merged batches do): detection combines them, and its results do not depend on them
+    _, data, whole = degumming
+    pieces = pd.concat([data.windows.iloc[i:i + 13] for i in range(0, len(data.windows), 13)], ignore_index=True)
+    assert pa.Table.from_pandas(pieces).column("belt_id").num_chunks > 100
+    chunked = Detector({"belt-t": baseline}).process(pieces, data.rejects)
+    pd.testing.assert_frame_equal(chunked.windows, whole.windows)
+    pd.testing.assert_frame_equal(chunked.bins, whole.bins)
+    assert [a.to_record() for a in chunked.alerts] == [a.to_record() for a in whole.alerts]
+    assert chunked.state.to_dict() == whole.state.to_dict()
 
 
 def test_resuming_needs_the_same_parameters_and_newer_data(baseline, degumming):
