@@ -22,11 +22,13 @@ data on held-out runs or temperatures, and then repeatedly
    preferred when the best one does not beat it on held-out data (``z <`` :data:`Z_TIE`, the
    same z test with the simpler candidate as the reference);
 4. tells the effect added from its nearest rival (:attr:`Effect.rival <monitor.discovery.effects.Effect.rival>`,
-   else the best other candidate), fitted in its place: both held-out gaps and the difference of
-   their squares with its standard error (:func:`monitor.discovery.evidence.gap_difference`); the
-   rival already in the model is the model before the step. A significant rival that does
-   better than the effect chosen (``z <`` ``-Z_TIE``) is added instead, told from the first
-   choice. For a channel skew, also the
+   else the best other candidate held out, else the first other one), fitted in its place:
+   both held-out gaps and the difference of their squares with its standard error
+   (:func:`monitor.discovery.evidence.gap_difference`); the rival already in the model is the
+   model before the step. A significant rival that does better than the effect
+   chosen (``z <`` ``-Z_TIE``) is added instead, told from the first choice. A significant
+   named rival is also compared in the richest forms each keeps (step 5), and added instead
+   when it does better there. For a channel skew, also the
    residual's phase against frequency before it is added, against the phase the fitted skew
    gives (``2 pi f tau``, linear in ``f``) and the one the rival leaves;
 5. tries the effect's richer forms within its family
@@ -156,9 +158,13 @@ class Discovery:
         return best
 
     @staticmethod
-    def _try(domain, model, full, residuals, gap, candidates) -> tuple[list[Trial], list[CandidateScore], list[CandidateScore]]:
+    def _try(domain, model, full, residuals, gap, candidates):
         """One round: every candidate's signature; the strongest fitted to all data, then held out
-        in order of their in-sample gap unless they cannot win (:mod:`monitor.discovery.pruning`)."""
+        in order of their in-sample gap unless they cannot win (:mod:`monitor.discovery.pruning`).
+
+        Returns the trials, the candidates screened out and those set aside, and the fits of the
+        latter (``{name: (squared in-sample gap, extended model, its fit)}``) for the rival's evidence.
+        """
         screened: list[CandidateScore] = []
         signatures = sorted(((domain.signature(full, e, residuals), k, e) for k, e in enumerate(candidates)),
                             key=lambda item: (-item[0], item[1]))
@@ -176,6 +182,7 @@ class Discovery:
             fitted.sort(key=lambda item: (item[0].mean_square, item[1]))
         trials: list[Trial] = []
         set_aside: list[CandidateScore] = []
+        aside_fits: dict[str, tuple] = {}
         for in_sample, _, signature, effect, extended, ext_full in fitted:
             if in_sample is not None:
                 size = len(ext_full.theta) + len(ext_full.coefficients)
@@ -183,6 +190,7 @@ class Discovery:
                 reason = cannot_win(in_sample, gap, noise_rms, size, held, domain.power(in_sample.residuals), Z_TIE)
                 if reason:
                     set_aside.append(CandidateScore(effect.name, signature, note=f"not held out: {reason}"))
+                    aside_fits[effect.name] = (in_sample.mean_square, extended, ext_full)
                     continue
             ext_res = domain.heldout(extended, ext_full)
             ext_gap = domain.gap(ext_res)
@@ -201,14 +209,15 @@ class Discovery:
                     trial = Trial(effect=other, score=alt_score, model=alt_model, fit=alt_full, residuals=alt_res,
                                   gap=alt_gap)
             trials.append(trial)
-        return trials, screened, set_aside
+        return trials, screened, set_aside, aside_fits
 
     @staticmethod
     def _rival(domain, model, full, residuals, gap, best: Trial, trials: list[Trial], candidates,
-               scores) -> tuple[dict, dict, Trial | None]:
+               scores, aside_fits: dict) -> tuple[dict, dict, Trial | None]:
         """The evidence that tells ``best`` from its nearest rival fitted in its place, the
         rival's held-out residuals, and the rival as a trial when it is a candidate (module
-        notes, step 4)."""
+        notes, step 4). Without a named rival: the best other candidate held out, else the first
+        other candidate; a fit of the round (a candidate set aside) is held out, not made again."""
         in_model = {e.name for e in model.effects}
         others = [t for t in trials if t is not best]
         name = best.effect.rival
@@ -225,8 +234,11 @@ class Discovery:
             if trial is None and effect is None:
                 return {"effect": None, "why": "no other candidate applies to this data"}, residuals, None
             if trial is None:
-                extended = model.with_effect(effect)
-                ext_full = domain.fit(extended, start=full.theta)
+                if effect.name in aside_fits:
+                    _, extended, ext_full = aside_fits[effect.name]
+                else:
+                    extended = model.with_effect(effect)
+                    ext_full = domain.fit(extended, start=full.theta)
                 ext_res = domain.heldout(extended, ext_full)
                 ext_gap = domain.gap(ext_res)
                 signature = next((c.signature for c in scores if c.name == effect.name), float("nan"))
@@ -345,7 +357,7 @@ class Discovery:
         added: list[Effect] = []
         limit = len(candidates) if self.max_effects is None else min(self.max_effects, len(candidates))
         while candidates and sum(s.action == "added" for s in steps) < limit:
-            trials, screened, set_aside = self._try(domain, model, full, residuals, gap, candidates)
+            trials, screened, set_aside, aside_fits = self._try(domain, model, full, residuals, gap, candidates)
             trials.sort(key=lambda t: t.mean_square)
             scores = tuple(t.score for t in trials) + tuple(set_aside) + tuple(screened)
             best = self._choose(domain, [t for t in trials if t.score.significant])
@@ -353,7 +365,7 @@ class Discovery:
                 rejected = scores
                 break
             rival, rival_residuals, rival_trial = self._rival(domain, model, full, residuals, gap, best, trials,
-                                                              candidates, scores)
+                                                              candidates, scores, aside_fits)
             other = rival_trial
             if (rival_trial is not None and rival_trial.score.significant and rival["z"] is not None
                     and rival["z"] < -Z_TIE):
@@ -365,8 +377,11 @@ class Discovery:
                 scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
             path = self._refine(domain, model, best)
             mine = path[-1][0] if path else best
-            # a rival in any form can remove no more than the effect leaves
-            if other is not None and other.score.significant and not nothing_to_explain(mine.gap, domain.noise_rms()):
+            # the named rival (the nearest signature, Effect.rival) in its richer forms too, while the
+            # effect leaves something to explain: a rival in any form can remove no more than that
+            named = other is not None and best.effect.name != other.effect.name and (
+                other.effect.name == best.effect.rival or best.effect.name == other.effect.rival)
+            if named and other.score.significant and not nothing_to_explain(mine.gap, domain.noise_rms()):
                 other_path = self._refine(domain, model, other, beat=mine)
                 if other_path:
                     theirs = other_path[-1][0]
