@@ -287,6 +287,43 @@ class Discovery:
             kept.append((trial, (trial.score, *(t.score for t in tried if t is not trial), *set_aside)))
         return kept
 
+    @classmethod
+    def _decide(cls, domain, model, best: Trial, rival: dict, rival_residuals: dict, rival_trial: Trial | None,
+                scores: tuple):
+        """The effect added, between the round's best and its rival (module notes, steps 4 and 5):
+        ``(trial added, its refined forms kept, the rival's evidence, the rival's held-out
+        residuals, the round's scores)``."""
+        other = rival_trial
+        if rival_trial is not None and rival_trial.score.significant and rival["z"] is not None and rival["z"] < -Z_TIE:
+            # fitted in its place, the rival does better: it is added instead, told from the first choice
+            other, best = best, rival_trial
+            rival = {"effect": other.effect.name, "fitted": f"first chosen; {best.effect.name} in its place does "
+                     "better", **domain.difference(other.residuals, best.residuals, other.gap, best.gap, best.fit)}
+            rival_residuals = other.residuals
+            scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
+        path = cls._refine(domain, model, best)
+        mine = path[-1][0] if path else best
+        # the named rival (the nearest signature, Effect.rival) in its richer forms too, while the
+        # effect leaves something to explain: a rival in any form can remove no more than that
+        named = other is not None and best.effect.name != other.effect.name and (
+            other.effect.name == best.effect.rival or best.effect.name == other.effect.rival)
+        if not (named and other.score.significant and not nothing_to_explain(mine.gap, domain.noise_rms())):
+            return best, path, rival, rival_residuals, scores
+        other_path = cls._refine(domain, model, other, beat=mine)
+        if not other_path:
+            return best, path, rival, rival_residuals, scores
+        theirs = other_path[-1][0]
+        rival["richest_forms"] = _richest(domain, mine, theirs)
+        if rival["richest_forms"]["z"] is None or rival["richest_forms"]["z"] >= -Z_TIE:
+            return best, path, rival, rival_residuals, scores
+        # in the richest forms held-out data keep, the rival does better: it is added instead
+        rival = {"effect": best.effect.name, "fitted": f"first chosen; {other.effect.name} in its place does better "
+                 "in the richest forms held-out data keep of each",
+                 **domain.difference(best.residuals, other.residuals, best.gap, other.gap, other.fit),
+                 "richest_forms": _richest(domain, theirs, mine)}
+        scores = (other.score,) + tuple(c for c in scores if c.name != other.effect.name)
+        return other, other_path, rival, best.residuals, scores
+
     @staticmethod
     def _weakest(domain, model, full, residuals, gap, earlier: list[Effect]):
         """The earlier effect whose removal, given the others, costs least and not significantly:
@@ -366,35 +403,8 @@ class Discovery:
                 break
             rival, rival_residuals, rival_trial = self._rival(domain, model, full, residuals, gap, best, trials,
                                                               candidates, scores, aside_fits)
-            other = rival_trial
-            if (rival_trial is not None and rival_trial.score.significant and rival["z"] is not None
-                    and rival["z"] < -Z_TIE):
-                # fitted in its place, the rival does better: it is added instead, told from the first choice
-                other, best = best, rival_trial
-                rival = {"effect": other.effect.name, "fitted": f"first chosen; {best.effect.name} in its place does "
-                         "better", **domain.difference(other.residuals, best.residuals, other.gap, best.gap, best.fit)}
-                rival_residuals = other.residuals
-                scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
-            path = self._refine(domain, model, best)
-            mine = path[-1][0] if path else best
-            # the named rival (the nearest signature, Effect.rival) in its richer forms too, while the
-            # effect leaves something to explain: a rival in any form can remove no more than that
-            named = other is not None and best.effect.name != other.effect.name and (
-                other.effect.name == best.effect.rival or best.effect.name == other.effect.rival)
-            if named and other.score.significant and not nothing_to_explain(mine.gap, domain.noise_rms()):
-                other_path = self._refine(domain, model, other, beat=mine)
-                if other_path:
-                    theirs = other_path[-1][0]
-                    rival["richest_forms"] = _richest(domain, mine, theirs)
-                    if rival["richest_forms"]["z"] is not None and rival["richest_forms"]["z"] < -Z_TIE:
-                        # in the richest forms held-out data keep, the rival does better: it is added instead
-                        other, best, path = best, other, other_path
-                        rival = {"effect": other.effect.name, "fitted": f"first chosen; {best.effect.name} in its place "
-                                 "does better in the richest forms held-out data keep of each",
-                                 **domain.difference(other.residuals, best.residuals, other.gap, best.gap, best.fit),
-                                 "richest_forms": _richest(domain, theirs, mine)}
-                        rival_residuals = other.residuals
-                        scores = (best.score,) + tuple(c for c in scores if c.name != best.effect.name)
+            best, path, rival, rival_residuals, scores = self._decide(domain, model, best, rival, rival_residuals,
+                                                                      rival_trial, scores)
             phase = None
             if best.effect.name == "channel_time_skew":
                 phase = skew_phase_evidence(domain, residuals, best.residuals, rival_residuals, best.fit.theta["skew_s"])
