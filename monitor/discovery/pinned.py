@@ -57,6 +57,10 @@ class PinnedEffect(Effect):
     def spectrum(self) -> bool:  # type: ignore[override]
         return self.inner.spectrum
 
+    @property
+    def form(self) -> str:
+        return self.inner.form
+
     def time_settings(self, problem) -> dict:
         return dict(self.pinned_settings)
 

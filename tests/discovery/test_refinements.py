@@ -178,3 +178,12 @@ def test_an_effect_in_a_form_the_library_lacks_is_named_alone_and_explained(effe
     result = Discovery().fit(case.record)
     assert result.effects == (effect,)
     assert result.gap_shrink >= shrink
+
+
+def test_an_effect_of_a_model_started_from_keeps_its_form(clean):
+    from monitor.discovery.pinned import PinnedEffect
+
+    problem = TimeProblem(clean)
+    richer = CoulombFriction().time_refinements(problem)[-1]
+    pinned = PinnedEffect(CoulombFriction(), richer.time_parameters(problem), richer.time_settings(problem))
+    assert pinned.form == richer.form and pinned.time_refinements(problem) == ()
