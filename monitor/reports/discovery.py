@@ -19,7 +19,7 @@ from monitor.discovery.data import SweepRecord
 from monitor.discovery.effects import EFFECT_NAMES, effect_by_name
 from monitor.iotools.discovery import write_model
 from monitor.reports.html import figure_svg, html_page, html_table, new_figure
-from monitor.reports.svgchart import Line, Panel, Points, XYChart
+from monitor.reports.svgchart import HLine, Line, Panel, Points, XYChart
 
 __all__ = ["write_discovery", "discovery_json", "report_html", "gap_text", "gap_unit"]
 
@@ -302,6 +302,8 @@ def _steps(result) -> str:
                                             "not significant" if cand.gap is not None else "cannot win"))
                     for n, cand in enumerate(step.candidates)]
             parts.append(html_table(["form tried", "held-out gap", "result"], rows))
+            if step is _last_refinement(result, "coulomb_friction"):
+                parts.append(_friction_chart(result))
             parts.append(html_table(["parameter (refitted on all data)", "value", "standard error"],
                                     _parameter_rows(step.parameters)))
             continue
@@ -333,6 +335,38 @@ def _reduction_text(c) -> str:
     if c.relative_reduction >= 1.0:
         return "the whole squared gap removed (its noise-corrected estimate falls below zero)"
     return f"reduction of the squared gap {100 * c.relative_reduction:.1f} %"
+
+
+def _last_refinement(result, effect: str):
+    """The last ``refined`` step of ``effect`` when it is in the final model, else ``None``."""
+    if result.model is None or effect not in result.model.effects:
+        return None
+    return next((st for st in reversed(result.steps) if st.effect == effect and st.action == "refined"), None)
+
+
+def _friction_chart(result) -> str:
+    """The final model's friction magnitude against speed, beside the library's constant (the
+    first step's ``F_c``); empty when the friction kept a magnitude constant in speed."""
+    model = result.model
+    knots = (model.settings.get("coulomb_friction") or {}).get("speed_knots_mm_s")
+    if not knots:
+        return ""
+    speed = np.array([0.0] + [float(k) for k in knots])
+    rows = [model.parameter(f"friction_N_at_{j}") for j in range(speed.size)]
+    value = np.array([p.value for p in rows])
+    se = np.array([p.standard_error if p.standard_error is not None else 0.0 for p in rows])
+    first = next(st for st in result.steps if st.effect == "coulomb_friction" and st.action == "added")
+    constant = next((p["value"] for p in first.parameters if p["name"] == "friction_N"), None)
+    layers = [Line(speed, value, "piecewise linear magnitude m(|v|)", "#1f5fa8"),
+              Points(speed, value, "at the knots, ± 1 standard error", "#1f5fa8", 2.6, yerr=se)]
+    if constant is not None:
+        layers.append(HLine(float(constant), f"the library's constant F_c = {_fmt(constant, 3)} N", "#b03a2e"))
+    load = "load" in (model.settings.get("coulomb_friction") or {})
+    chart = XYChart((Panel(tuple(layers), "friction force [N]"),), "Friction against speed", "speed |v| [mm/s]",
+                    caption="The friction's magnitude as the refined form holds it: linear between the knots, constant "
+                            "beyond the last" + (", at zero displacement (the load term adds c x)" if load else "")
+                            + "; the red line is the constant magnitude the library's form fitted first.")
+    return chart.html()
 
 
 def _squares_text(result, value: float) -> str:

@@ -224,6 +224,8 @@ def test_report_in_the_browser(kind, generated, browser, summary):
         if kind == "discovery-refined":  # the path shows the form kept, as the person reads it
             steps = page.locator("table", has=page.locator("th", has_text="form")).first.inner_text()
             assert "refined\tcoulomb_friction\tsign(v) m(|v|)" in steps, steps
+            chart = page.locator("figure.chart", has=page.locator("figcaption", has_text="Friction against speed"))
+            assert chart.count() == 1 and chart.locator("svg").first.bounding_box()["height"] > 100
         summary[kind] = {"report": str(path.name), "first_screen": checked, "verdict_source": source}
         _layout_holds(page, kind, DESKTOP["width"])
         page.screenshot(path=str(SCREENSHOTS / f"{kind}-1366.png"), full_page=True)
