@@ -43,14 +43,27 @@ class Effect:
     #: (``""``: whichever other candidate does best, :mod:`monitor.discovery.workflow`).
     rival: ClassVar[str] = ""
 
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}()"
-
     # -- structure -----------------------------------------------------------------------
+    #: The effect's structure, each name with the library form's value: constructor arguments
+    #: held as attributes of the same names (``{}``: a structure fixed by the library).
+    STRUCTURE: ClassVar[dict] = {}
+
+    def structure(self) -> dict:
+        """The structure where it differs from the library form's, as plain data."""
+        out = {}
+        for name, library in self.STRUCTURE.items():
+            value = getattr(self, name)
+            if value != library:
+                out[name] = list(value) if isinstance(value, tuple) else value
+        return out
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({', '.join(f'{k}={getattr(self, k)!r}' for k in self.structure())})"
+
     def time_settings(self, problem) -> dict:
         """Structure chosen from a recording like ``problem`` that a discovered model must keep
-        (beyond its nonlinear parameters and their bounds); ``{}`` for most effects."""
-        return {}
+        (beyond its nonlinear parameters and their bounds): :meth:`structure` by default."""
+        return self.structure()
 
     def sweep_settings(self, problem) -> dict:
         """The same for a sweep."""
@@ -58,15 +71,15 @@ class Effect:
 
     def configured(self, settings: Mapping) -> "Effect":
         """This effect with the structure ``settings`` (:meth:`time_settings`), not chosen from the data."""
-        if settings:
-            raise ValueError(f"{self.name} takes no settings, got {', '.join(sorted(settings))}")
-        return self
-
-    def _check_settings(self, settings: Mapping, allowed: set[str]) -> None:
-        """Refuse settings this effect does not take, in one line."""
-        unknown = set(settings) - allowed
+        unknown = set(settings) - set(self.STRUCTURE)
         if unknown:
-            raise ValueError(f"{self.name} takes the settings {', '.join(sorted(allowed))}, got {', '.join(sorted(unknown))}")
+            takes = f"the settings {', '.join(sorted(self.STRUCTURE))}" if self.STRUCTURE else "no settings"
+            raise ValueError(f"{self.name} takes {takes}, got {', '.join(sorted(unknown))}")
+        return self.with_structure(**settings) if settings else self
+
+    def with_structure(self, **changes) -> "Effect":
+        """This effect with some of its structure changed."""
+        return type(self)(**({name: getattr(self, name) for name in self.STRUCTURE} | changes))
 
     @property
     def form(self) -> str:

@@ -3,8 +3,6 @@ force channel and a drifting force zero.
 """
 from __future__ import annotations
 
-from typing import Mapping
-
 import numpy as np
 from numpy.polynomial import legendre
 
@@ -28,25 +26,17 @@ class StiffeningNonlinearity(Effect):
     #: Coefficient labels of the powers of the strain, from the 2nd.
     POWERS = ("quadratic_MPa", "cubic_MPa", "quartic_MPa", "quintic_MPa")
 
+    STRUCTURE = {"degree": 3}
+
     def __init__(self, degree: int = 3):
         #: Highest power of the strain (3 to 5).
         if degree not in (3, 4, 5):
             raise ValueError(f"stiffening_nonlinearity has degree 3, 4 or 5, got {degree!r}")
         self.degree = int(degree)
 
-    def __repr__(self) -> str:
-        return f"StiffeningNonlinearity(degree={self.degree})" if self.degree != 3 else "StiffeningNonlinearity()"
-
     @property
     def form(self) -> str:
         return "rubber stress + " + " + ".join(f"k{k} eps^{k}" for k in range(2, self.degree + 1))
-
-    def time_settings(self, problem) -> dict:
-        return {"degree": self.degree} if self.degree != 3 else {}
-
-    def configured(self, settings: Mapping) -> "StiffeningNonlinearity":
-        self._check_settings(settings, {"degree"})
-        return StiffeningNonlinearity(int(settings["degree"])) if "degree" in settings else self
 
     def time_refinements(self, problem):
         return tuple(StiffeningNonlinearity(d) for d in range(self.degree + 1, 6))
@@ -73,6 +63,8 @@ class CoulombFriction(Effect):
     #: Most knots of the speed-dependent magnitude besides zero.
     MAX_KNOTS = 6
 
+    STRUCTURE = {"speed_knots_mm_s": (), "load": False}
+
     def __init__(self, speed_knots_mm_s: tuple[float, ...] = (), load: bool = False):
         #: Knots of the magnitude besides zero, increasing (``()``: a magnitude constant in speed).
         knots = tuple(float(k) for k in speed_knots_mm_s)
@@ -82,11 +74,6 @@ class CoulombFriction(Effect):
         #: Whether the magnitude grows with the displacement.
         self.load = bool(load)
 
-    def __repr__(self) -> str:
-        args = ([f"speed_knots_mm_s={self.speed_knots_mm_s}"] if self.speed_knots_mm_s else []) + (
-            ["load=True"] if self.load else [])
-        return f"CoulombFriction({', '.join(args)})"
-
     @property
     def form(self) -> str:
         if self.speed_knots_mm_s:
@@ -95,15 +82,6 @@ class CoulombFriction(Effect):
         else:
             text = "F_c sign(v)"
         return text + (", + c x sign(v)" if self.load else "")
-
-    def time_settings(self, problem) -> dict:
-        return ({"speed_knots_mm_s": list(self.speed_knots_mm_s)} if self.speed_knots_mm_s else {}) | (
-            {"load": True} if self.load else {})
-
-    def configured(self, settings: Mapping) -> "CoulombFriction":
-        self._check_settings(settings, {"speed_knots_mm_s", "load"})
-        return CoulombFriction(tuple(settings.get("speed_knots_mm_s", self.speed_knots_mm_s)),
-                               bool(settings.get("load", self.load)))
 
     def time_refinements(self, problem):
         top = max(2 * np.pi * r.frequency_Hz * r.amplitude_mm for r in problem.runs)
@@ -136,23 +114,15 @@ class ChannelTimeSkew(Effect):
     signature = "a phase error growing in proportion to frequency"
     rival = "frequency_dependence"
 
+    STRUCTURE = {"drifting": False}
+
     def __init__(self, drifting: bool = False):
         #: Whether the delay drifts over the recording.
         self.drifting = bool(drifting)
 
-    def __repr__(self) -> str:
-        return "ChannelTimeSkew(drifting=True)" if self.drifting else "ChannelTimeSkew()"
-
     @property
     def form(self) -> str:
         return "x(t - skew - d u), a delay drifting over the recording" if self.drifting else "x(t - skew), a constant delay"
-
-    def time_settings(self, problem) -> dict:
-        return {"drifting": True} if self.drifting else {}
-
-    def configured(self, settings: Mapping) -> "ChannelTimeSkew":
-        self._check_settings(settings, {"drifting"})
-        return ChannelTimeSkew(bool(settings["drifting"])) if "drifting" in settings else self
 
     def time_refinements(self, problem):
         return () if self.drifting or len(problem.runs) < 3 else (ChannelTimeSkew(drifting=True),)
@@ -206,6 +176,8 @@ class SensorOffsetDrift(Effect):
     meaning = "the force zero drifts slowly"
     signature = "a slow residual that follows the recording time, not the load cycles"
 
+    STRUCTURE = {"degree": None, "settling": False, "step": False, "knots_s": ()}
+
     def __init__(self, degree: int | None = None, settling: bool = False, step: bool = False,
                  knots_s: tuple[float, ...] = ()):
         #: Degree of the drift polynomial (``None``: from the number of runs; not used with knots).
@@ -219,12 +191,6 @@ class SensorOffsetDrift(Effect):
         if knots and (len(knots) < 2 or list(knots) != sorted(set(knots))):
             raise ValueError(f"sensor_offset_drift's knots must be at least two increasing times, got {knots!r}")
         self.knots_s = knots
-
-    def __repr__(self) -> str:
-        args = ([f"degree={self.degree}"] if self.degree is not None and not self.knots_s else []) + (
-            ["settling=True"] if self.settling else []) + (["step=True"] if self.step else []) + (
-            [f"knots_s={self.knots_s}"] if self.knots_s else [])
-        return f"SensorOffsetDrift({', '.join(args)})"
 
     @property
     def form(self) -> str:
@@ -240,35 +206,26 @@ class SensorOffsetDrift(Effect):
         out = {"knots_s": list(self.knots_s)} if self.knots_s else {"degree": self._degree(problem)}
         return out | ({"settling": True} if self.settling else {}) | ({"step": True} if self.step else {})
 
-    def _with(self, **changes) -> "SensorOffsetDrift":
-        values = {"degree": self.degree, "settling": self.settling, "step": self.step, "knots_s": self.knots_s} | changes
-        return SensorOffsetDrift(**values)
 
     def time_refinements(self, problem):
         richer = []
         if not self.knots_s:
             top = min(self.MAX_DEGREE, len(problem.runs) - 3)
-            richer += [self._with(degree=d) for d in range(self._degree(problem) + 1, top + 1)]
+            richer += [self.with_structure(degree=d) for d in range(self._degree(problem) + 1, top + 1)]
             rests = _rest_midpoints(problem)
             if len(rests) >= 2:
-                richer.append(self._with(knots_s=tuple(rests)))
+                richer.append(self.with_structure(knots_s=tuple(rests)))
         if not self.settling:
-            richer.append(self._with(settling=True))
+            richer.append(self.with_structure(settling=True))
         if not self.step and _rest_midpoints(problem):
-            richer.append(self._with(step=True))
+            richer.append(self.with_structure(step=True))
         return tuple(richer)
 
     def time_alternatives(self, problem):
         """The local form: a polynomial extrapolates a wandering zero badly into the first and
         last runs held out, where lines between neighbours hold it."""
         rests = _rest_midpoints(problem)
-        return (self._with(knots_s=tuple(rests)),) if len(rests) >= 2 and not self.knots_s else ()
-
-    def configured(self, settings: Mapping) -> "SensorOffsetDrift":
-        self._check_settings(settings, {"degree", "settling", "step", "knots_s"})
-        degree = int(settings["degree"]) if "degree" in settings else self.degree
-        return SensorOffsetDrift(degree, bool(settings.get("settling", self.settling)), bool(settings.get("step", self.step)),
-                                 tuple(settings.get("knots_s", self.knots_s)))
+        return (self.with_structure(knots_s=tuple(rests)),) if len(rests) >= 2 and not self.knots_s else ()
 
     def _degree(self, problem) -> int:
         if self.degree is not None:

@@ -7,8 +7,6 @@ proportion.
 """
 from __future__ import annotations
 
-from typing import Mapping
-
 import numpy as np
 
 from monitor.discovery.data import TEMPERATURE_LEVEL_C, count_levels
@@ -44,16 +42,13 @@ class TemperatureDependence(Effect):
     meaning = "parameters change with temperature beyond the model's law"
     signature = "residual in phase and in quadrature that correlates with the run temperature"
 
+    STRUCTURE = {"degree": None, "relaxation_degree": 1}
+
     def __init__(self, degree: int | None = None, relaxation_degree: int = 1):
         #: Degree of the sweep's shift polynomial (``None``: from the number of levels).
         self.degree = degree
         #: Degree in ``T - T_ref`` of the log of the relaxation-time factor (recordings).
         self.relaxation_degree = int(relaxation_degree)
-
-    def __repr__(self) -> str:
-        args = ([f"degree={self.degree}"] if self.degree is not None else []) + (
-            [f"relaxation_degree={self.relaxation_degree}"] if self.relaxation_degree != 1 else [])
-        return f"TemperatureDependence({', '.join(args)})"
 
     @property
     def form(self) -> str:
@@ -65,11 +60,6 @@ class TemperatureDependence(Effect):
 
     def sweep_settings(self, problem) -> dict:
         return {"degree": self._degree(problem)}
-
-    def configured(self, settings: Mapping) -> "TemperatureDependence":
-        self._check_settings(settings, {"degree", "relaxation_degree"})
-        degree = int(settings["degree"]) if "degree" in settings else self.degree
-        return TemperatureDependence(degree, int(settings.get("relaxation_degree", self.relaxation_degree)))
 
     def time_refinements(self, problem):
         if self.relaxation_degree == 1 and self._quadratic(problem):
@@ -163,23 +153,15 @@ class AmplitudeDependence(Effect):
     signature = "residual in phase with the displacement whose size grows with the run amplitude"
     rival = "stiffening_nonlinearity"
 
+    STRUCTURE = {"relaxation": False}
+
     def __init__(self, relaxation: bool = False):
         #: Whether relaxation times change with the amplitude too (recordings).
         self.relaxation = bool(relaxation)
 
-    def __repr__(self) -> str:
-        return "AmplitudeDependence(relaxation=True)" if self.relaxation else "AmplitudeDependence()"
-
     @property
     def form(self) -> str:
         return "moduli x (1 + a dM [+ b dM^2])" + (", relaxation times x exp(c dM)" if self.relaxation else "")
-
-    def time_settings(self, problem) -> dict:
-        return {"relaxation": True} if self.relaxation else {}
-
-    def configured(self, settings: Mapping) -> "AmplitudeDependence":
-        self._check_settings(settings, {"relaxation"})
-        return AmplitudeDependence(bool(settings["relaxation"])) if "relaxation" in settings else self
 
     def time_refinements(self, problem):
         return () if self.relaxation else (AmplitudeDependence(relaxation=True),)
@@ -239,25 +221,17 @@ class FrequencyDependence(Effect):
     signature = "storage and loss residuals that change sign across frequency (a relaxation the model lacks)"
     rival = "channel_time_skew"
 
+    STRUCTURE = {"branches": 1}
+
     def __init__(self, branches: int = 1):
         #: Maxwell branches added in a recording (1 or 2).
         if branches not in (1, 2):
             raise ValueError(f"frequency_dependence adds 1 or 2 branches, got {branches!r}")
         self.branches = int(branches)
 
-    def __repr__(self) -> str:
-        return f"FrequencyDependence(branches={self.branches})" if self.branches != 1 else "FrequencyDependence()"
-
     @property
     def form(self) -> str:
         return "one Maxwell branch added" if self.branches == 1 else "two Maxwell branches added"
-
-    def time_settings(self, problem) -> dict:
-        return {"branches": self.branches} if self.branches != 1 else {}
-
-    def configured(self, settings: Mapping) -> "FrequencyDependence":
-        self._check_settings(settings, {"branches"})
-        return FrequencyDependence(int(settings["branches"])) if "branches" in settings else self
 
     def time_refinements(self, problem):
         return (FrequencyDependence(2),) if self.branches == 1 else ()
@@ -305,6 +279,8 @@ class CyclicSoftening(Effect):
     meaning = "stiffness falls over the first load cycles of a run"
     signature = "a residual in phase with the displacement whose envelope decays over the first cycles of every run"
 
+    STRUCTURE = {"terms": 1, "travel": False}
+
     def __init__(self, terms: int = 1, travel: bool = False):
         #: Exponential terms of the softening (1 or 2).
         if terms not in (1, 2):
@@ -313,22 +289,11 @@ class CyclicSoftening(Effect):
         #: Whether the softening also proceeds with the displacement travelled.
         self.travel = bool(travel)
 
-    def __repr__(self) -> str:
-        args = ([f"terms={self.terms}"] if self.terms != 1 else []) + (["travel=True"] if self.travel else [])
-        return f"CyclicSoftening({', '.join(args)})"
-
     @property
     def form(self) -> str:
         decay = "N/N_s - k S" if self.travel else "N/N_s"
         second = " + s_2 exp(-N/N_2" + (" - k S" if self.travel else "") + ")" if self.terms == 2 else ""
         return f"moduli x (1 + s exp(-{decay}){second})" + (", S = 4 M N the displacement travelled" if self.travel else "")
-
-    def time_settings(self, problem) -> dict:
-        return ({"terms": self.terms} if self.terms != 1 else {}) | ({"travel": True} if self.travel else {})
-
-    def configured(self, settings: Mapping) -> "CyclicSoftening":
-        self._check_settings(settings, {"terms", "travel"})
-        return CyclicSoftening(int(settings.get("terms", self.terms)), bool(settings.get("travel", self.travel)))
 
     def time_refinements(self, problem):
         richer = [CyclicSoftening(2, self.travel)] if self.terms == 1 else []
