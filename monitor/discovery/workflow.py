@@ -184,30 +184,19 @@ class Discovery:
         set_aside: list[CandidateScore] = []
         aside_fits: dict[str, tuple] = {}
         for in_sample, _, signature, effect, extended, ext_full in fitted:
-            if in_sample is not None:
-                size = len(ext_full.theta) + len(ext_full.coefficients)
-                held = [(t.mean_square, t.size, domain.power(t.residuals)) for t in trials if t.score.significant]
-                reason = cannot_win(in_sample, gap, noise_rms, size, held, domain.power(in_sample.residuals), Z_TIE)
-                if reason:
-                    set_aside.append(CandidateScore(effect.name, signature, note=f"not held out: {reason}"))
-                    aside_fits[effect.name] = (in_sample.mean_square, extended, ext_full)
-                    continue
-            ext_res = domain.heldout(extended, ext_full)
-            ext_gap = domain.gap(ext_res)
-            score = CandidateScore(effect.name, signature, ext_gap.gap, domain.compare(residuals, ext_res, gap, ext_gap, ext_full))
-            trial = Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap)
-            for other in (() if score.significant else domain.alternatives(effect)):
+            reason = _cannot_win(domain, in_sample, ext_full, gap, trials) if in_sample is not None else None
+            if reason:
+                set_aside.append(CandidateScore(effect.name, signature, note=f"not held out: {reason}"))
+                aside_fits[effect.name] = (in_sample.mean_square, extended, ext_full)
+                continue
+            trial = library = _held_out(domain, effect, extended, ext_full, residuals, gap, effect.name, signature)
+            for other in (() if library.score.significant else domain.alternatives(effect)):
                 alt_model = model.with_effect(other)
-                alt_full = domain.fit(alt_model, start=full.theta)
-                alt_res = domain.heldout(alt_model, alt_full)
-                alt_gap = domain.gap(alt_res)
-                alt_score = CandidateScore(effect.name, signature, alt_gap.gap,
-                                           domain.compare(residuals, alt_res, gap, alt_gap, alt_full),
-                                           note=f"in its form {other.form}, in place of the library's (held-out gap "
-                                                f"{ext_gap.gap:.3g}, not significant)")
-                if alt_score.significant or alt_gap.mean_square < trial.mean_square:
-                    trial = Trial(effect=other, score=alt_score, model=alt_model, fit=alt_full, residuals=alt_res,
-                                  gap=alt_gap)
+                alt = _held_out(domain, other, alt_model, domain.fit(alt_model, start=full.theta), residuals, gap,
+                                effect.name, signature, note=f"in its form {other.form}, in place of the library's "
+                                                             f"(held-out gap {library.gap.gap:.3g}, not significant)")
+                if alt.score.significant or alt.mean_square < trial.mean_square:
+                    trial = alt
             trials.append(trial)
         return trials, screened, set_aside, aside_fits
 
@@ -239,12 +228,8 @@ class Discovery:
                 else:
                     extended = model.with_effect(effect)
                     ext_full = domain.fit(extended, start=full.theta)
-                ext_res = domain.heldout(extended, ext_full)
-                ext_gap = domain.gap(ext_res)
                 signature = next((c.signature for c in scores if c.name == effect.name), float("nan"))
-                score = CandidateScore(effect.name, signature, ext_gap.gap,
-                                       domain.compare(residuals, ext_res, gap, ext_gap, ext_full))
-                trial = Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap)
+                trial = _held_out(domain, effect, extended, ext_full, residuals, gap, effect.name, signature)
             rival_residuals, rival_gap, name = trial.residuals, trial.gap, trial.effect.name
             how = f"in place of {best.effect.name}, from the model before this step"
         evidence = domain.difference(rival_residuals, best.residuals, rival_gap, best.gap, best.fit)
@@ -268,18 +253,12 @@ class Discovery:
             fitted.sort(key=lambda item: item[0].mean_square)
             tried, set_aside = [], []
             for in_sample, richer, extended, ext_full in fitted:
-                size = len(ext_full.theta) + len(ext_full.coefficients)
-                held = [(t.mean_square, t.size, domain.power(t.residuals)) for t in tried + [beat] * (beat is not None)
-                        if t.score.significant]
-                reason = cannot_win(in_sample, trial.gap, noise_rms, size, held, domain.power(in_sample.residuals), Z_TIE)
+                reason = _cannot_win(domain, in_sample, ext_full, trial.gap, tried + [beat] * (beat is not None))
                 if reason:
                     set_aside.append(CandidateScore(richer.form, float("nan"), note=f"not held out: {reason}"))
                     continue
-                ext_res = domain.heldout(extended, ext_full)
-                ext_gap = domain.gap(ext_res)
-                score = CandidateScore(richer.form, float("nan"), ext_gap.gap,
-                                       domain.compare(trial.residuals, ext_res, trial.gap, ext_gap, ext_full))
-                tried.append(Trial(effect=richer, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap))
+                tried.append(_held_out(domain, richer, extended, ext_full, trial.residuals, trial.gap, richer.form,
+                                       float("nan")))
             significant = sorted((t for t in tried if t.score.significant), key=lambda t: t.mean_square)
             if not significant:
                 break
@@ -455,3 +434,21 @@ def _richest(domain, effect: Trial, rival: Trial) -> dict:
     the difference of their held-out gaps' squares (:func:`monitor.discovery.evidence.gap_difference`)."""
     return {"effect_form": effect.effect.form, "rival_form": rival.effect.form,
             **domain.difference(rival.residuals, effect.residuals, rival.gap, effect.gap, effect.fit)}
+
+
+def _held_out(domain, effect: Effect, extended, ext_full, residuals: dict, gap: GapEstimate, name: str,
+              signature: float, note: str = "") -> Trial:
+    """``extended`` (a model with ``effect``), fitted to all data as ``ext_full``, held out and
+    judged against a model whose held-out ``residuals`` and ``gap`` are given; scored as ``name``."""
+    ext_res = domain.heldout(extended, ext_full)
+    ext_gap = domain.gap(ext_res)
+    score = CandidateScore(name, signature, ext_gap.gap, domain.compare(residuals, ext_res, gap, ext_gap, ext_full), note)
+    return Trial(effect=effect, score=score, model=extended, fit=ext_full, residuals=ext_res, gap=ext_gap)
+
+
+def _cannot_win(domain, in_sample: GapEstimate, ext_full, gap: GapEstimate, held: list[Trial]) -> str | None:
+    """Why a fit leaving ``in_sample`` cannot be significant against ``gap`` nor beat the
+    significant ``held`` (:func:`monitor.discovery.pruning.cannot_win`), or ``None``."""
+    size = len(ext_full.theta) + len(ext_full.coefficients)
+    others = [(t.mean_square, t.size, domain.power(t.residuals)) for t in held if t.score.significant]
+    return cannot_win(in_sample, gap, domain.noise_rms(), size, others, domain.power(in_sample.residuals), Z_TIE)
