@@ -186,12 +186,8 @@ class DeviationSums(PlainData):
         )
 
     def pooled(self) -> PooledBin:
-        """Mean deviation, its noise covariance and the mean baseline covariance."""
-        noise = np.linalg.inv(np.asarray(self.information).reshape(3, 3))
-        mean = noise @ np.asarray(self.weighted_sum)
-        coverage = min(self.duration_s / self.union_s, float(self.n_windows)) if self.union_s > 0 else 1.0
-        base = np.asarray(self.baseline_sum).reshape(3, 3) / self.n_windows
-        return PooledBin(mean, noise * max(coverage, 1.0), base)
+        """Mean deviation, its noise covariance and the mean baseline covariance (:func:`pooled_sums`)."""
+        return pooled_sums([self])[0]
 
 
 def pooled_sums(sums) -> list[PooledBin | None]:
@@ -340,9 +336,9 @@ def signature_contrasts(residual, covariance):
     values : ndarray, (2,)
     covariance : ndarray, (2, 2)
     """
-    C = np.asarray(covariance, dtype=float)
-    A = np.stack([_stiffness_weights(C)[0], LOSS_FACTOR_CONTRAST])
-    return A @ np.asarray(residual, dtype=float), A @ C @ A.T
+    values, contrast_covariance = many_signature_contrasts(np.asarray(residual, dtype=float)[None],
+                                                           np.asarray(covariance, dtype=float)[None])
+    return values[0], contrast_covariance[0]
 
 
 def many_signature_contrasts(residual, covariance):

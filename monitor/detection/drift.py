@@ -118,16 +118,9 @@ class ChangeEvidence(PlainData):
 
     def added(self, contrasts, covariance, data_quality: float, t_iso: str, degumming_ratio: float) -> "ChangeEvidence":
         """With one more bin's contrasts (2,), their covariance (2, 2) and its degumming ratio."""
-        var = np.diag(covariance)
-        return ChangeEvidence(
-            tuple((np.asarray(self.weights) + 1.0 / var).tolist()),
-            tuple((np.asarray(self.weighted_sum) + np.asarray(contrasts) / var).tolist()),
-            self.cross + float(covariance[0, 1] / (var[0] * var[1])),
-            self.n_bins + 1,
-            self.t_start or t_iso,
-            self.data_quality_sum + float(data_quality),
-            self.degumming_ratio_sum + float(degumming_ratio) / float(var[1]),
-        )
+        (v00, v01), (_, v11) = np.asarray(covariance, dtype=float).tolist()
+        return _added(self, float(contrasts[0]), float(contrasts[1]), v00, v01, v11, float(data_quality),
+                      lambda: t_iso, float(degumming_ratio))
 
     @property
     def degumming_ratio(self) -> float:
@@ -242,21 +235,8 @@ def update_drift(state: DriftState, residual, covariance, data_quality: float, t
     residual = np.asarray(residual, dtype=float)
     covariance = np.asarray(covariance, dtype=float)
     x, V = signature_contrasts(residual, covariance)
-    s, t = x
-    se, t_se = np.sqrt(np.diag(V))
-    z = float(s / se)
-    zc = float(np.clip(z, -parameters.clip, parameters.clip))
-    k = parameters.allowance
-    soft = max(0.0, state.softening - zc - k)
-    stiff = max(0.0, state.stiffening + zc - k)
-    soft_change = state.softening_change.added(x, V, data_quality, t_iso, degumming_ratio) if soft > 0 else ChangeEvidence()
-    stiff_change = state.stiffening_change.added(x, V, data_quality, t_iso, degumming_ratio) if stiff > 0 else ChangeEvidence()
-    lam = parameters.ewma_lambda
-    ewma = (1 - lam) * np.asarray(state.ewma) + lam * residual
-    ewma_cov = (1 - lam) ** 2 * np.asarray(state.ewma_covariance).reshape(3, 3) + lam**2 * covariance
-    new = DriftState(soft, stiff, soft_change, stiff_change, tuple(ewma.tolist()), tuple(ewma_cov.ravel().tolist()),
-                     state.n_bins + 1)
-    return new, DriftStep(z, float(s), float(se), float(t), float(t_se))
+    return _advance(state, x, V, residual.tolist(), covariance.tolist(), data_quality, lambda: t_iso, parameters,
+                    degumming_ratio)
 
 
 #: The change evidence of a side at zero.
@@ -291,6 +271,14 @@ def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, c
     -------
     DriftState, DriftStep
     """
+    return _advance(state, contrasts, contrast_covariance, residual, covariance, data_quality,
+                    lambda: iso_utc(t_first_ns), parameters, degumming_ratio)
+
+
+def _advance(state: DriftState, contrasts, contrast_covariance, residual, covariance, data_quality: float,
+             t_start, parameters: DriftParameters, degumming_ratio: float) -> tuple[DriftState, DriftStep]:
+    """One bin of the CUSUMs, change evidence and EWMA, in plain floats (``t_start()``: the ISO time
+    a change that begins here starts at)."""
     s, t = float(contrasts[0]), float(contrasts[1])
     (v00, v01), (_, v11) = contrast_covariance
     v00, v01, v11 = float(v00), float(v01), float(v11)
@@ -302,10 +290,8 @@ def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, c
     soft = max(0.0, state.softening - zc - k)
     stiff = max(0.0, state.stiffening + zc - k)
     dq, ratio = float(data_quality), float(degumming_ratio)
-    soft_change = (_added(state.softening_change, s, t, v00, v01, v11, dq, t_first_ns, ratio) if soft > 0
-                   else _NO_CHANGE)
-    stiff_change = (_added(state.stiffening_change, s, t, v00, v01, v11, dq, t_first_ns, ratio) if stiff > 0
-                    else _NO_CHANGE)
+    soft_change = _added(state.softening_change, s, t, v00, v01, v11, dq, t_start, ratio) if soft > 0 else _NO_CHANGE
+    stiff_change = _added(state.stiffening_change, s, t, v00, v01, v11, dq, t_start, ratio) if stiff > 0 else _NO_CHANGE
     lam = parameters.ewma_lambda
     keep, keep2, lam2 = 1 - lam, (1 - lam) ** 2, lam**2
     ewma = tuple([keep * e + lam * float(r) for e, r in zip(state.ewma, residual)])
@@ -315,9 +301,9 @@ def advance_drift(state: DriftState, contrasts, contrast_covariance, residual, c
     return new, DriftStep(z, s, se, t, t_se)
 
 
-def _added(change: ChangeEvidence, s, t, v00, v01, v11, data_quality, t_first_ns, ratio) -> ChangeEvidence:
-    """:meth:`ChangeEvidence.added` in plain floats."""
+def _added(change: ChangeEvidence, s, t, v00, v01, v11, data_quality, t_start, ratio) -> ChangeEvidence:
+    """``change`` with one more bin, in plain floats (``t_start()``: its start when it begins here)."""
     (w0, w1), (x0, x1) = change.weights, change.weighted_sum
     return ChangeEvidence((w0 + 1.0 / v00, w1 + 1.0 / v11), (x0 + s / v00, x1 + t / v11),
-                          change.cross + v01 / (v00 * v11), change.n_bins + 1, change.t_start or iso_utc(t_first_ns),
+                          change.cross + v01 / (v00 * v11), change.n_bins + 1, change.t_start or t_start(),
                           change.data_quality_sum + data_quality, change.degumming_ratio_sum + ratio / v11)

@@ -101,26 +101,12 @@ def step_level(state: LevelState, score: float, hysteresis: Hysteresis) -> Level
     -------
     LevelState
     """
-    n = hysteresis.max_level
-    previous = state.enter_counts or (0,) * n
-    counts = tuple(c + 1 if score >= hysteresis.enter[i] else 0 for i, c in enumerate(previous))
-    armed = state.armed_count + 1 if score >= hysteresis.leave[0] else 0
-    level, leave = state.level, 0
-    persistent = level > 0 or armed >= hysteresis.persist_enter
-    risen = max([i + 1 for i in range(n) if counts[i] >= hysteresis.persist_escalate], default=0) if persistent else 0
-    if risen > level:
-        level = risen
-    elif level > 0 and score < hysteresis.leave[level - 1]:
-        leave = state.leave_count + 1
-        if leave >= hysteresis.persist_leave:
-            level = max([i + 1 for i in range(level - 1) if score >= hysteresis.leave[i]], default=0)
-            leave = 0
-    return LevelState(level, counts, leave, armed)
+    return step_levels(state, [score], hysteresis)[1]
 
 
 def step_levels(state: LevelState, scores, hysteresis: Hysteresis,
                 highest: int | None = None) -> tuple[list[int], LevelState]:
-    """Advance one channel by a run of bins: :func:`step_level` bin after bin, in plain Python.
+    """Advance one channel by a run of bins, bin after bin, in plain Python.
 
     Parameters
     ----------
